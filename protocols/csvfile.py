@@ -1,0 +1,173 @@
+"""CSV recordings: one row per sample, metadata in a sidecar JSON.
+
+Required columns ``t, x, y, fx, fy`` (s, m, N); optional ``x_cmd, y_cmd``
+(m), ``q1, q2, ...`` (rad), ``epoch`` (-1 or empty outside epochs) and
+``phase`` (baseline, ramp, hold, return, rest). Other column names are mapped
+with ``columns={"t": "time_s", "x": "Right_HandX", ...}``. Values are taken to
+be SI; the reader records that assumption in ``metadata["units"]``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .atomic import atomic_path, check_writable
+from .errors import RecordingError
+from .jsonutil import read_sidecar, sidecar_path, to_jsonable
+from .recording import Recording
+
+__all__ = ["read_csv", "write_csv", "parse_columns", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
+
+REQUIRED_COLUMNS = ("t", "x", "y", "fx", "fy")
+OPTIONAL_COLUMNS = ("x_cmd", "y_cmd", "epoch", "phase")
+SI_UNITS = {"t": "s", "position": "m", "force": "N", "joint_angles": "rad"}
+
+
+def parse_columns(spec: str | None) -> dict[str, str]:
+    """Parse ``"t=time_s,x=Right_HandX"`` into ``{"t": "time_s", "x": "Right_HandX"}``."""
+    if not spec:
+        return {}
+    mapping = {}
+    for item in spec.split(","):
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key or not value:
+            raise RecordingError(
+                f"invalid value for the 'columns' parameter: expected name=column pairs "
+                f"separated by commas, but got {item!r}"
+            )
+        mapping[key] = value
+    return mapping
+
+
+def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *,
+                       columns: dict[str, str] | None = None, force_sign: float | None = None) -> Recording:
+    """Build a Recording from a per-sample table (shared by the tabular readers)."""
+    columns = dict(columns or {})
+    unknown = set(columns) - set(REQUIRED_COLUMNS) - set(OPTIONAL_COLUMNS) - {c for c in columns if re.fullmatch(r"q\d+", c)}
+    if unknown:
+        raise RecordingError(f"{source}: unknown target name(s) in the column mapping: {', '.join(sorted(unknown))}")
+    rename = {file_col: ours for ours, file_col in columns.items()}
+    missing_mapped = [c for c in rename if c not in frame.columns]
+    if missing_mapped:
+        raise RecordingError(f"{source}: mapped column(s) {', '.join(missing_mapped)} not in the file; it has {', '.join(map(str, frame.columns))}")
+    frame = frame.rename(columns=rename)
+    missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
+    if missing:
+        raise RecordingError(
+            f"{source}: missing required column(s) {', '.join(missing)}; expected {', '.join(REQUIRED_COLUMNS)} "
+            f"(map others with --columns t=...,x=...), found {', '.join(map(str, frame.columns))}"
+        )
+    numeric = [c for c in frame.columns if c in REQUIRED_COLUMNS or c in ("x_cmd", "y_cmd") or re.fullmatch(r"q\d+", str(c))]
+    for c in numeric:
+        if not pd.api.types.is_numeric_dtype(frame[c]):
+            values = pd.to_numeric(frame[c], errors="coerce")
+            bad = values.isna() & frame[c].notna()
+            if bad.any():
+                i = int(np.flatnonzero(bad.to_numpy())[0])
+                raise RecordingError(f"{source}: column '{c}' is not numeric: row {i} is {frame[c].iloc[i]!r}")
+            frame[c] = values
+    meta = dict(meta)
+    sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
+    if sign not in (1, -1, 1.0, -1.0):
+        raise RecordingError(f"{source}: invalid force_sign {sign!r}; expected 1 or -1")
+    meta["force_sign"] = float(sign)
+    meta.setdefault("units", dict(SI_UNITS))
+    meta["source"] = source
+    qcols = sorted((c for c in frame.columns if re.fullmatch(r"q\d+", str(c))), key=lambda c: int(str(c)[1:]))
+    commanded = frame[["x_cmd", "y_cmd"]].to_numpy(float) if {"x_cmd", "y_cmd"} <= set(frame.columns) else None
+    epoch = None
+    if "epoch" in frame.columns:
+        ep = pd.to_numeric(frame["epoch"], errors="coerce")
+        bad = ep.isna() & frame["epoch"].notna()
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise RecordingError(f"{source}: column 'epoch' must be integers, but row {i} is {frame['epoch'].iloc[i]!r}")
+        epoch = ep.fillna(-1).to_numpy(np.int64)
+    phase = frame["phase"].fillna("rest").astype(str).to_numpy() if "phase" in frame.columns else None
+    try:
+        return Recording(
+            t=frame["t"].to_numpy(float),
+            position=frame[["x", "y"]].to_numpy(float),
+            force=float(sign) * frame[["fx", "fy"]].to_numpy(float),
+            commanded=commanded,
+            joint_angles=frame[qcols].to_numpy(float) if qcols else None,
+            epoch=epoch,
+            phase=phase,
+            metadata=meta,
+        )
+    except RecordingError as exc:
+        raise RecordingError(f"{source}: {exc}") from None
+
+
+def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
+             force_sign: float | None = None) -> Recording:
+    """Read a CSV recording and its sidecar JSON.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    columns : dict, optional
+        Map of our column names to the file's, e.g. ``{"t": "time_s"}``.
+    force_sign : {1, -1}, optional
+        -1 for a sensor that reports the force on the hand rather than by it.
+        Default: the sidecar's ``force_sign``, else 1.
+
+    Raises
+    ------
+    RecordingError
+        If the file cannot be parsed or a required column is missing or bad.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    try:
+        frame = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{path}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
+    return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign)
+
+
+def recording_to_frame(recording: Recording) -> pd.DataFrame:
+    """The per-sample table of a Recording, in the file columns."""
+    data: dict[str, Any] = {
+        "t": recording.t,
+        "x": recording.position[:, 0],
+        "y": recording.position[:, 1],
+        "fx": recording.force[:, 0],
+        "fy": recording.force[:, 1],
+    }
+    if recording.commanded is not None:
+        data["x_cmd"], data["y_cmd"] = recording.commanded[:, 0], recording.commanded[:, 1]
+    if recording.joint_angles is not None:
+        for j in range(recording.joint_angles.shape[1]):
+            data[f"q{j + 1}"] = recording.joint_angles[:, j]
+    if recording.epoch is not None:
+        data["epoch"] = recording.epoch
+    if recording.phase is not None:
+        data["phase"] = recording.phase
+    return pd.DataFrame(data)
+
+
+def write_csv(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:
+    """Write `recording` as CSV plus sidecar JSON (atomically; no overwrite unless `force`).
+
+    Forces are written with the springlike sign (force_sign 1).
+    """
+    path = Path(path)
+    side = sidecar_path(path)
+    check_writable(side, force=force)
+    meta = {k: v for k, v in recording.metadata.items() if k != "source"}
+    meta["force_sign"] = 1.0
+    with atomic_path(path, force=force) as tmp, atomic_path(side, force=force) as tmp_side:
+        recording_to_frame(recording).to_csv(tmp, index=False, float_format="%.10g")
+        tmp_side.write_text(json.dumps(to_jsonable(meta), indent=2), encoding="utf-8")
+    return path

@@ -1,0 +1,146 @@
+"""Epochs: the perturbations of an experiment, found from per-sample labels.
+
+Every sample of a recording or schedule carries a ``phase`` (one of
+``baseline, ramp, hold, return, rest``) and an ``epoch`` number (0, 1, ... for
+samples in an epoch's ramp, hold or return; -1 elsewhere). An `Epoch` keeps the
+times of its phase boundaries, so estimators select their windows by time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import RecordingError
+
+__all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs"]
+
+PHASES = ("baseline", "ramp", "hold", "return", "rest")
+EPOCH_PHASES = ("ramp", "hold", "return")
+
+
+@dataclass(frozen=True)
+class Epoch:
+    """One perturbation.
+
+    Attributes
+    ----------
+    index : int
+        Epoch number, counted from 0.
+    onset : float
+        Time of the first ramp sample, s.
+    hold_start, hold_end : float
+        Times of the first and last hold samples, s.
+    end : float
+        Time of the last sample of the epoch (end of the return), s.
+    direction_deg : float or None
+        Direction of the commanded hold displacement from +x, degrees, if known.
+    amplitude : float or None
+        Magnitude of the commanded hold displacement, m, if known.
+    """
+
+    index: int
+    onset: float
+    hold_start: float
+    hold_end: float
+    end: float
+    direction_deg: float | None = None
+    amplitude: float | None = None
+
+    @property
+    def hold_duration(self) -> float:
+        """Duration of the hold phase, s (first to last hold sample)."""
+        return self.hold_end - self.hold_start
+
+
+def _check_phases(phase: NDArray) -> None:
+    bad = ~np.isin(phase, PHASES)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise RecordingError(
+            f"invalid value for 'phase' at sample {i}: expected one of {', '.join(PHASES)}, "
+            f"but got {phase[i]!r}"
+        )
+
+
+def label_epochs(phase: ArrayLike) -> NDArray[np.int64]:
+    """Number the epochs from phase labels alone.
+
+    An epoch is a maximal run of ramp/hold/return samples that starts with a ramp
+    sample. Samples outside epochs get -1.
+    """
+    phase = np.asarray(phase).astype(str)
+    _check_phases(phase)
+    inside = np.isin(phase, EPOCH_PHASES)
+    prev = np.concatenate([[""], phase[:-1]])
+    prev_inside = np.concatenate([[False], inside[:-1]])
+    bad = inside & ~prev_inside & (phase != "ramp")
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise RecordingError(
+            f"phase labels: the epoch at sample {i} begins with {phase[i]!r}, "
+            "expected every epoch to begin with 'ramp'"
+        )
+    starts = (phase == "ramp") & (prev != "ramp")
+    return np.where(inside, np.cumsum(starts) - 1, -1).astype(np.int64)
+
+
+def epochs_from_labels(
+    t: ArrayLike,
+    epoch: ArrayLike,
+    phase: ArrayLike,
+    displacement: ArrayLike | None = None,
+) -> tuple[Epoch, ...]:
+    """Build the epochs of a labelled series.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Time, s.
+    epoch : array_like of int, shape (n,)
+        Epoch number per sample, -1 outside epochs.
+    phase : array_like of str, shape (n,)
+        Phase label per sample.
+    displacement : array_like, shape (n, 2), optional
+        Commanded displacement, m; when given, each epoch's direction and
+        amplitude are its mean hold displacement.
+
+    Raises
+    ------
+    RecordingError
+        If an epoch has no hold samples or its labels are out of order.
+    """
+    t = np.asarray(t, dtype=float)
+    epoch = np.asarray(epoch, dtype=np.int64)
+    phase = np.asarray(phase).astype(str)
+    _check_phases(phase)
+    ids = np.unique(epoch[epoch >= 0])
+    out = []
+    for k in ids:
+        idx = np.flatnonzero(epoch == k)
+        if np.any(np.diff(idx) != 1):
+            raise RecordingError(
+                f"epoch {k}: its samples are not contiguous (gap after sample {idx[np.flatnonzero(np.diff(idx) != 1)[0]]})"
+            )
+        hold = idx[phase[idx] == "hold"]
+        if hold.size == 0:
+            raise RecordingError(f"epoch {k} (from t = {t[idx[0]]:.3f} s) has no 'hold' samples")
+        direction = amplitude = None
+        if displacement is not None:
+            d = np.asarray(displacement, dtype=float)[hold].mean(axis=0)
+            amplitude = float(np.hypot(*d))
+            direction = float(np.degrees(np.arctan2(d[1], d[0])))
+        out.append(
+            Epoch(
+                index=int(k),
+                onset=float(t[idx[0]]),
+                hold_start=float(t[hold[0]]),
+                hold_end=float(t[hold[-1]]),
+                end=float(t[idx[-1]]),
+                direction_deg=direction,
+                amplitude=amplitude,
+            )
+        )
+    return tuple(out)

@@ -1,0 +1,158 @@
+"""The `Recording`: what a perturbation experiment logs, validated once.
+
+Arrays are SI (s, m, N, rad). ``force`` is the force the hand exerts on the
+handle (DESIGN.md's sign convention). Construction checks the data and names
+the first bad sample, so nothing downstream sees a malformed recording.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .epochs import Epoch, epochs_from_labels, label_epochs
+from .errors import RecordingError
+
+__all__ = ["Recording"]
+
+
+def _first_bad(mask: NDArray[np.bool_]) -> int:
+    return int(np.flatnonzero(mask.reshape(mask.shape[0], -1).any(axis=1))[0])
+
+
+def _array(name: str, value: ArrayLike, n: int | None, cols: int | None) -> NDArray[np.float64]:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise RecordingError(f"'{name}' must be numeric") from None
+    expected = (n,) if cols is None else (n, cols)
+    if arr.ndim != len(expected) or (cols is not None and arr.shape[1] != cols) or (n is not None and arr.shape[0] != n):
+        want = "(n,)" if cols is None else f"(n, {cols})"
+        raise RecordingError(f"'{name}' must have shape {want} with n = {n}, but got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise RecordingError(f"'{name}' has a non-finite value at sample {_first_bad(bad)}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """A validated perturbation recording.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Time, s, strictly increasing.
+    position : array_like, shape (n, 2)
+        Handle (hand) position x, y, m.
+    force : array_like, shape (n, 2)
+        Force the hand exerts on the handle, N.
+    commanded : array_like, shape (n, 2), optional
+        Commanded handle position, m.
+    joint_angles : array_like, shape (n, k), optional
+        Relative joint angles, rad.
+    epoch : array_like of int, shape (n,), optional
+        Epoch number per sample, -1 outside epochs. Derived from `phase` when
+        only the phase labels are given.
+    phase : array_like of str, shape (n,), optional
+        One of baseline, ramp, hold, return, rest per sample.
+    metadata : dict
+        Subject, posture, link lengths, units, force_sign, source, ground truth...
+
+    Raises
+    ------
+    RecordingError
+        On mismatched lengths, non-finite samples, non-increasing time or bad labels.
+    """
+
+    t: NDArray[np.float64]
+    position: NDArray[np.float64]
+    force: NDArray[np.float64]
+    commanded: NDArray[np.float64] | None = None
+    joint_angles: NDArray[np.float64] | None = None
+    epoch: NDArray[np.int64] | None = None
+    phase: NDArray[np.str_] | None = None
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = _array("t", self.t, None, None)
+        n = t.shape[0]
+        if n < 2:
+            raise RecordingError(f"a recording needs at least 2 samples, but got {n}")
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            i = int(np.flatnonzero(dt <= 0)[0]) + 1
+            raise RecordingError(
+                f"time must be strictly increasing, but t[{i}] = {t[i]!r} s follows t[{i - 1}] = {t[i - 1]!r} s"
+            )
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        set_("t", t)
+        set_("position", _array("position", self.position, n, 2))
+        set_("force", _array("force", self.force, n, 2))
+        if self.commanded is not None:
+            set_("commanded", _array("commanded", self.commanded, n, 2))
+        if self.joint_angles is not None:
+            q = np.asarray(self.joint_angles, dtype=float)
+            set_("joint_angles", _array("joint_angles", q, n, q.shape[1] if q.ndim == 2 else -1))
+        phase = None
+        if self.phase is not None:
+            phase = np.asarray(self.phase).astype(str)
+            if phase.shape != (n,):
+                raise RecordingError(f"'phase' must have shape ({n},), but got {phase.shape}")
+            phase.setflags(write=False)
+            set_("phase", phase)
+        if self.epoch is not None:
+            try:
+                epoch = np.array(self.epoch, dtype=np.int64)
+            except (TypeError, ValueError):
+                raise RecordingError("'epoch' must be integers (-1 outside epochs)") from None
+            if epoch.shape != (n,):
+                raise RecordingError(f"'epoch' must have shape ({n},), but got {epoch.shape}")
+            if np.any(epoch < -1):
+                raise RecordingError(f"'epoch' must be >= -1, but sample {_first_bad(epoch < -1)} is {epoch[epoch < -1][0]}")
+        elif phase is not None:
+            epoch = label_epochs(phase)
+        else:
+            epoch = None
+        if epoch is not None:
+            epoch.setflags(write=False)
+        set_("epoch", epoch)
+        set_("metadata", dict(self.metadata))
+        if phase is not None:
+            _ = self.epochs  # validate the labels now, not at first use
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def rate(self) -> float:
+        """Median sampling rate, Hz."""
+        return float(1.0 / np.median(np.diff(self.t)))
+
+    @property
+    def source(self) -> str:
+        return str(self.metadata.get("source", "<memory>"))
+
+    @cached_property
+    def epochs(self) -> tuple[Epoch, ...]:
+        """The epochs, from the phase labels.
+
+        Raises
+        ------
+        RecordingError
+            If the recording has no phase labels.
+        """
+        if self.phase is None:
+            raise RecordingError(
+                f"{self.source}: no 'phase' labels, so its epochs are unknown; "
+                "add a 'phase' column (baseline, ramp, hold, return, rest)"
+            )
+        ref = self.commanded if self.commanded is not None else self.position
+        base = ref[0] if self.commanded is None else self.commanded[0]
+        return epochs_from_labels(self.t, self.epoch, self.phase, ref - base)

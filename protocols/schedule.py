@@ -1,0 +1,289 @@
+"""Perturbation schedules: the commanded displacement of the handle.
+
+A `Schedule` is a displacement relative to the posture, sampled at the robot's
+rate, with per-sample epoch and phase labels. `ramp_and_hold` builds the
+standard protocol of Mussa-Ivaldi, Hogan & Bizzi (1985): ramp-and-hold steps in
+several directions, each a smooth (minimum-jerk) ramp to the amplitude, a hold,
+a return ramp and a rest. The order of the directions is randomised by seed
+within each repetition (block randomisation), so every direction occurs once
+per repetition.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+
+from .atomic import atomic_path
+from .epochs import Epoch, epochs_from_labels, label_epochs
+from .errors import ScheduleError
+
+__all__ = ["Schedule", "ramp_and_hold", "min_jerk", "read_schedule", "write_schedule"]
+
+
+def min_jerk(tau: ArrayLike) -> NDArray[np.float64]:
+    """Minimum-jerk profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, clipped to [0, 1]."""
+    tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A commanded displacement time series with its epochs.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time from the start, s.
+    displacement : ndarray, shape (n, 2)
+        Commanded handle displacement from the posture, m.
+    epoch : ndarray of int, shape (n,)
+        Epoch number per sample, -1 outside epochs.
+    phase : ndarray of str, shape (n,)
+        Phase label per sample.
+    epochs : tuple of Epoch
+        The epochs, in time order.
+    rate : float
+        Sampling rate, Hz.
+    options : dict
+        The generator and its options (seed included), echoed into files.
+    """
+
+    t: NDArray[np.float64]
+    displacement: NDArray[np.float64]
+    epoch: NDArray[np.int64]
+    phase: NDArray[np.str_]
+    epochs: tuple[Epoch, ...]
+    rate: float
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        """Duration, s."""
+        return float(self.t[-1] - self.t[0]) if self.t.size else 0.0
+
+    @property
+    def n_epochs(self) -> int:
+        return len(self.epochs)
+
+
+def _as_angles(directions: int | ArrayLike, start_deg: float) -> NDArray[np.float64]:
+    if np.ndim(directions) == 0:
+        n = int(directions)
+        if n != directions or n < 1:
+            raise ScheduleError(
+                f"invalid value for the 'directions' parameter: expected a positive integer "
+                f"or a list of angles in degrees, but got {directions!r}"
+            )
+        return start_deg + 360.0 * np.arange(n) / n
+    angles = np.asarray(directions, dtype=float).ravel()
+    if angles.size == 0 or not np.all(np.isfinite(angles)):
+        raise ScheduleError(f"invalid value for the 'directions' parameter: got {directions!r}")
+    return angles
+
+
+def _n_samples(name: str, seconds: float, rate: float, minimum: int) -> int:
+    n = int(round(seconds * rate))
+    if not np.isfinite(seconds) or n < minimum:
+        raise ScheduleError(
+            f"invalid value for the '{name}' parameter: expected at least {minimum / rate:g} s "
+            f"at {rate:g} Hz, but got {seconds!r}"
+        )
+    return n
+
+
+def ramp_and_hold(
+    directions: int | ArrayLike = 8,
+    amplitude: float | ArrayLike = 0.008,
+    *,
+    ramp: float = 0.1,
+    hold: float = 0.5,
+    return_time: float = 0.1,
+    rest: float = 0.5,
+    repetitions: int = 5,
+    baseline: float = 0.5,
+    rate: float = 1000.0,
+    start_deg: float = 0.0,
+    randomize: bool = True,
+    seed: int | None = 0,
+) -> Schedule:
+    """Ramp-and-hold displacement steps in several directions.
+
+    Parameters
+    ----------
+    directions : int or sequence of float
+        Number of directions evenly spaced from `start_deg` (default 8, every
+        45 degrees), or the directions themselves in degrees from +x.
+    amplitude : float or sequence of float
+        Step amplitude(s), m (default 0.008). Every direction is used with every
+        amplitude.
+    ramp, hold, return_time, rest : float
+        Phase durations, s (defaults 0.1, 0.5, 0.1, 0.5).
+    repetitions : int
+        Repetitions of the whole set (default 5).
+    baseline : float
+        Quiet time before the first epoch, s (default 0.5). It must be at least
+        the static estimator's 0.2 s baseline window.
+    rate : float
+        Sampling rate, Hz (default 1000).
+    start_deg : float
+        Angle of the first direction when `directions` is a count, degrees.
+    randomize : bool
+        Shuffle the order within each repetition (default True).
+    seed : int or None
+        Seed of ``numpy.random.default_rng`` for the order.
+
+    Returns
+    -------
+    Schedule
+
+    Examples
+    --------
+    >>> s = ramp_and_hold()
+    >>> s.n_epochs, round(s.duration, 3)
+    (40, 48.499)
+    """
+    if not (np.isfinite(rate) and rate > 0):
+        raise ScheduleError(f"invalid value for the 'rate' parameter: expected > 0 Hz, but got {rate!r}")
+    angles = _as_angles(directions, start_deg)
+    amps = np.atleast_1d(np.asarray(amplitude, dtype=float)).ravel()
+    if amps.size == 0 or not np.all(np.isfinite(amps)) or np.any(amps <= 0):
+        raise ScheduleError(
+            f"invalid value for the 'amplitude' parameter: expected positive metres, but got {amplitude!r}"
+        )
+    if int(repetitions) != repetitions or repetitions < 1:
+        raise ScheduleError(
+            f"invalid value for the 'repetitions' parameter: expected a positive integer, but got {repetitions!r}"
+        )
+    n_ramp = _n_samples("ramp", ramp, rate, 2)
+    n_hold = _n_samples("hold", hold, rate, 2)
+    n_ret = _n_samples("return_time", return_time, rate, 2)
+    n_rest = _n_samples("rest", rest, rate, 0)
+    n_base = _n_samples("baseline", baseline, rate, 1)
+
+    combos = [(a, m) for m in amps for a in angles]
+    rng = np.random.default_rng(seed)
+    order = []
+    for _ in range(int(repetitions)):
+        perm = rng.permutation(len(combos)) if randomize else np.arange(len(combos))
+        order.extend(combos[i] for i in perm)
+
+    n_epoch = n_ramp + n_hold + n_ret
+    n = n_base + len(order) * (n_epoch + n_rest)
+    disp = np.zeros((n, 2))
+    epoch = np.full(n, -1, dtype=np.int64)
+    phase = np.full(n, "rest", dtype="<U8")
+    phase[:n_base] = "baseline"
+    up = min_jerk(np.arange(n_ramp) / n_ramp)
+    down = 1.0 - min_jerk(np.arange(n_ret) / n_ret)
+    profile = np.concatenate([up, np.ones(n_hold), down])
+    labels = np.array(["ramp"] * n_ramp + ["hold"] * n_hold + ["return"] * n_ret)
+    for k, (angle, amp) in enumerate(order):
+        on = n_base + k * (n_epoch + n_rest)
+        u = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
+        disp[on : on + n_epoch] = amp * profile[:, None] * u
+        epoch[on : on + n_epoch] = k
+        phase[on : on + n_epoch] = labels
+    t = np.arange(n) / rate
+    epochs = tuple(
+        Epoch(
+            index=e.index,
+            onset=e.onset,
+            hold_start=e.hold_start,
+            hold_end=e.hold_end,
+            end=e.end,
+            direction_deg=float(180.0 - ((180.0 - order[e.index][0]) % 360.0)),
+            amplitude=float(order[e.index][1]),
+        )
+        for e in epochs_from_labels(t, epoch, phase)
+    )
+    options = {
+        "protocol": "ramp-hold",
+        "directions_deg": [float(a) for a in angles],
+        "amplitude_m": [float(a) for a in amps],
+        "ramp_s": ramp,
+        "hold_s": hold,
+        "return_s": return_time,
+        "rest_s": rest,
+        "repetitions": int(repetitions),
+        "baseline_s": baseline,
+        "rate_hz": rate,
+        "randomize": bool(randomize),
+        "seed": seed,
+    }
+    return Schedule(t=t, displacement=disp, epoch=epoch, phase=phase, epochs=epochs, rate=float(rate), options=options)
+
+
+def write_schedule(schedule: Schedule, path: str | os.PathLike, *, force: bool = False) -> Path:
+    """Write a schedule a robot controller can replay.
+
+    ``.csv`` gets columns ``t, x_cmd, y_cmd, epoch, phase`` (s, m) and a sidecar
+    JSON with the same stem holding the generator's options; ``.json`` holds
+    both in one object.
+    """
+    path = Path(path)
+    frame = pd.DataFrame(
+        {
+            "t": schedule.t,
+            "x_cmd": schedule.displacement[:, 0],
+            "y_cmd": schedule.displacement[:, 1],
+            "epoch": schedule.epoch,
+            "phase": schedule.phase,
+        }
+    )
+    meta = {"units": {"t": "s", "x_cmd": "m", "y_cmd": "m"}, "rate_hz": schedule.rate, "options": schedule.options}
+    if path.suffix.lower() == ".json":
+        with atomic_path(path, force=force) as tmp:
+            tmp.write_text(json.dumps({**meta, "samples": frame.to_dict(orient="list")}))
+        return path
+    if path.suffix.lower() != ".csv":
+        raise ScheduleError(f"{path}: unsupported schedule format {path.suffix!r}; expected .csv or .json")
+    side = path.with_suffix(".json")
+    with atomic_path(path, force=force) as tmp, atomic_path(side, force=force) as tmp_side:
+        frame.to_csv(tmp, index=False, float_format="%.10g")
+        tmp_side.write_text(json.dumps(meta, indent=2))
+    return path
+
+
+def read_schedule(path: str | os.PathLike) -> Schedule:
+    """Read a schedule written by `write_schedule` (or any CSV with its columns)."""
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".json":
+            obj = json.loads(path.read_text())
+            frame = pd.DataFrame(obj["samples"])
+            options = obj.get("options", {})
+        else:
+            frame = pd.read_csv(path)
+            side = path.with_suffix(".json")
+            options = json.loads(side.read_text()).get("options", {}) if side.exists() else {}
+    except FileNotFoundError:
+        raise ScheduleError(f"{path}: no such file") from None
+    except (OSError, ValueError, KeyError, pd.errors.ParserError) as exc:
+        raise ScheduleError(f"{path}: not a readable schedule ({exc})") from None
+    missing = [c for c in ("t", "x_cmd", "y_cmd") if c not in frame.columns]
+    if missing:
+        raise ScheduleError(f"{path}: missing column(s) {', '.join(missing)}; expected t, x_cmd, y_cmd[, epoch, phase]")
+    if "phase" not in frame.columns:
+        raise ScheduleError(f"{path}: no 'phase' column; a schedule needs its phase labels")
+    t = frame["t"].to_numpy(float)
+    if t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ScheduleError(f"{path}: column 't' must be finite and strictly increasing")
+    disp = frame[["x_cmd", "y_cmd"]].to_numpy(float)
+    if not np.all(np.isfinite(disp)):
+        raise ScheduleError(f"{path}: x_cmd/y_cmd contain non-finite values")
+    phase = frame["phase"].astype(str).to_numpy()
+    try:
+        epoch = frame["epoch"].fillna(-1).to_numpy(np.int64) if "epoch" in frame.columns else label_epochs(phase)
+        epochs = epochs_from_labels(t, epoch, phase, disp)
+    except ValueError as exc:
+        raise ScheduleError(f"{path}: {exc}") from None
+    rate = float(1.0 / np.median(np.diff(t)))
+    return Schedule(t=t, displacement=disp, epoch=epoch, phase=phase, epochs=epochs, rate=rate, options=options)
