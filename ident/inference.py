@@ -1,0 +1,55 @@
+"""Inference helpers shared by the estimators: the curl test and the heteronymous-feedback rule.
+
+The curl is a linear combination c^T theta of the stiffness entries. Its
+variance under the multivariate regression F = -D K^T + E is
+v = c^T (Sigma (x) (D^T D)^-1) c = tr(Sigma Q), with Q_ab = c_a^T (D^T D)^-1 c_b.
+Sigma is estimated with nu = n - 2 degrees of freedom, so v-hat is a weighted
+sum of two chi-squares; the t reference distribution takes Satterthwaite's
+degrees of freedom nu (tr Sigma Q)^2 / tr((Sigma Q)^2), which lies between
+n - 2 and 2n - 4 (= n_obs - p for 2n scalar observations and 4 parameters,
+reached when the noise is isotropic and the design balanced), and is exact
+when Q has rank one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import stats
+
+__all__ = ["satterthwaite_df", "t_test", "heteronymous_flag", "format_p"]
+
+
+def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: float) -> float:
+    """Satterthwaite degrees of freedom of tr(Sigma-hat Q) with Sigma-hat ~ Wishart(nu, Sigma)/nu."""
+    sq = sigma @ q
+    num = np.trace(sq) ** 2
+    den = np.trace(sq @ sq)
+    return float(nu * num / den) if den > 0 else float(nu)
+
+
+def t_test(estimate: float, se: float, df: float, *, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
+    """Two-sided p-value of estimate/se against t(df), and the (1 - alpha) CI."""
+    if not se > 0:
+        return (float("nan"), (float("nan"), float("nan")))
+    t = estimate / se
+    p = float(2.0 * stats.t.sf(abs(t), df))
+    half = float(stats.t.ppf(1.0 - alpha / 2.0, df)) * se
+    return p, (estimate - half, estimate + half)
+
+
+def heteronymous_flag(curl_p: float | None, antisym_ratio: float, *, alpha: float = 0.05,
+                      min_ratio: float = 0.05) -> bool:
+    """DESIGN.md's rule: the curl is significant (p < alpha) and not negligible (ratio >= min_ratio)."""
+    if curl_p is None or not np.isfinite(curl_p):
+        return False
+    return bool(curl_p < alpha and antisym_ratio >= min_ratio)
+
+
+def format_p(p: float | None) -> str:
+    """'p = 0.0123', 'p < 1e-30' or 'p n/a'."""
+    if p is None or not np.isfinite(p):
+        return "p n/a"
+    if p < 1e-30:
+        return "p < 1e-30"
+    return f"p = {p:.3g}"

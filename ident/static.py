@@ -1,0 +1,320 @@
+"""Mussa-Ivaldi's static estimator of endpoint stiffness.
+
+Per epoch i, the displacement d_i and force f_i are hold-window means minus
+baseline-window means (baseline: the last 0.2 s before the epoch's onset;
+hold window: the last half of the hold phase). Then f_i = -K d_i + e_i, with
+e_i ~ N(0, Sigma), is a multivariate regression: each force row has its own
+least-squares fit on the same design D, Cov(vec K) = Sigma (x) (D^T D)^-1 with
+vec K = (Kxx, Kxy, Kyx, Kyy), and Sigma-hat = E^T E / (n - 2).
+
+Variants: ``unconstrained`` (4 parameters) and ``symmetric`` (3; Kxy = Kyx,
+feasible GLS with the unconstrained Sigma-hat). The curl test (see
+`ident.inference`) is that of the unconstrained fit.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocols.epochs import Epoch
+from protocols.errors import ConditioningWarning, DesignError, RecordingError
+from protocols.recording import Recording
+
+from .inference import satterthwaite_df, t_test
+from .stiffness import Stiffness
+
+__all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS"]
+
+VARIANTS = ("unconstrained", "symmetric")
+#: Condition number of the displacement design above which a ConditioningWarning is issued.
+COND_WARN = 100.0
+#: Relative singular value below which the design is rank deficient.
+RANK_TOL = 1e-6
+_C_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # curl = Kyx - Kxy on vec K
+
+
+@dataclass(frozen=True, eq=False)
+class EpochMeans:
+    """Baseline-subtracted hold means per epoch.
+
+    Attributes
+    ----------
+    displacement : ndarray (n, 2)
+        d_i, m.
+    force : ndarray (n, 2)
+        f_i, N.
+    epochs : tuple of Epoch
+    baseline_window, hold_windows : float, ndarray (n,)
+        Window durations, s.
+    """
+
+    displacement: NDArray[np.float64]
+    force: NDArray[np.float64]
+    epochs: tuple[Epoch, ...]
+    baseline_window: float
+    hold_windows: NDArray[np.float64]
+
+
+def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_fraction: float = 0.5) -> EpochMeans:
+    """Hold-window minus baseline-window means of position and force, one row per epoch.
+
+    Raises
+    ------
+    RecordingError
+        If an epoch lacks a full baseline window (too close to the start or to the
+        previous epoch) or has fewer than 2 hold-window samples.
+    """
+    if not 0 < hold_fraction <= 1:
+        raise RecordingError(f"invalid value for the 'hold_fraction' parameter: expected in (0, 1], but got {hold_fraction!r}")
+    if not baseline_window > 0:
+        raise RecordingError(f"invalid value for the 'baseline_window' parameter: expected > 0 s, but got {baseline_window!r}")
+    epochs = recording.epochs
+    t = recording.t
+    if not epochs:
+        raise DesignError(f"{recording.source}: no epochs found (no 'ramp'/'hold' phases); nothing to fit")
+    onset = np.array([e.onset for e in epochs])
+    h_end = np.array([e.hold_end for e in epochs])
+    h_dur = np.array([e.hold_duration for e in epochs])
+    half_dt = 0.5 / recording.rate
+    early = np.flatnonzero(onset - baseline_window < t[0] - half_dt)
+    if early.size:
+        e = epochs[early[0]]
+        raise RecordingError(
+            f"{recording.source}: epoch {e.index} starts at t = {e.onset:.3f} s, but its baseline window needs "
+            f"{baseline_window:g} s of quiet before the onset"
+        )
+    b0 = np.searchsorted(t, onset - baseline_window - half_dt, side="left")
+    b1 = np.searchsorted(t, onset - half_dt, side="left")
+    h0 = np.searchsorted(t, h_end - hold_fraction * h_dur - half_dt, side="left")
+    h1 = np.searchsorted(t, h_end + half_dt, side="left")
+    if recording.epoch is not None:
+        inside = np.concatenate([[0], np.cumsum(recording.epoch >= 0)])
+        overlap = np.flatnonzero(inside[b1] - inside[b0] > 0)
+        if overlap.size:
+            e = epochs[overlap[0]]
+            raise RecordingError(
+                f"{recording.source}: the {baseline_window:g} s baseline window of epoch {e.index} "
+                f"(onset {e.onset:.3f} s) overlaps the previous epoch; the rest between epochs is too short"
+            )
+    short = np.flatnonzero(h1 - h0 < 2)
+    if short.size:
+        e = epochs[short[0]]
+        raise RecordingError(f"{recording.source}: epoch {e.index} has fewer than 2 samples in its hold window")
+    data = np.column_stack([recording.position, recording.force])
+    cs = np.vstack([np.zeros(4), np.cumsum(data - data[0], axis=0)])
+    base = (cs[b1] - cs[b0]) / (b1 - b0)[:, None]
+    hold = (cs[h1] - cs[h0]) / (h1 - h0)[:, None]
+    diff = hold - base
+    return EpochMeans(displacement=diff[:, :2], force=diff[:, 2:], epochs=epochs,
+                      baseline_window=float(baseline_window), hold_windows=hold_fraction * h_dur)
+
+
+def _check_design(d: NDArray[np.float64], epochs: tuple[Epoch, ...], source: str) -> float:
+    n = d.shape[0]
+    if n < 3:
+        raise DesignError(f"{source}: {n} epoch(s); the static fit needs at least 3 epochs in 2 or more directions")
+    s = np.linalg.svd(d, compute_uv=False)
+    if s[0] == 0 or s[1] <= RANK_TOL * s[0]:
+        angles = sorted({round(float(np.degrees(np.arctan2(y, x))) % 180.0, 1) for x, y in d if x or y})
+        along = f"along {angles[0]:g} deg" if angles else "of zero size"
+        raise DesignError(
+            f"{source}: all {n} epoch displacements lie on one line ({along}); K cannot be identified: "
+            "perturb in at least two non-collinear directions"
+        )
+    cond = float(s[0] / s[1])
+    if cond > COND_WARN:
+        warnings.warn(f"{source}: displacement design is ill-conditioned (condition number {cond:.3g}); "
+                      "K is imprecise across the weak direction", ConditioningWarning, stacklevel=3)
+    return cond
+
+
+@dataclass(frozen=True, eq=False)
+class StaticFit:
+    """Result of the static (Mussa-Ivaldi) fit.
+
+    Attributes
+    ----------
+    params : ndarray (2, 2)
+        Estimated K, N/m.
+    cov : ndarray (4, 4)
+        Covariance of vec K = (Kxx, Kxy, Kyx, Kyy), (N/m)^2.
+    sigma : ndarray (2, 2)
+        Residual covariance of the epoch forces, N^2 (n - 2 degrees of freedom).
+    residuals : ndarray (n, 2)
+        f_i + K d_i, N.
+    means : EpochMeans
+        The regression data.
+    variant : str
+        'unconstrained' or 'symmetric'.
+    curl_se, curl_df : float
+        Standard error and degrees of freedom of the curl (unconstrained fit's).
+    condition_number : float
+        Of the displacement design.
+    source : str
+    metadata : dict
+    """
+
+    params: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+    residuals: NDArray[np.float64]
+    means: EpochMeans
+    variant: str
+    curl_se: float
+    curl_df: float
+    condition_number: float
+    source: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    method = "static"
+
+    @cached_property
+    def stiffness(self) -> Stiffness:
+        return Stiffness(self.params)
+
+    @property
+    def K(self) -> NDArray[np.float64]:
+        return self.params
+
+    @property
+    def n_epochs(self) -> int:
+        return int(self.means.displacement.shape[0])
+
+    @cached_property
+    def K_se(self) -> NDArray[np.float64]:
+        """Standard errors of the K entries, N/m."""
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None)).reshape(2, 2)
+
+    @property
+    def df_resid(self) -> int:
+        """Residual degrees of freedom of each force row, n - 2."""
+        return self.n_epochs - 2
+
+    def conf_int(self, alpha: float = 0.05) -> NDArray[np.float64]:
+        """(1 - alpha) t intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m."""
+        from scipy import stats
+
+        half = stats.t.ppf(1 - alpha / 2, self.df_resid) * self.K_se
+        return np.stack([self.params - half, self.params + half], axis=-1)
+
+    @property
+    def curl(self) -> float:
+        return self.stiffness.curl
+
+    def curl_test(self, alpha: float = 0.05) -> tuple[float | None, tuple[float, float]]:
+        """p-value of H0: curl = 0 and the (1 - alpha) CI of the curl (N/m).
+
+        The symmetric variant imposes curl = 0: p is None and the CI is (0, 0).
+        """
+        if self.variant == "symmetric":
+            return None, (0.0, 0.0)
+        return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
+
+    def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
+        """The JSON object of the command line (DESIGN.md)."""
+        from .inference import heteronymous_flag
+
+        k = self.stiffness
+        p, ci = self.curl_test(alpha)
+        return {
+            "method": self.method,
+            "n_epochs": self.n_epochs,
+            "K": self.params.tolist(),
+            "K_se": self.K_se.tolist(),
+            "Ks": k.Ks.tolist(),
+            "Ka": k.Ka.tolist(),
+            "ka": k.ka,
+            "curl": k.curl,
+            "curl_se": self.curl_se if self.variant != "symmetric" else 0.0,
+            "curl_ci": list(ci),
+            "curl_p": p,
+            "antisym_ratio": k.antisym_ratio,
+            "k_ratio": k.k_ratio,
+            "ellipse": k.ellipse.to_dict(),
+            "B": None,
+            "M": None,
+            "heteronymous_feedback": heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
+            "alpha": alpha,
+            "min_ratio": min_ratio,
+            "source": self.source,
+        }
+
+    def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+        """A text summary a person reads."""
+        from .summary import static_summary
+
+        return static_summary(self, alpha=alpha, min_ratio=min_ratio)
+
+
+def fit_static(recording: Recording, *, variant: str = "unconstrained", baseline_window: float = 0.2,
+               hold_fraction: float = 0.5) -> StaticFit:
+    """Fit K from the epochs of a ramp-and-hold recording (Mussa-Ivaldi et al. 1985).
+
+    Parameters
+    ----------
+    recording : Recording
+        With phase labels (epochs).
+    variant : {'unconstrained', 'symmetric'}
+    baseline_window : float
+        Seconds before each onset averaged as the baseline (default 0.2).
+    hold_fraction : float
+        Trailing fraction of each hold phase averaged (default 0.5).
+
+    Returns
+    -------
+    StaticFit
+
+    Raises
+    ------
+    DesignError
+        Too few epochs, or all displacements along one line.
+    RecordingError
+        Missing epochs or windows.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from protocols import ramp_and_hold
+    >>> from synthetic import LinearSubject
+    >>> rec = LinearSubject(K=[[300, 20], [20, 200]]).simulate(ramp_and_hold(), seed=1)
+    >>> fit = fit_static(rec)
+    >>> bool(np.all(np.abs(fit.K - [[300, 20], [20, 200]]) < 3 * fit.K_se))
+    True
+    """
+    if variant not in VARIANTS:
+        raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(VARIANTS)}, but got {variant!r}")
+    m = epoch_means(recording, baseline_window=baseline_window, hold_fraction=hold_fraction)
+    d, f = m.displacement, m.force
+    cond = _check_design(d, m.epochs, recording.source)
+    n = d.shape[0]
+    c = np.linalg.inv(d.T @ d)
+    kt, *_ = np.linalg.lstsq(d, -f, rcond=None)  # -f = d K^T
+    k_unc = kt.T
+    resid = f + d @ k_unc.T
+    sigma = resid.T @ resid / (n - 2)
+    cov_unc = np.kron(sigma, c)
+    curl_se = float(np.sqrt(_C_CURL @ cov_unc @ _C_CURL))
+    cx, cy = _C_CURL[:2], _C_CURL[2:]
+    q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
+    curl_df = satterthwaite_df(sigma, q, n - 2)
+    if variant == "unconstrained":
+        k, cov, r = k_unc, cov_unc, resid
+    else:
+        # theta = L phi, phi = (Kxx, Kxy = Kyx, Kyy); GLS with Sigma-hat: information Sigma^-1 (x) D^T D
+        lmap = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+        sinv = np.linalg.inv(sigma)
+        info = lmap.T @ np.kron(sinv, d.T @ d) @ lmap
+        score = lmap.T @ np.kron(sinv, np.eye(2)) @ np.concatenate([d.T @ -f[:, 0], d.T @ -f[:, 1]])
+        cov_phi = np.linalg.inv(info)
+        theta = lmap @ (cov_phi @ score)
+        k, cov = theta.reshape(2, 2), lmap @ cov_phi @ lmap.T
+        r = f + d @ k.T
+    return StaticFit(params=k, cov=cov, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
+                     curl_df=curl_df, condition_number=cond, source=recording.source,
+                     metadata=dict(recording.metadata))
