@@ -1,0 +1,206 @@
+"""The ``springlike`` command line: a thin layer over the library (the composition root).
+
+``main(argv) -> int``: 0 on success, 2 on bad usage or bad input (one line on
+stderr), 1 on an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import traceback
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ident import fit_static
+from ident.static import VARIANTS
+from protocols import (
+    SpringlikeError,
+    SpringlikeWarning,
+    parse_columns,
+    ramp_and_hold,
+    read_recording,
+    read_schedule,
+    to_jsonable,
+    write_csv,
+    write_schedule,
+    write_text,
+)
+from synthetic import LinearSubject, load_subject
+
+from .demo import run_demo
+
+__all__ = ["main", "build_parser"]
+
+
+class UsageError(SpringlikeError, ValueError):
+    """Bad command-line usage."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit status 2 (via main)
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    value = _positive(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="springlike", description="Endpoint stiffness from perturbation experiments.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("demo", help="synthesise a subject, fit its stiffness and write a report folder")
+    p.add_argument("--out", default="springlike-demo", help="output folder (default ./springlike-demo)")
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+
+    p = sub.add_parser("protocol", help="write a perturbation schedule a robot can replay")
+    psub = p.add_subparsers(dest="protocol", required=True, parser_class=_Parser)
+    rh = psub.add_parser("ramp-hold", help="ramp-and-hold steps in several directions")
+    rh.add_argument("--directions", type=int, default=8, help="number of directions, evenly spaced (default 8)")
+    rh.add_argument("--start-deg", type=float, default=0.0, help="angle of the first direction, deg")
+    rh.add_argument("--amplitude", type=_positive, default=0.008, help="step amplitude, m (default 0.008)")
+    rh.add_argument("--ramp", type=_positive, default=0.1, help="ramp duration, s")
+    rh.add_argument("--hold", type=_positive, default=0.5, help="hold duration, s")
+    rh.add_argument("--return-time", type=_positive, default=0.1, help="return duration, s")
+    rh.add_argument("--rest", type=_positive, default=0.5, help="rest between epochs, s")
+    rh.add_argument("--baseline", type=_positive, default=0.5, help="quiet time before the first epoch, s")
+    rh.add_argument("--repetitions", type=int, default=5)
+    rh.add_argument("--rate", type=_positive, default=1000.0, help="sampling rate, Hz")
+    rh.add_argument("--no-randomize", action="store_true", help="keep the directions in order")
+    rh.add_argument("--seed", type=_seed, default=0)
+    rh.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
+    rh.add_argument("--force", action="store_true")
+
+    p = sub.add_parser("synth", help="simulate a synthetic subject under a protocol")
+    p.add_argument("--subject", help="subject JSON (default: the linearised default arm)")
+    p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
+    p.add_argument("-o", "--output", required=True, help="rec.csv")
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--force", action="store_true")
+
+    p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
+    p.add_argument("recording")
+    p.add_argument("--method", choices=["static"], default="static")
+    p.add_argument("--variant", choices=VARIANTS, default="unconstrained")
+    p.add_argument("--json", dest="json_out", help="write the result object to this file")
+    p.add_argument("--format", choices=["text", "json"], default="text")
+    p.add_argument("--alpha", type=_fraction, default=0.05, help="level of the curl test (default 0.05)")
+    p.add_argument("--min-ratio", type=float, default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
+    p.add_argument("--baseline-window", type=_positive, default=0.2, help="s before each onset (default 0.2)")
+    p.add_argument("--hold-fraction", type=float, default=0.5, help="trailing fraction of the hold (default 0.5)")
+    p.add_argument("--columns", help="column mapping, e.g. t=time_s,x=HandX,y=HandY,fx=Fx,fy=Fy")
+    p.add_argument("--force-sign", type=float, choices=[1.0, -1.0], help="-1 if the sensor reports the force on the hand")
+    p.add_argument("--force", action="store_true", help="overwrite the --json file")
+    return parser
+
+
+def _cmd_demo(args) -> int:
+    result = run_demo(args.out, seed=args.seed, force=args.force)
+    print(result.summary)
+    print()
+    print(f"Wrote {len(result.files)} files to {Path(args.out).resolve()}:")
+    for f in result.files:
+        print(f"  {f.name}")
+    return 0
+
+
+def _cmd_protocol(args) -> int:
+    if args.protocol == "ramp-hold":
+        schedule = ramp_and_hold(
+            args.directions, args.amplitude, ramp=args.ramp, hold=args.hold, return_time=args.return_time,
+            rest=args.rest, repetitions=args.repetitions, baseline=args.baseline, rate=args.rate,
+            start_deg=args.start_deg, randomize=not args.no_randomize, seed=args.seed,
+        )
+    path = write_schedule(schedule, args.output, force=args.force)
+    print(f"{path}: {schedule.n_epochs} epochs, {schedule.duration:.1f} s at {schedule.rate:g} Hz (seed {args.seed})")
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
+    schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
+    suffix = Path(args.output).suffix.lower()
+    if suffix != ".csv":
+        raise UsageError(f"{args.output}: unsupported output format {suffix or '(none)'!r}; expected .csv")
+    recording = subject.simulate(schedule, seed=args.seed)
+    write_csv(recording, args.output, force=args.force)
+    print(f"{args.output}: {recording.n_samples} samples, {len(recording.epochs)} epochs, subject {subject.name} (seed {args.seed})")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    options = {}
+    if args.columns:
+        options["columns"] = parse_columns(args.columns)
+    if args.force_sign is not None:
+        options["force_sign"] = args.force_sign
+    recording = read_recording(args.recording, **options)
+    fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
+                     hold_fraction=args.hold_fraction)
+    obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
+    text = json.dumps(to_jsonable(obj), indent=2)
+    if args.json_out:
+        write_text(args.json_out, text + "\n", force=args.force)
+    print(text if args.format == "json" else fit.summary(alpha=args.alpha, min_ratio=args.min_ratio))
+    return 0
+
+
+_COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default", SpringlikeWarning)
+            warnings.showwarning = lambda message, category, *a, **k: print(
+                f"springlike: warning: {message}", file=sys.stderr
+            )
+            return _COMMANDS[args.command](args)
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except (SpringlikeError, OSError) as exc:
+        print(f"springlike: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("springlike: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # an internal error: say so, keep the details for a bug report
+        print(f"springlike: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        if os.environ.get("SPRINGLIKE_DEBUG"):
+            traceback.print_exc()
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
