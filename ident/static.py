@@ -32,10 +32,13 @@ from .stiffness import Stiffness
 __all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS"]
 
 VARIANTS = ("unconstrained", "symmetric")
-#: Condition number of the displacement design above which a ConditioningWarning is issued.
-COND_WARN = 100.0
-#: Relative singular value below which the design is rank deficient.
-RANK_TOL = 1e-6
+#: Condition number of the displacement design above which a ConditioningWarning is issued
+#: (two directions less than about 4 deg apart).
+COND_WARN = 30.0
+#: Condition number above which the design is treated as rank deficient. Measured displacements
+#: are never exactly collinear (encoder noise of a few micrometres against millimetre steps gives
+#: condition numbers of thousands), so the test is relative, not exact.
+COND_RANK = 1e3
 _C_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # curl = Kyx - Kxy on vec K
 
 
@@ -120,7 +123,7 @@ def _check_design(d: NDArray[np.float64], epochs: tuple[Epoch, ...], source: str
     if n < 3:
         raise DesignError(f"{source}: {n} epoch(s); the static fit needs at least 3 epochs in 2 or more directions")
     s = np.linalg.svd(d, compute_uv=False)
-    if s[0] == 0 or s[1] <= RANK_TOL * s[0]:
+    if s[0] == 0 or s[1] * COND_RANK <= s[0]:
         angles = sorted({round(float(np.degrees(np.arctan2(y, x))) % 180.0, 1) for x, y in d if x or y})
         along = f"along {angles[0]:g} deg" if angles else "of zero size"
         raise DesignError(

@@ -28,10 +28,16 @@ from .errors import ScheduleError
 __all__ = ["Schedule", "ramp_and_hold", "min_jerk", "read_schedule", "write_schedule"]
 
 
-def min_jerk(tau: ArrayLike) -> NDArray[np.float64]:
-    """Minimum-jerk profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5, clipped to [0, 1]."""
+def min_jerk(tau: ArrayLike, order: int = 0) -> NDArray[np.float64]:
+    """Minimum-jerk profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1], or its `order`-th derivative in tau."""
     tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    if order == 0:
+        return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    if order == 1:
+        return 30.0 * tau**2 * (1.0 - tau) ** 2
+    if order == 2:
+        return 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    raise ValueError(f"order must be 0, 1 or 2, but got {order!r}")
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,9 @@ class Schedule:
         Sampling rate, Hz.
     options : dict
         The generator and its options (seed included), echoed into files.
+    velocity, acceleration : ndarray (n, 2) or None
+        Exact derivatives of the displacement, m/s and m/s^2, when the generator
+        knows them (None for a schedule read from a file).
     """
 
     t: NDArray[np.float64]
@@ -63,6 +72,15 @@ class Schedule:
     epochs: tuple[Epoch, ...]
     rate: float
     options: dict[str, Any] = field(default_factory=dict)
+    velocity: NDArray[np.float64] | None = None
+    acceleration: NDArray[np.float64] | None = None
+
+    def derivatives(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Velocity and acceleration of the displacement: exact when known, else second-order differences."""
+        if self.velocity is not None and self.acceleration is not None:
+            return self.velocity, self.acceleration
+        v = np.gradient(self.displacement, self.t, axis=0, edge_order=2)
+        return v, np.gradient(v, self.t, axis=0, edge_order=2)
 
     @property
     def duration(self) -> float:
@@ -181,14 +199,20 @@ def ramp_and_hold(
     epoch = np.full(n, -1, dtype=np.int64)
     phase = np.full(n, "rest", dtype="<U8")
     phase[:n_base] = "baseline"
-    up = min_jerk(np.arange(n_ramp) / n_ramp)
-    down = 1.0 - min_jerk(np.arange(n_ret) / n_ret)
-    profile = np.concatenate([up, np.ones(n_hold), down])
+    tau_up, tau_down = np.arange(n_ramp) / n_ramp, np.arange(n_ret) / n_ret
+    t_up, t_down = n_ramp / rate, n_ret / rate  # ramp durations on the sample grid, s
+    profile = np.concatenate([min_jerk(tau_up), np.ones(n_hold), 1.0 - min_jerk(tau_down)])
+    profile_v = np.concatenate([min_jerk(tau_up, 1) / t_up, np.zeros(n_hold), -min_jerk(tau_down, 1) / t_down])
+    profile_a = np.concatenate([min_jerk(tau_up, 2) / t_up**2, np.zeros(n_hold), -min_jerk(tau_down, 2) / t_down**2])
+    vel = np.zeros((n, 2))
+    acc = np.zeros((n, 2))
     labels = np.array(["ramp"] * n_ramp + ["hold"] * n_hold + ["return"] * n_ret)
     for k, (angle, amp) in enumerate(order):
         on = n_base + k * (n_epoch + n_rest)
         u = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])
         disp[on : on + n_epoch] = amp * profile[:, None] * u
+        vel[on : on + n_epoch] = amp * profile_v[:, None] * u
+        acc[on : on + n_epoch] = amp * profile_a[:, None] * u
         epoch[on : on + n_epoch] = k
         phase[on : on + n_epoch] = labels
     t = np.arange(n) / rate
@@ -218,7 +242,8 @@ def ramp_and_hold(
         "randomize": bool(randomize),
         "seed": seed,
     }
-    return Schedule(t=t, displacement=disp, epoch=epoch, phase=phase, epochs=epochs, rate=float(rate), options=options)
+    return Schedule(t=t, displacement=disp, epoch=epoch, phase=phase, epochs=epochs, rate=float(rate), options=options,
+                    velocity=vel, acceleration=acc)
 
 
 def write_schedule(schedule: Schedule, path: str | os.PathLike, *, force: bool = False) -> Path:

@@ -2,8 +2,8 @@
 
 An ideal robot moves the hand along the commanded displacement d(t); the hand
 exerts F(t) = F0 - K d - B d' - M d'' on the handle (N), and the logs add white
-force-sensor noise and encoder noise. Derivatives of the (smooth, min-jerk)
-schedule are taken by second-order finite differences.
+force-sensor noise and encoder noise. The schedule's exact derivatives are
+used when it has them (generated schedules), else second-order differences.
 """
 
 from __future__ import annotations
@@ -173,8 +173,7 @@ class LinearSubject:
         """
         rng = np.random.default_rng(seed)
         t, d = schedule.t, schedule.displacement
-        v = np.gradient(d, t, axis=0, edge_order=2)
-        a = np.gradient(v, t, axis=0, edge_order=2)
+        v, a = schedule.derivatives()
         force = self.background_force - d @ self.K.T - v @ self.B.T - a @ self.M.T
         force = force + rng.normal(0.0, self.noise.force_rms, force.shape)
         commanded = self.posture + d

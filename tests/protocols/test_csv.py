@@ -1,0 +1,117 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from protocols import Recording, RecordingError, label_epochs, parse_columns, ramp_and_hold, read_csv, read_recording, write_csv
+from synthetic import LinearSubject
+
+
+@pytest.fixture
+def recording():
+    sched = ramp_and_hold(directions=4, repetitions=2, seed=5)
+    return LinearSubject(K=[[300, 10], [10, 200]], name="S01").simulate(sched, seed=5)
+
+
+def test_round_trip(tmp_path, recording):
+    path = write_csv(recording, tmp_path / "trial.csv")
+    assert (tmp_path / "trial.json").exists()
+    back = read_recording(path)
+    for name in ("t", "position", "force", "commanded"):
+        np.testing.assert_allclose(getattr(back, name), getattr(recording, name), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(back.epoch, recording.epoch)
+    np.testing.assert_array_equal(back.phase, recording.phase)
+    assert back.metadata["subject"] == "S01"
+    assert back.metadata["truth"]["K"] == [[300.0, 10.0], [10.0, 200.0]]
+    assert back.metadata["source"] == str(path)
+    assert len(back.epochs) == len(recording.epochs)
+
+
+def test_no_overwrite_without_force(tmp_path, recording):
+    path = write_csv(recording, tmp_path / "trial.csv")
+    before = path.read_bytes()
+    with pytest.raises(FileExistsError, match="--force"):
+        write_csv(recording, path)
+    assert path.read_bytes() == before
+    write_csv(recording, path, force=True)
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_column_mapping_and_force_sign(tmp_path, recording):
+    path = write_csv(recording, tmp_path / "trial.csv")
+    frame = pd.read_csv(path).rename(columns={"t": "time_s", "x": "HandX", "fx": "Fx"})
+    frame["Fx"] *= -1
+    frame["fy"] *= -1
+    frame.to_csv(tmp_path / "lab.csv", index=False)
+    mapping = parse_columns("t=time_s, x=HandX,fx=Fx")
+    back = read_csv(tmp_path / "lab.csv", columns=mapping, force_sign=-1)
+    np.testing.assert_allclose(back.force, recording.force, rtol=1e-9, atol=1e-12)
+    assert back.metadata["force_sign"] == -1.0
+
+
+def _write(tmp_path, frame, name="bad.csv"):
+    frame.to_csv(tmp_path / name, index=False)
+    return tmp_path / name
+
+
+def test_missing_column(tmp_path):
+    path = _write(tmp_path, pd.DataFrame({"t": [0, 1], "x": [0, 0], "y": [0, 0], "fx": [0, 0]}))
+    with pytest.raises(RecordingError, match="missing required column.*fy"):
+        read_csv(path)
+
+
+def test_non_monotonic_time_names_the_sample(tmp_path):
+    frame = pd.DataFrame({"t": [0.0, 0.001, 0.002, 0.0015], "x": 0.0, "y": 0.0, "fx": 0.0, "fy": 0.0})
+    with pytest.raises(RecordingError, match=r"strictly increasing.*t\[3\]"):
+        read_csv(_write(tmp_path, frame))
+
+
+def test_nan_names_the_sample(tmp_path):
+    frame = pd.DataFrame({"t": [0.0, 0.001, 0.002], "x": [0.0, np.nan, 0.0], "y": 0.0, "fx": 0.0, "fy": 0.0})
+    with pytest.raises(RecordingError, match="non-finite value at sample 1"):
+        read_csv(_write(tmp_path, frame))
+
+
+def test_text_in_numeric_column(tmp_path):
+    frame = pd.DataFrame({"t": [0.0, 0.001], "x": ["0.1", "abc"], "y": 0.0, "fx": 0.0, "fy": 0.0})
+    with pytest.raises(RecordingError, match="'x' is not numeric: row 1"):
+        read_csv(_write(tmp_path, frame))
+
+
+def test_bad_phase_label(tmp_path):
+    frame = pd.DataFrame({"t": [0.0, 0.001], "x": 0.0, "y": 0.0, "fx": 0.0, "fy": 0.0, "phase": ["rest", "push"]})
+    with pytest.raises(RecordingError, match="'phase' at sample 1.*'push'"):
+        read_csv(_write(tmp_path, frame))
+
+
+def test_wrong_suffix_and_missing_file(tmp_path):
+    with pytest.raises(RecordingError, match="unsupported recording format '.txt'"):
+        read_recording(tmp_path / "x.txt")
+    with pytest.raises(RecordingError, match="no such file"):
+        read_recording(tmp_path / "nope.csv")
+
+
+def test_bad_sidecar(tmp_path, recording):
+    path = write_csv(recording, tmp_path / "trial.csv")
+    (tmp_path / "trial.json").write_text("{not json")
+    with pytest.raises(RecordingError, match="trial.json: sidecar metadata is not valid JSON"):
+        read_csv(path)
+
+
+def test_epochs_from_phase_alone():
+    phase = ["baseline", "ramp", "hold", "return", "rest", "ramp", "ramp", "hold", "return", "ramp", "hold"]
+    np.testing.assert_array_equal(label_epochs(phase), [-1, 0, 0, 0, -1, 1, 1, 1, 1, 2, 2])
+    with pytest.raises(RecordingError, match="begin with 'ramp'"):
+        label_epochs(["rest", "hold", "return"])
+
+
+def test_recording_validation():
+    with pytest.raises(RecordingError, match="shape"):
+        Recording(t=[0, 1, 2], position=np.zeros((2, 2)), force=np.zeros((3, 2)))
+    with pytest.raises(RecordingError, match="at least 2 samples"):
+        Recording(t=[0], position=np.zeros((1, 2)), force=np.zeros((1, 2)))
+    rec = Recording(t=[0, 1], position=np.zeros((2, 2)), force=np.zeros((2, 2)), metadata={"source": "r.csv"})
+    with pytest.raises(RecordingError, match="r.csv: no 'phase' labels"):
+        rec.epochs
+    json.dumps(rec.metadata)
