@@ -1,0 +1,139 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from reports import main
+
+#: DESIGN.md's `fit --json` object: exactly these keys.
+FIT_KEYS = {"method", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
+            "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source"}
+
+
+def _one_line_error(capsys, match):
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert match in lines[0], lines[0]
+    return lines[0]
+
+
+def test_demo_writes_the_report_folder(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for name in ("recording.csv", "recording.json", "fit.json", "summary.txt", "ellipse.png"):
+        assert (out / name).is_file()
+        assert name in printed
+    fit = json.loads((out / "fit.json").read_text())
+    assert set(fit) == FIT_KEYS
+    truth = np.array(json.loads((out / "recording.json").read_text())["truth"]["K"])
+    assert np.all(np.abs(np.array(fit["K"]) - truth) < 4 * np.array(fit["K_se"]))
+    assert (out / "ellipse.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Endpoint stiffness K" in (out / "summary.txt").read_text()
+    # a second run refuses to overwrite, and says how not to
+    assert main(["demo", "--out", str(out)]) == 2
+    _one_line_error(capsys, "--force")
+    assert main(["demo", "--out", str(out), "--force"]) == 0
+
+
+def test_protocol_synth_fit_pipeline(tmp_path, capsys):
+    sched = tmp_path / "schedule.csv"
+    assert main(["protocol", "ramp-hold", "--directions", "6", "--repetitions", "4", "--seed", "3", "-o", str(sched)]) == 0
+    assert json.loads((tmp_path / "schedule.json").read_text())["options"]["seed"] == 3
+    subject = tmp_path / "subject.json"
+    K = [[400.0, -30.0], [50.0, 250.0]]
+    subject.write_text(json.dumps({"type": "linear", "name": "S07", "K": K, "B": [[5, 0], [0, 5]],
+                                   "M": [[1.2, 0], [0, 1.2]]}))
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "--subject", str(subject), "--protocol", str(sched), "-o", str(rec), "--seed", "9"]) == 0
+    assert json.loads((tmp_path / "rec.json").read_text())["seed"] == 9
+    capsys.readouterr()
+    out_json = tmp_path / "fit.json"
+    assert main(["fit", str(rec), "--format", "json", "--json", str(out_json)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads(out_json.read_text())
+    assert printed == saved and set(saved) == FIT_KEYS
+    assert saved["n_epochs"] == 24 and saved["method"] == "static"
+    assert saved["heteronymous_feedback"] is True  # curl = 80 N/m, ratio 0.12
+    assert saved["curl"] == pytest.approx(80.0, abs=4 * saved["curl_se"])
+    assert main(["fit", str(rec)]) == 0
+    text = capsys.readouterr().out
+    assert "subject S07" in text and "Heteronymous feedback: FLAGGED" in text
+
+
+def test_fit_options_go_into_the_output(tmp_path, capsys):
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "-o", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--format", "json", "--alpha", "0.01", "--min-ratio", "0.2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["alpha"] == 0.01 and out["min_ratio"] == 0.2
+
+
+def test_column_mapping_from_the_command_line(tmp_path, capsys):
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "-o", str(rec), "--seed", "2"]) == 0
+    frame = pd.read_csv(rec).rename(columns={"t": "time_s", "x": "HandX", "y": "HandY"})
+    frame.to_csv(tmp_path / "lab.csv", index=False)
+    capsys.readouterr()
+    assert main(["fit", str(tmp_path / "lab.csv"), "--columns", "t=time_s,x=HandX,y=HandY", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_epochs"] == 40
+
+
+def _frame(n=3000):
+    t = np.arange(n) / 1000.0
+    return pd.DataFrame({"t": t, "x": 0.0, "y": 0.0, "fx": 0.0, "fy": 0.0, "phase": "rest"})
+
+
+def test_bad_input_missing_column(tmp_path, capsys):
+    path = tmp_path / "bad.csv"
+    _frame().drop(columns=["fy"]).to_csv(path, index=False)
+    assert main(["fit", str(path)]) == 2
+    _one_line_error(capsys, "missing required column(s) fy")
+
+
+def test_bad_input_non_monotonic_time(tmp_path, capsys):
+    frame = _frame()
+    frame.loc[100, "t"] = frame.loc[50, "t"]
+    path = tmp_path / "bad.csv"
+    frame.to_csv(path, index=False)
+    assert main(["fit", str(path)]) == 2
+    _one_line_error(capsys, "t[100]")
+
+
+def test_bad_input_one_direction_protocol(tmp_path, capsys):
+    sched, rec = tmp_path / "line.csv", tmp_path / "rec.csv"
+    assert main(["protocol", "ramp-hold", "--directions", "2", "--start-deg", "45", "-o", str(sched)]) == 0
+    assert main(["synth", "--protocol", str(sched), "-o", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec)]) == 2
+    _one_line_error(capsys, "one line")
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["fit", "nope.csv"], "no such file"),
+    (["fit", "rec.txt"], "unsupported recording format"),
+    (["fit", "x.csv", "--method", "wavelet"], "invalid choice"),
+    (["synth", "-o", "rec.csv", "--seed", "-4"], "seed"),
+    (["protocol", "ramp-hold", "--directions", "0", "-o", "s.csv"], "directions"),
+    (["nonsense"], "invalid choice"),
+])
+def test_bad_usage_one_line_exit_2(tmp_path, monkeypatch, capsys, argv, match):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "rec.txt").write_text("t,x\n")
+    assert main(argv) == 2
+    _one_line_error(capsys, match)
+
+
+def test_bad_subject_json(tmp_path, capsys):
+    subject = tmp_path / "s.json"
+    subject.write_text(json.dumps({"type": "linear", "K": [[1, 2], [3]], "B": [[0, 0], [0, 0]]}))
+    assert main(["synth", "--subject", str(subject), "-o", str(tmp_path / "r.csv")]) == 2
+    _one_line_error(capsys, "'K' must be")
+    subject.write_text(json.dumps({"type": "linear", "K": [[1, 0], [0, 1]], "Stiffness": 3}))
+    assert main(["synth", "--subject", str(subject), "-o", str(tmp_path / "r.csv")]) == 2
+    _one_line_error(capsys, "unknown key(s) Stiffness")
+    assert not (tmp_path / "r.csv").exists()
