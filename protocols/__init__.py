@@ -5,9 +5,12 @@ Depends on nothing else of springlike.
 
 from .atomic import atomic_path, check_writable, write_text
 from .csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
+from .detect import detect_phases, labels_from_schedule, with_epochs
+from .dispatch import READERS, WRITERS, read_recording, write_recording
 from .epochs import EPOCH_PHASES, PHASES, Epoch, epochs_from_labels, label_epochs
 from .errors import (
     ConditioningWarning,
+    DataWarning,
     DesignError,
     OutputExistsError,
     RecordingError,
@@ -15,32 +18,25 @@ from .errors import (
     SpringlikeError,
     SpringlikeWarning,
     SubjectError,
+    TruncatedFileWarning,
 )
 from .jsonutil import read_sidecar, sidecar_path, to_jsonable
+from .mcap_read import TIME_SOURCES, read_mcap
+from .mcap_write import PROFILES, write_mcap
+from .parquetfile import read_parquet, write_parquet
 from .recording import Recording
 from .schedule import Schedule, min_jerk, ramp_and_hold, read_schedule, write_schedule
+from .stochastic import STOCHASTIC_KINDS, multisine, stochastic
 
 __all__ = [
-    "Schedule", "ramp_and_hold", "min_jerk", "read_schedule", "write_schedule",
+    "Schedule", "ramp_and_hold", "stochastic", "multisine", "STOCHASTIC_KINDS", "min_jerk",
+    "read_schedule", "write_schedule",
     "Recording", "Epoch", "epochs_from_labels", "label_epochs", "PHASES", "EPOCH_PHASES",
-    "read_csv", "write_csv", "read_recording", "parse_columns", "REQUIRED_COLUMNS",
+    "detect_phases", "labels_from_schedule", "with_epochs",
+    "read_recording", "write_recording", "READERS", "WRITERS",
+    "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
+    "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",
     "atomic_path", "check_writable", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
     "SpringlikeError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",
-    "OutputExistsError", "SpringlikeWarning", "ConditioningWarning",
+    "OutputExistsError", "SpringlikeWarning", "ConditioningWarning", "TruncatedFileWarning", "DataWarning",
 ]
-
-
-def read_recording(path, **options) -> Recording:
-    """Read a recording, choosing the reader by the file's suffix.
-
-    Supported: ``.csv``. Other suffixes raise RecordingError naming the supported ones.
-    """
-    from pathlib import Path
-
-    suffix = Path(path).suffix.lower()
-    readers = {".csv": read_csv}
-    if suffix not in readers:
-        raise RecordingError(
-            f"{path}: unsupported recording format {suffix or '(no suffix)'!r}; expected one of {', '.join(readers)}"
-        )
-    return readers[suffix](path, **options)

@@ -108,7 +108,7 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
 
 
 def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
-             force_sign: float | None = None) -> Recording:
+             force_sign: float | None = None, start: float | None = None, end: float | None = None) -> Recording:
     """Read a CSV recording and its sidecar JSON.
 
     Parameters
@@ -120,6 +120,9 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
     force_sign : {1, -1}, optional
         -1 for a sensor that reports the force on the hand rather than by it.
         Default: the sidecar's ``force_sign``, else 1.
+    start, end : float, optional
+        Keep only samples with start <= t <= end, s. The file is read in blocks,
+        so memory holds the kept rows, not the whole file.
 
     Raises
     ------
@@ -129,8 +132,19 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
+    tcol = (columns or {}).get("t", "t")
     try:
-        frame = pd.read_csv(path)
+        if start is None and end is None:
+            frame = pd.read_csv(path)
+        else:
+            parts = []
+            for block in pd.read_csv(path, chunksize=200_000):
+                if tcol not in block.columns:
+                    raise RecordingError(f"{path}: missing required column(s) {tcol}; cannot select a time range")
+                tt = pd.to_numeric(block[tcol], errors="coerce")
+                keep = (tt >= start if start is not None else True) & (tt <= end if end is not None else True)
+                parts.append(block[keep | tt.isna()])
+            frame = pd.concat(parts, ignore_index=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
     return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign)

@@ -16,6 +16,8 @@ __all__ = [
     "OutputExistsError",
     "SpringlikeWarning",
     "ConditioningWarning",
+    "TruncatedFileWarning",
+    "DataWarning",
 ]
 
 
@@ -49,3 +51,11 @@ class SpringlikeWarning(UserWarning):
 
 class ConditioningWarning(SpringlikeWarning):
     """The design is ill-conditioned: the estimate is valid but imprecise."""
+
+
+class TruncatedFileWarning(SpringlikeWarning):
+    """A file ended early (recorder killed); what preceded the cut was recovered."""
+
+
+class DataWarning(SpringlikeWarning):
+    """The data needed a repair that does not change the result (e.g. duplicated stamps dropped)."""

@@ -19,14 +19,20 @@ import numpy as np
 from ident import fit_static
 from ident.static import VARIANTS
 from protocols import (
+    PROFILES,
+    STOCHASTIC_KINDS,
+    TIME_SOURCES,
     SpringlikeError,
     SpringlikeWarning,
+    multisine,
     parse_columns,
     ramp_and_hold,
     read_recording,
     read_schedule,
+    stochastic,
     to_jsonable,
-    write_csv,
+    with_epochs,
+    write_recording,
     write_schedule,
     write_text,
 )
@@ -100,10 +106,31 @@ def build_parser() -> argparse.ArgumentParser:
     rh.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
     rh.add_argument("--force", action="store_true")
 
+    st = psub.add_parser("stochastic", help="band-limited Gaussian noise or PRBS, independent x and y")
+    st.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian")
+    st.add_argument("--rms", type=_positive, default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    st.add_argument("--bandwidth", type=_positive, default=10.0, help="low-pass corner, Hz (default 10)")
+    st.add_argument("--duration", type=_positive, default=30.0, help="full-strength duration, s (default 30)")
+    ms = psub.add_parser("multisine", help="random-phase multisine, x on odd and y on even harmonics")
+    ms.add_argument("--rms", type=_positive, default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    ms.add_argument("--f-min", type=_positive, default=0.5, help="lowest frequency, Hz (default 0.5)")
+    ms.add_argument("--f-max", type=_positive, default=10.0, help="highest frequency, Hz (default 10)")
+    ms.add_argument("--period", type=_positive, default=10.0, help="period, s (default 10)")
+    ms.add_argument("--periods", type=int, default=3, help="periods at full strength (default 3)")
+    for q in (st, ms):
+        q.add_argument("--taper", type=_positive, default=0.5, help="fade-in and fade-out, s")
+        q.add_argument("--baseline", type=_positive, default=1.0, help="quiet time before, s")
+        q.add_argument("--rest", type=_positive, default=1.0, help="quiet time after, s")
+        q.add_argument("--rate", type=_positive, default=1000.0, help="sampling rate, Hz")
+        q.add_argument("--seed", type=_seed, default=0)
+        q.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
+        q.add_argument("--force", action="store_true")
+
     p = sub.add_parser("synth", help="simulate a synthetic subject under a protocol")
     p.add_argument("--subject", help="subject JSON (default: the linearised default arm)")
     p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
-    p.add_argument("-o", "--output", required=True, help="rec.csv")
+    p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap")
+    p.add_argument("--profile", choices=PROFILES, help="MCAP profile (default ros2)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true")
 
@@ -117,10 +144,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-ratio", type=float, default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
     p.add_argument("--baseline-window", type=_positive, default=0.2, help="s before each onset (default 0.2)")
     p.add_argument("--hold-fraction", type=float, default=0.5, help="trailing fraction of the hold (default 0.5)")
-    p.add_argument("--columns", help="column mapping, e.g. t=time_s,x=HandX,y=HandY,fx=Fx,fy=Fy")
-    p.add_argument("--force-sign", type=float, choices=[1.0, -1.0], help="-1 if the sensor reports the force on the hand")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
+    _reader_options(p)
     return parser
+
+
+def _reader_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("reader options")
+    g.add_argument("--columns", help="column/field mapping, e.g. t=time_s,x=HandX,y=HandY,fx=Fx,fy=Fy")
+    g.add_argument("--force-sign", type=float, choices=[1.0, -1.0], help="-1 if the sensor reports the force on the hand")
+    g.add_argument("--start", type=float, help="read from this time, s")
+    g.add_argument("--end", type=float, help="read up to this time, s")
+    g.add_argument("--force-topic", help="MCAP: the WrenchStamped topic")
+    g.add_argument("--pose-topic", help="MCAP: the PoseStamped/PointStamped topic")
+    g.add_argument("--joint-topic", help="MCAP: the JointState topic")
+    g.add_argument("--phase-topic", help="MCAP: the String phase-marker topic")
+    g.add_argument("--time-source", choices=TIME_SOURCES, help="MCAP: header stamps (default) or log time")
+    g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
+
+
+def _read(args):
+    """The recording named on the command line, with epochs from its labels, --schedule or detection."""
+    options = dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
+                   start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
+                   joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source)
+    recording = read_recording(args.recording, **options)
+    schedule = read_schedule(args.schedule) if args.schedule else None
+    return with_epochs(recording, schedule if recording.phase is None else None)
 
 
 def _cmd_demo(args) -> int:
@@ -140,6 +190,12 @@ def _cmd_protocol(args) -> int:
             rest=args.rest, repetitions=args.repetitions, baseline=args.baseline, rate=args.rate,
             start_deg=args.start_deg, randomize=not args.no_randomize, seed=args.seed,
         )
+    elif args.protocol == "stochastic":
+        schedule = stochastic(args.rms, args.bandwidth, args.duration, kind=args.kind, taper=args.taper,
+                              baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed)
+    else:
+        schedule = multisine(args.rms, args.f_min, args.f_max, args.period, args.periods, taper=args.taper,
+                             baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed)
     path = write_schedule(schedule, args.output, force=args.force)
     print(f"{path}: {schedule.n_epochs} epochs, {schedule.duration:.1f} s at {schedule.rate:g} Hz (seed {args.seed})")
     return 0
@@ -148,22 +204,15 @@ def _cmd_protocol(args) -> int:
 def _cmd_synth(args) -> int:
     subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
-    suffix = Path(args.output).suffix.lower()
-    if suffix != ".csv":
-        raise UsageError(f"{args.output}: unsupported output format {suffix or '(none)'!r}; expected .csv")
     recording = subject.simulate(schedule, seed=args.seed)
-    write_csv(recording, args.output, force=args.force)
-    print(f"{args.output}: {recording.n_samples} samples, {len(recording.epochs)} epochs, subject {subject.name} (seed {args.seed})")
+    write_recording(recording, args.output, force=args.force, profile=args.profile)
+    print(f"{args.output}: {recording.n_samples} samples, {len(recording.epochs)} epochs, "
+          f"subject {subject.name} (seed {args.seed})")
     return 0
 
 
 def _cmd_fit(args) -> int:
-    options = {}
-    if args.columns:
-        options["columns"] = parse_columns(args.columns)
-    if args.force_sign is not None:
-        options["force_sign"] = args.force_sign
-    recording = read_recording(args.recording, **options)
+    recording = _read(args)
     fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
                      hold_fraction=args.hold_fraction)
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)

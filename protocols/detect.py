@@ -1,0 +1,152 @@
+"""Epochs of a ramp-and-hold recording that has no phase markers.
+
+Where a log has no phase labels, epochs come from a schedule file
+(`labels_from_schedule`) or are detected from the displacement itself
+(`detect_epochs`), in this way:
+
+1. The reference is the commanded position when logged, else the measured one,
+   smoothed by a centred 5-sample moving average. Its rest position is the
+   median of the first `baseline` seconds (default 0.2 s) and r(t) is the
+   distance from it.
+2. A is the 99th percentile of r, the step amplitude. The noise floor s is
+   1.4826 * MAD of the smoothed r's sample-to-sample differences divided by
+   sqrt(2); the recording has no perturbation when A < 20 s.
+3. Excursions are runs with r > 0.3 A, merged across gaps under 20 ms and
+   kept when longer than 50 ms.
+4. An epoch's onset is the last sample before its excursion with
+   r <= q = max(0.01 A, 5 s) (the quiet threshold), its end the first after.
+5. Its hold (plateau) is the first to last sample of the excursion with
+   |r - r_p| <= p = max(0.005 A, 5 s), where r_p is the median of r over
+   samples above 0.9 of the excursion's peak; the hold is then shrunk by a
+   guard of 10 ms at each end so that no ramp samples enter it.
+6. Samples before the first onset are ``baseline``, between epochs ``rest``.
+
+On the standard protocol (min-jerk ramps of 0.1 s, 8 mm, 20 µm encoder noise)
+the onset is found about 10 ms after the true ramp start and the hold inside
+the true hold, covering more than 90 % of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import RecordingError
+from .recording import Recording
+from .schedule import Schedule
+
+__all__ = ["detect_phases", "with_epochs", "labels_from_schedule"]
+
+
+def _moving_average(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
+    if x.shape[0] < k:
+        return x.copy()
+    kernel = np.ones(k) / k
+    out = np.column_stack([np.convolve(x[:, j], kernel, mode="same") for j in range(x.shape[1])])
+    h = k // 2
+    out[:h], out[-h:] = x[:h], x[-h:]
+    return out
+
+
+def _runs(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """(start, stop) index pairs of the True runs of `mask`, stop exclusive."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.column_stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)])
+
+
+def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, guard: float = 0.01,
+                  source: str = "<memory>") -> tuple[NDArray[np.str_], NDArray[np.int64]]:
+    """Phase labels and epoch numbers of a ramp-and-hold displacement (see the module docstring).
+
+    Raises
+    ------
+    RecordingError
+        If no perturbation stands out of the noise.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(reference, dtype=float)
+    rate = 1.0 / float(np.median(np.diff(t)))
+    xs = _moving_average(x, 5)
+    n0 = max(3, int(round(baseline * rate)))
+    r = np.hypot(*(xs - np.median(xs[:n0], axis=0)).T)
+    amp = float(np.percentile(r, 99))
+    dr = np.diff(r)
+    noise = 1.4826 * float(np.median(np.abs(dr - np.median(dr)))) / np.sqrt(2.0)
+    if not amp > 20 * noise or amp == 0.0:
+        raise RecordingError(f"{source}: no perturbations detected (largest displacement {1e3 * amp:.3g} mm "
+                             f"against a noise floor of {1e3 * noise:.3g} mm); give a schedule or phase labels")
+    runs = _runs(r > 0.3 * amp)
+    gap, shortest = int(round(0.02 * rate)), int(round(0.05 * rate))
+    merged: list[list[int]] = []
+    for a, b in runs:
+        if merged and a - merged[-1][1] < gap:
+            merged[-1][1] = b
+        else:
+            merged.append([int(a), int(b)])
+    merged = [m for m in merged if m[1] - m[0] >= shortest]
+    quiet = np.flatnonzero(r <= max(0.01 * amp, 5 * noise))
+    plateau_tol = max(0.005 * amp, 5 * noise)
+    g = int(round(guard * rate))
+    n = t.shape[0]
+    phase = np.full(n, "rest", dtype="<U8")
+    epoch = np.full(n, -1, dtype=np.int64)
+    k = 0
+    first_onset = None
+    for a, b in merged:
+        i = np.searchsorted(quiet, a) - 1
+        onset = int(quiet[i]) + 1 if i >= 0 else 0
+        j = np.searchsorted(quiet, b)
+        stop = int(quiet[j]) if j < quiet.size else n  # first quiet sample after
+        seg = r[a:b]
+        top = seg[seg >= 0.9 * seg.max()]
+        flat = np.flatnonzero(np.abs(seg - np.median(top)) <= plateau_tol)
+        if flat.size == 0:
+            continue
+        h0, h1 = a + int(flat[0]) + g, a + int(flat[-1]) - g
+        if h1 - h0 < 2:
+            continue
+        phase[onset:h0] = "ramp"
+        phase[h0 : h1 + 1] = "hold"
+        phase[h1 + 1 : stop] = "return"
+        epoch[onset:stop] = k
+        first_onset = onset if first_onset is None else first_onset
+        k += 1
+    if k == 0:
+        raise RecordingError(f"{source}: displacements found, but none with a hold plateau; give a schedule or phase labels")
+    phase[:first_onset] = "baseline"
+    return phase, epoch
+
+
+def labels_from_schedule(recording: Recording, schedule: Schedule) -> tuple[NDArray[np.str_], NDArray[np.int64]]:
+    """Phase and epoch labels of the schedule sample nearest in time to each recorded sample.
+
+    The schedule's t = 0 is the recording's t = 0.
+    """
+    idx = np.clip(np.searchsorted(schedule.t, recording.t - 0.5 / schedule.rate), 0, schedule.t.size - 1)
+    outside = (recording.t < schedule.t[0] - 1.0 / schedule.rate) | (recording.t > schedule.t[-1] + 1.0 / schedule.rate)
+    phase = np.where(outside, "rest", schedule.phase[idx])
+    epoch = np.where(outside, -1, schedule.epoch[idx])
+    return phase, epoch
+
+
+def with_epochs(recording: Recording, schedule: Schedule | None = None) -> Recording:
+    """`recording` with phase labels: its own, else from `schedule`, else detected.
+
+    ``metadata["epochs_from"]`` says which: ``labels``, ``schedule`` or ``detected``.
+    """
+    if recording.phase is not None:
+        if "epochs_from" in recording.metadata:
+            return recording
+        return Recording(t=recording.t, position=recording.position, force=recording.force,
+                         commanded=recording.commanded, joint_angles=recording.joint_angles, epoch=recording.epoch,
+                         phase=recording.phase, metadata={**recording.metadata, "epochs_from": "labels"})
+    if schedule is not None:
+        phase, epoch = labels_from_schedule(recording, schedule)
+        how = "schedule"
+    else:
+        ref = recording.commanded if recording.commanded is not None else recording.position
+        phase, epoch = detect_phases(recording.t, ref, source=recording.source)
+        how = "detected"
+    return Recording(t=recording.t, position=recording.position, force=recording.force, commanded=recording.commanded,
+                     joint_angles=recording.joint_angles, epoch=epoch, phase=phase,
+                     metadata={**recording.metadata, "epochs_from": how})
