@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocols.epochs import Epoch
-from protocols.errors import ConditioningWarning, DesignError, RecordingError
+from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
 from .inference import satterthwaite_df, t_test
@@ -67,31 +67,35 @@ class EpochMeans:
 def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_fraction: float = 0.5) -> EpochMeans:
     """Hold-window minus baseline-window means of position and force, one row per epoch.
 
+    Epochs that start less than `baseline_window` after the recording's start
+    (a time range cut in just before them) are dropped with a DataWarning.
+
     Raises
     ------
     RecordingError
-        If an epoch lacks a full baseline window (too close to the start or to the
-        previous epoch) or has fewer than 2 hold-window samples.
+        If an epoch's baseline window overlaps the previous epoch (the rest is
+        too short) or an epoch has fewer than 2 hold-window samples.
     """
     if not 0 < hold_fraction <= 1:
         raise RecordingError(f"invalid value for the 'hold_fraction' parameter: expected in (0, 1], but got {hold_fraction!r}")
     if not baseline_window > 0:
         raise RecordingError(f"invalid value for the 'baseline_window' parameter: expected > 0 s, but got {baseline_window!r}")
-    epochs = recording.epochs
     t = recording.t
+    half_dt = 0.5 / recording.rate
+    epochs = tuple(recording.epochs)
+    early = [e for e in epochs if e.onset - baseline_window < t[0] - half_dt]
+    if early:
+        warnings.warn(
+            f"{recording.source}: dropped {len(early)} epoch(s) (first: epoch {early[0].index} at "
+            f"t = {early[0].onset:.3f} s) with less than the {baseline_window:g} s baseline window before them",
+            DataWarning, stacklevel=3)
+        epochs = tuple(e for e in epochs if e.onset - baseline_window >= t[0] - half_dt)
     if not epochs:
-        raise DesignError(f"{recording.source}: no epochs found (no 'ramp'/'hold' phases); nothing to fit")
+        raise DesignError(f"{recording.source}: no epochs with a full baseline window (no 'ramp'/'hold' phases "
+                          f"at least {baseline_window:g} s after the start); nothing to fit")
     onset = np.array([e.onset for e in epochs])
     h_end = np.array([e.hold_end for e in epochs])
     h_dur = np.array([e.hold_duration for e in epochs])
-    half_dt = 0.5 / recording.rate
-    early = np.flatnonzero(onset - baseline_window < t[0] - half_dt)
-    if early.size:
-        e = epochs[early[0]]
-        raise RecordingError(
-            f"{recording.source}: epoch {e.index} starts at t = {e.onset:.3f} s, but its baseline window needs "
-            f"{baseline_window:g} s of quiet before the onset"
-        )
     b0 = np.searchsorted(t, onset - baseline_window - half_dt, side="left")
     b1 = np.searchsorted(t, onset - half_dt, side="left")
     h0 = np.searchsorted(t, h_end - hold_fraction * h_dur - half_dt, side="left")

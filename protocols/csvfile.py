@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic import atomic_path, check_writable
+from .epochs import drop_leading_partial
 from .errors import RecordingError
 from .jsonutil import read_sidecar, sidecar_path, to_jsonable
 from .recording import Recording
@@ -48,8 +49,12 @@ def parse_columns(spec: str | None) -> dict[str, str]:
 
 
 def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *,
-                       columns: dict[str, str] | None = None, force_sign: float | None = None) -> Recording:
-    """Build a Recording from a per-sample table (shared by the tabular readers)."""
+                       columns: dict[str, str] | None = None, force_sign: float | None = None,
+                       ranged: bool = False) -> Recording:
+    """Build a Recording from a per-sample table (shared by the tabular readers).
+
+    With `ranged` (a time range was read), an epoch cut into at the start is relabelled rest.
+    """
     columns = dict(columns or {})
     unknown = set(columns) - set(REQUIRED_COLUMNS) - set(OPTIONAL_COLUMNS) - {c for c in columns if re.fullmatch(r"q\d+", c)}
     if unknown:
@@ -92,6 +97,8 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
             raise RecordingError(f"{source}: column 'epoch' must be integers, but row {i} is {frame['epoch'].iloc[i]!r}")
         epoch = ep.fillna(-1).to_numpy(np.int64)
     phase = frame["phase"].fillna("rest").astype(str).to_numpy() if "phase" in frame.columns else None
+    if ranged and phase is not None:
+        phase, epoch = drop_leading_partial(phase, epoch)
     try:
         return Recording(
             t=frame["t"].to_numpy(float),
@@ -147,7 +154,8 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
             frame = pd.concat(parts, ignore_index=True)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
-    return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign)
+    return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,
+                              ranged=start is not None)
 
 
 def recording_to_frame(recording: Recording) -> pd.DataFrame:

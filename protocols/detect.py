@@ -11,19 +11,25 @@ Where a log has no phase labels, epochs come from a schedule file
 2. A is the 99th percentile of r, the step amplitude. The noise floor s is
    1.4826 * MAD of the smoothed r's sample-to-sample differences divided by
    sqrt(2); the recording has no perturbation when A < 20 s.
-3. Excursions are runs with r > 0.3 A, merged across gaps under 20 ms and
-   kept when longer than 50 ms.
-4. An epoch's onset is the last sample before its excursion with
-   r <= q = max(0.01 A, 5 s) (the quiet threshold), its end the first after.
+3. Excursions are runs with r > 0.2 A (steps smaller than a fifth of the
+   largest are not found), merged across gaps under 20 ms and kept when
+   longer than 50 ms. Each has its own plateau level r_p, the median of r over
+   its samples above 0.9 of its peak.
+4. An epoch's end is the first sample after its excursion with
+   r <= q = max(0.01 r_p, 5 s) (the quiet threshold). Its onset is the last
+   sample before the excursion with r <= q, moved earlier by 15 % of the rise
+   time from there to the plateau: a smooth ramp is still under 1 % of its
+   amplitude for a tenth of its duration, and the static estimator's baseline
+   window, which ends at the onset, must not take in the ramp's inertial force.
 5. Its hold (plateau) is the first to last sample of the excursion with
-   |r - r_p| <= p = max(0.005 A, 5 s), where r_p is the median of r over
-   samples above 0.9 of the excursion's peak; the hold is then shrunk by a
-   guard of 10 ms at each end so that no ramp samples enter it.
+   |r - r_p| <= max(0.005 r_p, 5 s); the hold is then shrunk by a guard of
+   20 ms at each end so that no ramp samples enter it (a min-jerk ramp of
+   0.1 s is within 1 % of its plateau for about 10 ms).
 6. Samples before the first onset are ``baseline``, between epochs ``rest``.
 
 On the standard protocol (min-jerk ramps of 0.1 s, 8 mm, 20 µm encoder noise)
-the onset is found about 10 ms after the true ramp start and the hold inside
-the true hold, covering more than 90 % of it.
+the onset is found within a few ms before the true ramp start and the hold
+inside the true hold, covering more than 90 % of it.
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ def _runs(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
     return np.column_stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)])
 
 
-def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, guard: float = 0.01,
+def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, guard: float = 0.02,
                   source: str = "<memory>") -> tuple[NDArray[np.str_], NDArray[np.int64]]:
     """Phase labels and epoch numbers of a ramp-and-hold displacement (see the module docstring).
 
@@ -75,7 +81,7 @@ def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, 
     if not amp > 20 * noise or amp == 0.0:
         raise RecordingError(f"{source}: no perturbations detected (largest displacement {1e3 * amp:.3g} mm "
                              f"against a noise floor of {1e3 * noise:.3g} mm); give a schedule or phase labels")
-    runs = _runs(r > 0.3 * amp)
+    runs = _runs(r > 0.2 * amp)
     gap, shortest = int(round(0.02 * rate)), int(round(0.05 * rate))
     merged: list[list[int]] = []
     for a, b in runs:
@@ -84,24 +90,24 @@ def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, 
         else:
             merged.append([int(a), int(b)])
     merged = [m for m in merged if m[1] - m[0] >= shortest]
-    quiet = np.flatnonzero(r <= max(0.01 * amp, 5 * noise))
-    plateau_tol = max(0.005 * amp, 5 * noise)
     g = int(round(guard * rate))
     n = t.shape[0]
     phase = np.full(n, "rest", dtype="<U8")
     epoch = np.full(n, -1, dtype=np.int64)
-    k = 0
-    first_onset = None
-    for a, b in merged:
-        i = np.searchsorted(quiet, a) - 1
-        onset = int(quiet[i]) + 1 if i >= 0 else 0
-        j = np.searchsorted(quiet, b)
-        stop = int(quiet[j]) if j < quiet.size else n  # first quiet sample after
+    k, first_onset, prev_stop = 0, None, 0
+    for m, (a, b) in enumerate(merged):
         seg = r[a:b]
-        top = seg[seg >= 0.9 * seg.max()]
-        flat = np.flatnonzero(np.abs(seg - np.median(top)) <= plateau_tol)
+        level = float(np.median(seg[seg >= 0.9 * seg.max()]))  # this step's plateau
+        quiet = max(0.01 * level, 5 * noise)
+        before = np.flatnonzero(r[prev_stop:a] <= quiet)
+        onset = prev_stop + int(before[-1]) + 1 if before.size else prev_stop
+        nxt = merged[m + 1][0] if m + 1 < len(merged) else n
+        after = np.flatnonzero(r[b:nxt] <= quiet)
+        stop = b + int(after[0]) if after.size else nxt
+        flat = np.flatnonzero(np.abs(seg - level) <= max(0.005 * level, 5 * noise))
         if flat.size == 0:
             continue
+        onset = max(prev_stop, onset - int(round(0.15 * (a + int(flat[0]) - onset))))  # see step 4
         h0, h1 = a + int(flat[0]) + g, a + int(flat[-1]) - g
         if h1 - h0 < 2:
             continue
@@ -110,6 +116,7 @@ def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, 
         phase[h1 + 1 : stop] = "return"
         epoch[onset:stop] = k
         first_onset = onset if first_onset is None else first_onset
+        prev_stop = stop
         k += 1
     if k == 0:
         raise RecordingError(f"{source}: displacements found, but none with a hold plateau; give a schedule or phase labels")

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import RecordingError
 
-__all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs"]
+__all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs", "drop_leading_partial"]
 
 PHASES = ("baseline", "ramp", "hold", "return", "rest")
 EPOCH_PHASES = ("ramp", "hold", "return")
@@ -144,3 +144,20 @@ def epochs_from_labels(
             )
         )
     return tuple(out)
+
+
+def drop_leading_partial(phase: ArrayLike, epoch: ArrayLike | None = None) -> tuple[NDArray[np.str_], NDArray[np.int64] | None]:
+    """Relabel as ``rest`` an epoch that a time range cut into (epoch samples at sample 0).
+
+    Such an epoch has no baseline before it, so no estimator can use it. Epoch
+    numbers are left as they are (-1 for the relabelled samples).
+    """
+    phase = np.asarray(phase).astype(str).copy()
+    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64).copy()
+    inside = np.isin(phase, EPOCH_PHASES)
+    if phase.size and inside[0]:
+        stop = int(np.argmin(inside)) if not inside.all() else phase.size
+        phase[:stop] = "rest"
+        if epoch is not None:
+            epoch[:stop] = -1
+    return phase, epoch

@@ -26,14 +26,16 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
 
 from .errors import DataWarning, RecordingError, TruncatedFileWarning
-from .epochs import PHASES
+from .epochs import PHASES, drop_leading_partial
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from .recording import Recording
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
@@ -43,7 +45,7 @@ __all__ = ["read_mcap", "TIME_SOURCES", "METADATA_NAME"]
 TIME_SOURCES = ("header", "log")
 METADATA_NAME = "springlike"
 _ROLES = {"force": (FORCE_TYPE,), "pose": POSE_TYPES, "joint": (JOINT_TYPE,), "phase": (STRING_TYPE,)}
-_RANGE_MARGIN_NS = 2_000_000_000
+_RANGE_MARGIN_NS = 1_000_000_000  # header stamps may lead or lag log time; 1 s is ample
 
 
 def _topics_text(idx: McapIndex) -> str:
@@ -250,6 +252,11 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
     planar_tol : float
         Largest allowed range of the handle's z, m (default 1e-3).
 
+    Raises
+    ------
+    RecordingError
+        For a missing, non-MCAP or corrupt file, missing or ambiguous topics, bad samples.
+
     Warns
     -----
     TruncatedFileWarning
@@ -257,6 +264,22 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
     DataWarning
         Duplicated stamps were dropped.
     """
+    try:
+        return _read_mcap(path, force_topic=force_topic, pose_topic=pose_topic, joint_topic=joint_topic,
+                          phase_topic=phase_topic, time_source=time_source, start=start, end=end,
+                          force_sign=force_sign, columns=columns, planar_tol=planar_tol)
+    except RecordingError:
+        raise
+    except (McapError, struct.error, IndexError, KeyError, ValueError, UnicodeDecodeError, OverflowError,
+            EOFError, AttributeError) as exc:  # a damaged file can break any layer of the decoding
+        raise RecordingError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+
+
+def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
+              joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
+              start: float | None = None, end: float | None = None, force_sign: float | None = None,
+              columns: dict[str, str] | None = None, planar_tol: float = 1e-3) -> Recording:
+    """The reader behind `read_mcap` (same parameters)."""
     path = Path(path)
     if path.is_dir():
         files = sorted(path.glob("*.mcap"))
@@ -350,6 +373,8 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
         rel_j = (jt - t0).astype(float)
         joint_angles = np.column_stack([np.interp(rel_f, rel_j, q[:, k]) for k in range(q.shape[1])])
     phase = _phase_labels(stamps_f, markers, source) if markers else None
+    if phase is not None and start is not None:
+        phase, _ = drop_leading_partial(phase)
     meta = dict(meta)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):

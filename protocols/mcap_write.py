@@ -18,7 +18,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from .atomic import atomic_path
 from .errors import RecordingError
@@ -44,7 +44,8 @@ def _phase_changes(recording: Recording, stamps: np.ndarray) -> list[tuple[int, 
 
 
 def write_mcap(recording: Recording, path: str | os.PathLike, *, profile: str = "ros2", force: bool = False,
-               compression: str = "zstd", chunk_size: int = 1 << 20, frame_id: str = "handle") -> Path:
+               compression: str = "zstd", chunk_size: int = 1 << 20, frame_id: str = "handle",
+               chunked: bool = True, indexed: bool = True) -> Path:
     """Write `recording` to an MCAP file.
 
     Parameters
@@ -59,6 +60,9 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, profile: str = 
         Target uncompressed chunk size, bytes.
     frame_id : str
         Header frame of the ROS 2 messages.
+    chunked, indexed : bool
+        Write chunks, and message/chunk indexes and a summary (both default True;
+        False gives the files of simpler recorders, which readers must scan).
     """
     if profile not in PROFILES:
         raise RecordingError(f"invalid value for the 'profile' parameter: expected one of {', '.join(PROFILES)}, but got {profile!r}")
@@ -70,7 +74,10 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, profile: str = 
     meta["force_sign"] = 1.0
     stamps = start_ns + np.round(recording.t * 1e9).astype(np.int64)
     with atomic_path(path, force=force) as tmp, open(tmp, "wb") as f:
-        writer = Writer(f, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        options = {} if indexed else {"index_types": IndexType.NONE, "repeat_channels": False, "repeat_schemas": False,
+                                      "use_statistics": False, "use_summary_offsets": False}
+        writer = Writer(f, chunk_size=chunk_size, compression=_COMPRESSION[compression], use_chunking=chunked,
+                        **options)
         writer.start(profile="ros2" if profile == "ros2" else "", library="springlike")
         writer.add_metadata(METADATA_NAME, {"json": json.dumps(to_jsonable(meta))})
         if profile == "ros2":

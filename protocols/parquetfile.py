@@ -34,7 +34,8 @@ def read_parquet(path: str | os.PathLike, *, columns: dict[str, str] | None = No
         frame = pd.read_parquet(path, engine="pyarrow", filters=filters or None)
     except Exception as exc:  # pyarrow raises ArrowInvalid/OSError and friends for corrupt files
         raise RecordingError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0]})") from None
-    return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign)
+    return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,
+                              ranged=start is not None)
 
 
 def write_parquet(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:

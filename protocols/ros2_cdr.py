@@ -102,6 +102,7 @@ def encode_joint_state(stamp_ns: int, positions: np.ndarray, names: list[str], f
     """One JointState payload (position only; empty velocity and effort)."""
     head, _ = _header_bytes(frame_id)
     out = bytearray(np.int32(stamp_ns // 1_000_000_000).tobytes() + np.uint32(stamp_ns % 1_000_000_000).tobytes() + head)
+    out += b"\x00" * (_align(len(out), 4) - len(out))
     out += np.uint32(len(names)).tobytes()
     for name in names:
         out += b"\x00" * (_align(len(out), 4) - len(out))

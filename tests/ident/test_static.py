@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ident import Stiffness, fit_static
-from protocols import ConditioningWarning, DesignError, RecordingError, ramp_and_hold
+from protocols import ConditioningWarning, DataWarning, DesignError, RecordingError, ramp_and_hold
 from synthetic import LinearSubject, Noise
 
 KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
@@ -83,9 +83,16 @@ def test_nearly_collinear_design_warns():
         fit_static(simulate(KS, 0, schedule=sched))
 
 
-def test_baseline_window_must_fit_before_onset():
+def test_epoch_without_a_baseline_window_is_dropped_with_a_warning():
     sched = ramp_and_hold(baseline=0.1, repetitions=1)
-    with pytest.raises(RecordingError, match="epoch 0 .*baseline window"):
+    with pytest.warns(DataWarning, match="dropped 1 epoch.*epoch 0 .*0.2 s baseline window"):
+        fit = fit_static(simulate(KS, 0, schedule=sched))
+    assert fit.n_epochs == 7
+
+
+def test_rest_shorter_than_the_baseline_window_is_an_error():
+    sched = ramp_and_hold(rest=0.1, repetitions=1)
+    with pytest.raises(RecordingError, match="baseline window of epoch 1 .*overlaps the previous epoch"):
         fit_static(simulate(KS, 0, schedule=sched))
 
 

@@ -137,3 +137,60 @@ def test_bad_subject_json(tmp_path, capsys):
     assert main(["synth", "--subject", str(subject), "-o", str(tmp_path / "r.csv")]) == 2
     _one_line_error(capsys, "unknown key(s) Stiffness")
     assert not (tmp_path / "r.csv").exists()
+
+
+@pytest.mark.parametrize("kind", ["stochastic", "multisine"])
+def test_protocol_stochastic_and_multisine(tmp_path, capsys, kind):
+    out = tmp_path / f"{kind}.json"
+    extra = ["--duration", "5"] if kind == "stochastic" else ["--periods", "1"]
+    assert main(["protocol", kind, "--rms", "0.003", "--seed", "4", "-o", str(out), *extra]) == 0
+    obj = json.loads(out.read_text())
+    assert obj["options"]["protocol"] == kind and obj["options"]["rms_m"] == 0.003 and obj["options"]["seed"] == 4
+    assert set(obj["samples"]) == {"t", "x_cmd", "y_cmd", "epoch", "phase"}
+
+
+@pytest.mark.parametrize("name,extra", [("rec.parquet", []), ("rec.mcap", []), ("rec.mcap", ["--profile", "json"])])
+def test_synth_and_fit_every_format(tmp_path, capsys, name, extra):
+    rec = tmp_path / name
+    assert main(["synth", "-o", str(rec), "--seed", "5", *extra]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_epochs"] == 40 and set(out) == FIT_KEYS
+
+
+def test_fit_detects_epochs_or_takes_a_schedule(tmp_path, capsys):
+    sched = tmp_path / "s.csv"
+    assert main(["protocol", "ramp-hold", "--seed", "2", "-o", str(sched)]) == 0
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "--protocol", str(sched), "-o", str(rec), "--seed", "3"]) == 0
+    bare = tmp_path / "bare.csv"
+    pd.read_csv(rec).drop(columns=["phase", "epoch", "x_cmd", "y_cmd"]).to_csv(bare, index=False)
+    capsys.readouterr()
+    assert main(["fit", str(bare), "--format", "json"]) == 0
+    detected = json.loads(capsys.readouterr().out)
+    assert main(["fit", str(bare), "--schedule", str(sched), "--format", "json"]) == 0
+    scheduled = json.loads(capsys.readouterr().out)
+    assert detected["n_epochs"] == scheduled["n_epochs"] == 40
+    np.testing.assert_allclose(detected["K"], scheduled["K"], atol=3 * np.max(scheduled["K_se"]))
+
+
+def test_fit_mcap_reader_options_and_errors(tmp_path, capsys):
+    rec = tmp_path / "rec.mcap"
+    assert main(["synth", "-o", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--start", "10", "--end", "30", "--format", "json"]) == 0
+    part = json.loads(capsys.readouterr().out)
+    assert 10 <= part["n_epochs"] < 40
+    assert main(["fit", str(rec), "--pose-topic", "/nope"]) == 2
+    _one_line_error(capsys, "topics are: /handle/force (geometry_msgs/msg/WrenchStamped)")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(rec.read_bytes()[: rec.stat().st_size // 2])
+    assert main(["fit", str(cut), "--format", "json"]) == 0
+    captured = capsys.readouterr()
+    assert "springlike: warning:" in captured.err and "truncated" in captured.err
+    assert 5 < json.loads(captured.out)["n_epochs"] < 40
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    assert main(["fit", str(junk)]) == 2
+    _one_line_error(capsys, "junk.mcap")

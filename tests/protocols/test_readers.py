@@ -1,0 +1,58 @@
+"""The conformance test every reader passes: write, read, compare, write again, read again."""
+
+import numpy as np
+import pytest
+
+from protocols import Recording, ramp_and_hold, read_recording, write_recording
+from synthetic import LinearSubject
+
+FORMATS = [("csv", {}), ("parquet", {}), ("mcap", {"profile": "ros2"}), ("mcap", {"profile": "json"}),
+           ("mcap", {"profile": "ros2", "compression": "lz4"}), ("mcap", {"profile": "ros2", "compression": "none"})]
+
+
+@pytest.fixture(scope="module")
+def recording():
+    rec = LinearSubject(K=[[300, 10], [-20, 200]], name="S<01>").simulate(
+        ramp_and_hold(directions=4, repetitions=2, seed=2), seed=7)
+    q = np.column_stack([0.7 + 0.01 * np.sin(rec.t), 1.5 + 0.01 * np.cos(rec.t)])
+    return Recording(t=rec.t, position=rec.position, force=rec.force, commanded=rec.commanded, joint_angles=q,
+                     epoch=rec.epoch, phase=rec.phase, metadata=rec.metadata)
+
+
+def _same(a: Recording, b: Recording) -> None:
+    np.testing.assert_allclose(a.t, b.t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.position, b.position, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.force, b.force, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.joint_angles, b.joint_angles, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(a.phase, b.phase)
+    np.testing.assert_array_equal(a.epoch, b.epoch)
+    assert a.metadata["truth"] == b.metadata["truth"]
+    assert a.metadata["subject"] == b.metadata["subject"]
+
+
+@pytest.mark.parametrize("suffix,options", FORMATS, ids=[f"{s}-{'-'.join(o.values())}" for s, o in FORMATS])
+def test_reader_conformance(tmp_path, recording, suffix, options):
+    first = write_recording(recording, tmp_path / f"one.{suffix}", **options)
+    back = read_recording(first)
+    _same(recording, back)
+    assert back.metadata["source"] == str(first)
+    assert len(back.epochs) == len(recording.epochs)
+    second = write_recording(back, tmp_path / f"two.{suffix}", **options)
+    _same(back, read_recording(second))
+
+
+@pytest.mark.parametrize("suffix", ["csv", "parquet", "mcap"])
+def test_time_range(tmp_path, recording, suffix):
+    path = write_recording(recording, tmp_path / f"r.{suffix}")
+    part = read_recording(path, start=2.0, end=4.5)
+    keep = (recording.t >= 2.0 - 1e-9) & (recording.t <= 4.5 + 1e-9)
+    np.testing.assert_allclose(part.t, recording.t[keep], atol=1e-9)
+    np.testing.assert_allclose(part.force, recording.force[keep], rtol=1e-9)
+
+
+def test_option_that_does_not_apply(tmp_path, recording):
+    from protocols import RecordingError
+
+    path = write_recording(recording, tmp_path / "r.csv")
+    with pytest.raises(RecordingError, match="force_topic do not apply to .csv"):
+        read_recording(path, force_topic="/f")
