@@ -179,9 +179,10 @@ def recording_to_frame(recording: Recording) -> pd.DataFrame:
     return pd.DataFrame(data)
 
 
-def write_csv(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:
-    """Write `recording` as CSV plus sidecar JSON (atomically; no overwrite unless `force`).
+def write_table(recording: Recording, path: str | os.PathLike, save, *, force: bool = False) -> Path:
+    """Write the per-sample table with ``save(frame, tmp_path)`` and the metadata as a sidecar JSON.
 
+    Both files are written atomically and neither is overwritten unless `force`.
     Forces are written with the springlike sign (force_sign 1).
     """
     path = Path(path)
@@ -190,6 +191,12 @@ def write_csv(recording: Recording, path: str | os.PathLike, *, force: bool = Fa
     meta = {k: v for k, v in recording.metadata.items() if k != "source"}
     meta["force_sign"] = 1.0
     with atomic_path(path, force=force) as tmp, atomic_path(side, force=force) as tmp_side:
-        recording_to_frame(recording).to_csv(tmp, index=False, float_format="%.10g")
+        save(recording_to_frame(recording), tmp)
         tmp_side.write_text(json.dumps(to_jsonable(meta), indent=2), encoding="utf-8")
     return path
+
+
+def write_csv(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:
+    """Write `recording` as CSV plus sidecar JSON (atomically; no overwrite unless `force`)."""
+    return write_table(recording, path, lambda frame, tmp: frame.to_csv(tmp, index=False, float_format="%.10g"),
+                       force=force)

@@ -6,16 +6,14 @@ only the row groups that overlap it are read.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import pandas as pd
 
-from .atomic import atomic_path, check_writable
-from .csvfile import frame_to_recording, recording_to_frame
+from .csvfile import frame_to_recording, write_table
 from .errors import RecordingError
-from .jsonutil import read_sidecar, sidecar_path, to_jsonable
+from .jsonutil import read_sidecar
 from .recording import Recording
 
 __all__ = ["read_parquet", "write_parquet"]
@@ -40,12 +38,5 @@ def read_parquet(path: str | os.PathLike, *, columns: dict[str, str] | None = No
 
 def write_parquet(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:
     """Write `recording` as Parquet plus sidecar JSON (atomically; no overwrite unless `force`)."""
-    path = Path(path)
-    side = sidecar_path(path)
-    check_writable(side, force=force)
-    meta = {k: v for k, v in recording.metadata.items() if k != "source"}
-    meta["force_sign"] = 1.0
-    with atomic_path(path, force=force) as tmp, atomic_path(side, force=force) as tmp_side:
-        recording_to_frame(recording).to_parquet(tmp, engine="pyarrow", index=False, row_group_size=65536)
-        tmp_side.write_text(json.dumps(to_jsonable(meta), indent=2), encoding="utf-8")
-    return path
+    return write_table(recording, path, lambda frame, tmp: frame.to_parquet(
+        tmp, engine="pyarrow", index=False, row_group_size=65536), force=force)

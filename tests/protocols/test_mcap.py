@@ -273,3 +273,16 @@ def test_uncompressed_and_lz4_chunks(tmp_path):
                           compression=comp)
         rec = read_mcap(path)
         np.testing.assert_allclose(rec.force, vf[1:, :2])
+
+
+def test_out_of_order_stamps_are_sorted_with_a_warning(tmp_path):
+    sf, vf = wrench(1000)
+    sp, vp = pose(1000)
+    log = sp.copy()
+    sp[[300, 301]] = sp[[301, 300]]  # two pose messages whose stamps arrive swapped
+    vp[[300, 301]] = vp[[301, 300]]
+    path = write_ros2(tmp_path / "a.mcap", [("/f", "geometry_msgs/msg/WrenchStamped", sf, vf, None),
+                                            ("/p", "geometry_msgs/msg/PoseStamped", sp, vp, log)])
+    with pytest.warns(DataWarning, match="re-ordered 1 out-of-order"):
+        rec = read_mcap(path)
+    np.testing.assert_allclose(rec.position[:, 0], pose(1000)[1][:, 0])
