@@ -31,6 +31,7 @@ from protocols import (
     read_schedule,
     stochastic,
     to_jsonable,
+    check_writable,
     with_epochs,
     write_recording,
     write_schedule,
@@ -126,10 +127,16 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
         q.add_argument("--force", action="store_true")
 
-    p = sub.add_parser("synth", help="simulate a synthetic subject under a protocol")
-    p.add_argument("--subject", help="subject JSON (default: the linearised default arm)")
+    p = sub.add_parser("synth", help="simulate a synthetic subject (or a population) under a protocol")
+    p.add_argument("what", nargs="?", choices=["population"], help="'population' for a seeded population")
+    p.add_argument("--subject", help="subject JSON, type linear or arm (default: the linearised default arm)")
     p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
-    p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap")
+    p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap (population: a folder)")
+    p.add_argument("--n", type=int, default=10, help="population: number of subjects (default 10)")
+    p.add_argument("--spread", help="population: spread JSON (see synthetic.population)")
+    p.add_argument("--format", dest="fmt", choices=["csv", "parquet", "mcap"], default="csv",
+                   help="population: file format of each recording (default csv)")
+    p.add_argument("--batch", type=int, default=50, help="population: subjects simulated together (default 50)")
     p.add_argument("--profile", choices=PROFILES, help="MCAP profile (default ros2)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true")
@@ -201,7 +208,48 @@ def _cmd_protocol(args) -> int:
     return 0
 
 
+def _cmd_population(args) -> int:
+    import json as _json
+
+    from tqdm import tqdm
+
+    from synthetic import draw_population, simulate
+
+    if args.n < 1 or args.batch < 1:
+        raise UsageError("--n and --batch must be positive integers")
+    spread = {}
+    if args.spread:
+        try:
+            spread = _json.loads(Path(args.spread).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise UsageError(f"{args.spread}: no such file") from None
+        except (OSError, UnicodeDecodeError, _json.JSONDecodeError) as exc:
+            raise UsageError(f"{args.spread}: not a valid spread JSON file ({exc})") from None
+    subjects = draw_population(spread, args.n, seed=args.seed)
+    schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
+    out = Path(args.output)
+    paths = [out / f"{s.name}.{args.fmt}" for s in subjects]
+    for p in paths + [out / "population.json"]:
+        check_writable(p, force=args.force)
+    seeds = [args.seed * 100_003 + i for i in range(args.n)]
+    done = []
+    with tqdm(total=args.n, unit="subject", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
+        for lo in range(0, args.n, args.batch):
+            batch = slice(lo, lo + args.batch)
+            for rec, path in zip(simulate(subjects[batch], schedule, seeds=seeds[batch]), paths[batch]):
+                write_recording(rec, path, force=args.force)
+                done.append(path)
+                bar.update(1)
+    summary = {"n": args.n, "seed": args.seed, "spread": spread, "protocol": schedule.options,
+               "recordings": [{"file": p.name, "seed": sd, "subject": s.to_dict()} for p, sd, s in zip(paths, seeds, subjects)]}
+    write_text(out / "population.json", _json.dumps(to_jsonable(summary), indent=2) + "\n", force=args.force)
+    print(f"{out}: {len(done)} recordings and population.json (seed {args.seed})")
+    return 0
+
+
 def _cmd_synth(args) -> int:
+    if args.what == "population":
+        return _cmd_population(args)
     subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
     recording = subject.simulate(schedule, seed=args.seed)

@@ -129,6 +129,16 @@ class PlanarChain:
         m = np.einsum("i,iaj,iak->jk", self.masses, jc, jc)
         return m + np.einsum("i,ij,ik->jk", self.inertias, jw, jw)
 
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:
+        """Coriolis and centrifugal torque c(q, qdot), shape (n,), N m: M(q) qddot + c = tau."""
+        from .batch import BatchChain
+
+        qd = np.asarray(qd, dtype=float)
+        if qd.shape != (self.n_links,):
+            raise SubjectError(f"joint velocities must be {self.n_links} values (rad/s), but got {qd!r}")
+        _, c, _, _, _ = BatchChain.stack([self]).dynamics(self._q(q)[None], qd[None])
+        return c[0]
+
     def endpoint_mobility(self, q: ArrayLike) -> NDArray[np.float64]:
         """End-point mobility W = J M^-1 J^T, shape (2, 2), 1/kg (eq. A54)."""
         j = self.jacobian(q)

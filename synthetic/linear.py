@@ -20,6 +20,7 @@ from protocols.schedule import Schedule
 
 from .chain import PlanarChain
 from .joint_space import joint_to_endpoint_stiffness
+from .subjects import Subject
 
 __all__ = ["Noise", "LinearSubject", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY"]
 
@@ -74,7 +75,7 @@ class Noise:
 
 
 @dataclass(frozen=True, eq=False)
-class LinearSubject:
+class LinearSubject(Subject):
     """An end-point impedance: stiffness K (N/m), viscosity B (N s/m), mass M (kg).
 
     Parameters

@@ -1,7 +1,8 @@
-"""Subject descriptions in JSON: ``{"type": "linear", ...}``.
+"""Subject descriptions in JSON, dispatched on ``"type"``: ``"linear"`` or ``"arm"``.
 
-The ``linear`` type is `LinearSubject` (keys K, B, M in SI, posture in m,
-background_force in N, noise {force_rms N, position_rms m}, name).
+``Subject.from_json(path_or_text)`` builds either kind; every subject's
+``to_json()`` gives text that reads back to an equal description. Files are
+parsed as JSON, never evaluated.
 """
 
 from __future__ import annotations
@@ -11,27 +12,63 @@ import os
 from pathlib import Path
 from typing import Any
 
+from protocols.atomic import write_text
 from protocols.errors import SubjectError
 
-from .linear import LinearSubject
-
-__all__ = ["subject_from_dict", "load_subject", "SUBJECT_TYPES"]
-
-SUBJECT_TYPES = {"linear": LinearSubject}
+__all__ = ["Subject", "subject_from_dict", "load_subject", "SUBJECT_TYPES"]
 
 
-def subject_from_dict(obj: Any) -> LinearSubject:
-    """Build a subject from its JSON object, dispatching on ``"type"``."""
+class Subject:
+    """Base of the synthetic subjects: JSON in and out."""
+
+    def to_dict(self) -> dict[str, Any]:  # pragma: no cover - every subject defines it
+        raise NotImplementedError
+
+    def to_json(self, path: str | os.PathLike | None = None, *, force: bool = False) -> str:
+        """The subject as JSON text; written atomically to `path` when given."""
+        text = json.dumps(self.to_dict(), indent=2)
+        if path is not None:
+            write_text(path, text + "\n", force=force)
+        return text
+
+    @staticmethod
+    def from_dict(obj: Any) -> "Subject":
+        return subject_from_dict(obj)
+
+    @staticmethod
+    def from_json(source: str | os.PathLike) -> "Subject":
+        """A subject from a JSON file path, or from JSON text (a string starting with '{')."""
+        if isinstance(source, str) and source.lstrip().startswith("{"):
+            try:
+                return subject_from_dict(json.loads(source))
+            except json.JSONDecodeError as exc:
+                raise SubjectError(f"subject JSON is not valid ({exc})") from None
+        return load_subject(source)
+
+
+def _types() -> dict[str, type]:
+    from .arm import ArmSubject
+    from .linear import LinearSubject
+
+    return {"linear": LinearSubject, "arm": ArmSubject}
+
+
+SUBJECT_TYPES = ("linear", "arm")
+
+
+def subject_from_dict(obj: Any) -> Subject:
+    """Build a subject from its JSON object, dispatching on ``"type"`` (default ``"linear"``)."""
     if not isinstance(obj, dict):
         raise SubjectError(f"a subject must be a JSON object, but got {type(obj).__name__}")
     kind = obj.get("type", "linear")
-    if kind not in SUBJECT_TYPES:
-        raise SubjectError(f"invalid subject 'type' {kind!r}: expected one of {', '.join(SUBJECT_TYPES)}")
-    return SUBJECT_TYPES[kind].from_dict(obj)
+    types = _types()
+    if kind not in types:
+        raise SubjectError(f"invalid subject 'type' {kind!r}: expected one of {', '.join(types)}")
+    return types[kind].from_dict(obj)
 
 
-def load_subject(path: str | os.PathLike) -> LinearSubject:
-    """Read a subject JSON file (parsed, never evaluated)."""
+def load_subject(path: str | os.PathLike) -> Subject:
+    """Read a subject JSON file."""
     path = Path(path)
     try:
         obj = json.loads(path.read_text(encoding="utf-8"))

@@ -194,3 +194,29 @@ def test_fit_mcap_reader_options_and_errors(tmp_path, capsys):
     junk.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
     assert main(["fit", str(junk)]) == 2
     _one_line_error(capsys, "junk.mcap")
+
+
+def test_synth_arm_subject_and_population(tmp_path, capsys):
+    sched = tmp_path / "short.csv"
+    assert main(["protocol", "ramp-hold", "--directions", "4", "--repetitions", "1", "-o", str(sched)]) == 0
+    arm = tmp_path / "arm.json"
+    arm.write_text(json.dumps({"type": "arm", "name": "A1", "reflex": {"position_gain": [[0, 3], [0, 0]]}}))
+    rec = tmp_path / "arm.mcap"
+    assert main(["synth", "--subject", str(arm), "--protocol", str(sched), "-o", str(rec), "--seed", "4"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_epochs"] == 4
+    spread = tmp_path / "spread.json"
+    spread.write_text(json.dumps({"cv": {"muscle_stiffness": 0.3, "lengths": 0.05}, "posture_sd_deg": [5, 5]}))
+    pop = tmp_path / "pop"
+    assert main(["synth", "population", "--n", "3", "--batch", "2", "--spread", str(spread), "--protocol", str(sched),
+                 "-o", str(pop), "--seed", "1", "--format", "parquet"]) == 0
+    summary = json.loads((pop / "population.json").read_text())
+    assert [r["file"] for r in summary["recordings"]] == ["arm-0.parquet", "arm-1.parquet", "arm-2.parquet"]
+    ks = [json.loads((pop / f"arm-{i}.json").read_text())["truth"]["K"] for i in range(3)]
+    assert ks[0] != ks[1]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"cv": {"stiffnes": 0.3}}))
+    assert main(["synth", "population", "--n", "2", "--spread", str(bad), "-o", str(tmp_path / "p2")]) == 2
+    _one_line_error(capsys, "spread 'cv'")
