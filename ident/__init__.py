@@ -3,14 +3,21 @@
 Uses protocols, and synthetic's mechanics only.
 """
 
+from .dynamic import DYNAMIC_VARIANTS, DynamicFit, filtered_kinematics, fit_dynamic
+from .hac import default_lags, newey_west
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
+from .joint import JointStiffness, joint_stiffness, posture_from_metadata
 from .static import VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
 from .stiffness import Ellipse, Stiffness, orientation_deg
-from .summary import posture_text, static_summary
+from .summary import dynamic_summary, posture_text, static_summary
+from .timevarying import PROCESS_NOISE_GRID, TimeVaryingFit, fit_ensemble, fit_kalman
 
 __all__ = [
     "Stiffness", "Ellipse", "orientation_deg",
     "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS",
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
-    "static_summary", "posture_text",
+    "static_summary", "dynamic_summary", "posture_text",
+    "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "default_lags",
+    "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GRID",
+    "joint_stiffness", "JointStiffness", "posture_from_metadata",
 ]

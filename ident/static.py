@@ -7,9 +7,14 @@ e_i ~ N(0, Sigma), is a multivariate regression: each force row has its own
 least-squares fit on the same design D, Cov(vec K) = Sigma (x) (D^T D)^-1 with
 vec K = (Kxx, Kxy, Kyx, Kyy), and Sigma-hat = E^T E / (n - 2).
 
-Variants: ``unconstrained`` (4 parameters) and ``symmetric`` (3; Kxy = Kyx,
-feasible GLS with the unconstrained Sigma-hat). The curl test (see
-`ident.inference`) is that of the unconstrained fit.
+Variants: ``unconstrained`` (4 parameters), ``symmetric`` (3; Kxy = Kyx,
+feasible GLS with the unconstrained Sigma-hat), ``pd`` (Ks positive
+semi-definite), ``tls`` (total least squares) and ``huber`` (robust); see
+`ident.static_variants`. The curl test (see `ident.inference`) is that of the
+unconstrained fit, except for ``huber``, whose weighted fit gives its own.
+The nested F-test of the symmetric against the unconstrained model
+(`StaticFit.curl_f_test`) is the same hypothesis and gives the same p-value;
+`StaticFit.curl_bootstrap_ci` resamples epochs.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from .stiffness import Stiffness
 
 __all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS"]
 
-VARIANTS = ("unconstrained", "symmetric")
+VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
 #: Condition number of the displacement design above which a ConditioningWarning is issued
 #: (two directions less than about 4 deg apart).
 COND_WARN = 30.0
@@ -62,6 +67,7 @@ class EpochMeans:
     epochs: tuple[Epoch, ...]
     baseline_window: float
     hold_windows: NDArray[np.float64]
+    noise_sd: NDArray[np.float64] | None = None  # (2, 2): SD of each epoch mean, rows position (m), force (N)
 
 
 def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_fraction: float = 0.5) -> EpochMeans:
@@ -118,8 +124,12 @@ def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_frac
     base = (cs[b1] - cs[b0]) / (b1 - b0)[:, None]
     hold = (cs[h1] - cs[h0]) / (h1 - h0)[:, None]
     diff = hold - base
+    # white-noise level of the samples from first differences (robust to slow trends), per channel
+    white = 1.4826 * np.median(np.abs(np.diff(data, axis=0)), axis=0) / np.sqrt(2.0)
+    per_mean = white * np.sqrt(np.mean(1.0 / (h1 - h0) + 1.0 / (b1 - b0)))
     return EpochMeans(displacement=diff[:, :2], force=diff[:, 2:], epochs=epochs,
-                      baseline_window=float(baseline_window), hold_windows=hold_fraction * h_dur)
+                      baseline_window=float(baseline_window), hold_windows=hold_fraction * h_dur,
+                      noise_sd=per_mean.reshape(2, 2))
 
 
 def _check_design(d: NDArray[np.float64], epochs: tuple[Epoch, ...], source: str) -> float:
@@ -178,6 +188,7 @@ class StaticFit:
     condition_number: float
     source: str
     metadata: dict[str, Any] = field(default_factory=dict)
+    weights: NDArray[np.float64] | None = None  # huber: final epoch weights
 
     method = "static"
 
@@ -222,6 +233,39 @@ class StaticFit:
         if self.variant == "symmetric":
             return None, (0.0, 0.0)
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
+
+    def curl_f_test(self) -> tuple[float | None, float | None]:
+        """Nested F-test of the symmetric model against the unconstrained one: (F, p).
+
+        With Sigma-hat fixed, F = (RSS_sym - RSS_unc) / (RSS_unc / (2 (n - 2))) in the
+        Sigma-hat^-1 metric equals t^2 of the curl, so p is the t-test's.
+        """
+        if self.variant not in ("unconstrained",):
+            return None, None
+        d, f = self.means.displacement, self.means.force
+        sinv = np.linalg.inv(self.sigma)
+        k_sym, _ = _symmetric_gls(d, f, self.sigma)
+        rss = lambda k: float(np.einsum("ij,jk,ik->", f + d @ k.T, sinv, f + d @ k.T))  # noqa: E731
+        rss_unc = rss(self.params)
+        stat = (rss(k_sym) - rss_unc) / (rss_unc / (2 * (self.n_epochs - 2)))
+        from scipy import stats
+
+        return stat, float(stats.f.sf(stat, 1, self.curl_df))
+
+    def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+        """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit."""
+        from .static_variants import bootstrap_ls
+
+        kb = bootstrap_ls(self.means.displacement, self.means.force, n_boot, seed)
+        curls = kb[:, 1, 0] - kb[:, 0, 1]
+        lo, hi = np.quantile(curls, [alpha / 2, 1 - alpha / 2])
+        return float(lo), float(hi)
+
+    def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
+        """One-row pandas DataFrame for batch tables."""
+        from .frames import fit_row
+
+        return fit_row(self, alpha=alpha, min_ratio=min_ratio)
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
         """The JSON object of the command line (DESIGN.md)."""
@@ -310,18 +354,39 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", baseline
     cx, cy = _C_CURL[:2], _C_CURL[2:]
     q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
     curl_df = satterthwaite_df(sigma, q, n - 2)
+    weights = None
     if variant == "unconstrained":
-        k, cov, r = k_unc, cov_unc, resid
+        k, cov = k_unc, cov_unc
+    elif variant == "symmetric":
+        k, cov = _symmetric_gls(d, f, sigma)
+    elif variant == "pd":
+        from .static_variants import fit_pd
+
+        k, cov = fit_pd(d, f, sigma), cov_unc
+    elif variant == "tls":
+        from .static_variants import fit_tls
+
+        k, cov = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1])
+        curl_se = float(np.sqrt(_C_CURL @ cov @ _C_CURL))
     else:
-        # theta = L phi, phi = (Kxx, Kxy = Kyx, Kyy); GLS with Sigma-hat: information Sigma^-1 (x) D^T D
-        lmap = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
-        sinv = np.linalg.inv(sigma)
-        info = lmap.T @ np.kron(sinv, d.T @ d) @ lmap
-        score = lmap.T @ np.kron(sinv, np.eye(2)) @ np.concatenate([d.T @ -f[:, 0], d.T @ -f[:, 1]])
-        cov_phi = np.linalg.inv(info)
-        theta = lmap @ (cov_phi @ score)
-        k, cov = theta.reshape(2, 2), lmap @ cov_phi @ lmap.T
-        r = f + d @ k.T
+        from .static_variants import fit_huber
+
+        k, cov, weights = fit_huber(d, f)
+        curl_se = float(np.sqrt(_C_CURL @ cov @ _C_CURL))
+        curl_df = float(max(weights.sum() - 2.0, 1.0))
+    r = f + d @ k.T
     return StaticFit(params=k, cov=cov, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
                      curl_df=curl_df, condition_number=cond, source=recording.source,
-                     metadata=dict(recording.metadata))
+                     metadata=dict(recording.metadata), weights=weights)
+
+
+_L_SYM = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # vec K from (Kxx, Kxy = Kyx, Kyy)
+
+
+def _symmetric_gls(d, f, sigma):
+    """Kxy = Kyx by GLS with Sigma-hat: information L^T (Sigma^-1 (x) D^T D) L."""
+    sinv = np.linalg.inv(sigma)
+    info = _L_SYM.T @ np.kron(sinv, d.T @ d) @ _L_SYM
+    score = _L_SYM.T @ np.kron(sinv, np.eye(2)) @ np.concatenate([d.T @ -f[:, 0], d.T @ -f[:, 1]])
+    cov_phi = np.linalg.inv(info)
+    return (_L_SYM @ (cov_phi @ score)).reshape(2, 2), _L_SYM @ cov_phi @ _L_SYM.T

@@ -11,7 +11,7 @@ from .inference import format_p, heteronymous_flag
 if TYPE_CHECKING:
     from .static import StaticFit
 
-__all__ = ["static_summary", "posture_text"]
+__all__ = ["static_summary", "dynamic_summary", "posture_text"]
 
 _NAMES = (("Kxx", 0, 0), ("Kxy", 0, 1), ("Kyx", 1, 0), ("Kyy", 1, 1))
 
@@ -85,4 +85,47 @@ def static_summary(fit: "StaticFit", *, alpha: float = 0.05, min_ratio: float = 
                 "Ground truth (synthetic): K = [[{:.1f}, {:.1f}], [{:.1f}, {:.1f}]] N/m; ".format(*kt.ravel())
                 + f"largest |error| = {np.nanmax(z):.2f} std err"
             )
+    return "\n".join(lines)
+
+
+def _matrix_rows(title: str, symbol: str, est, se, ci, unit: str, level: str) -> list[str]:
+    rows = [f"{title} {symbol} ({unit})".ljust(29) + f"estimate   std err   {level:>14}"]
+    for label, i, j in _NAMES:
+        lab = symbol + label[1:]
+        rows.append(f"  {lab:<24} {est[i, j]:11.3f} {se[i, j]:9.3f}   [{ci[i, j, 0]:9.3f}, {ci[i, j, 1]:9.3f}]")
+    return rows
+
+
+def dynamic_summary(fit, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+    k = fit.stiffness
+    who = posture_text(fit.metadata)
+    lines = [f"springlike dynamic fit ({fit.variant}): {fit.source}" + (f"   {who}" if who else "")]
+    lines.append(f"{fit.n_samples} samples after a {fit.cutoff:g} Hz zero-phase low-pass on position and force; "
+                 f"delay {1e3 * fit.delay:g} ms")
+    lines.append(f"covariance: {fit.cov_type}")
+    lines.append("")
+    ci = fit.conf_int(alpha)
+    level = f"{100 * (1 - alpha):g}% CI"
+    for title, name, unit in (("Stiffness", "K", "N/m"), ("Viscosity", "B", "N s/m"), ("Mass", "M", "kg")):
+        lines += _matrix_rows(title, name, getattr(fit, name), getattr(fit, f"{name}_se"), ci[name], unit, level)
+    lines.append("")
+    l1, l2 = k.eigenvalues
+    e = k.ellipse
+    lines.append(f"Spring-like part Ks   eigenvalues {l1:.1f}, {l2:.1f} N/m")
+    lines.append(f"  ellipse size {e.size:.3g} (N/m)^2, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f} deg")
+    p, (lo, hi) = fit.curl_test(alpha)
+    lines.append(f"Curl part Ka          ka = {k.ka:.2f} N/m, curl = {k.curl:.2f} +/- {fit.curl_se:.2f} N/m, "
+                 f"{format_p(p)} (z), CI [{lo:.2f}, {hi:.2f}]")
+    lines.append(f"  ||Ka||/||Ks|| = {k.antisym_ratio:.3g}")
+    flagged = heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio)
+    lines.append("Heteronymous feedback: " + ("FLAGGED" if flagged else "not flagged")
+                 + f" (alpha = {alpha:g}, min_ratio = {min_ratio:g})")
+    truth = fit.metadata.get("truth") if isinstance(fit.metadata.get("truth"), dict) else None
+    if truth and all(key in truth for key in ("K", "B", "M")):
+        lines.append("")
+        for name in ("K", "B", "M"):
+            tv = np.asarray(truth[name], dtype=float)
+            rel = np.linalg.norm(getattr(fit, name) - tv) / max(np.linalg.norm(tv), 1e-300)
+            lines.append(f"Ground truth (synthetic) {name}: " + np.array2string(tv, precision=3).replace("\n", "")
+                         + f"; relative error {100 * rel:.2f} %")
     return "\n".join(lines)

@@ -92,6 +92,9 @@ class LinearSubject(Subject):
         Subject label written into the metadata.
     info : dict
         Extra description (for example the arm and joint angles it was derived from).
+    K_final : array_like (2, 2), optional
+        When given, the stiffness changes linearly from K at the schedule's start
+        to K_final at its end (a time-varying subject); the truth then has K_t.
     """
 
     K: NDArray[np.float64]
@@ -102,10 +105,13 @@ class LinearSubject(Subject):
     noise: Noise = field(default_factory=Noise)
     name: str = "linear"
     info: dict[str, Any] = field(default_factory=dict)
+    K_final: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         for n in ("K", "B", "M"):
             object.__setattr__(self, n, _mat2(n, getattr(self, n)))
+        if self.K_final is not None:
+            object.__setattr__(self, "K_final", _mat2("K_final", self.K_final))
         object.__setattr__(self, "posture", _vec2("posture", self.posture))
         object.__setattr__(self, "background_force", _vec2("background_force", self.background_force))
         if not isinstance(self.noise, Noise):
@@ -142,6 +148,7 @@ class LinearSubject(Subject):
             "background_force": self.background_force.tolist(),
             "noise": {"force_rms": self.noise.force_rms, "position_rms": self.noise.position_rms},
             **({"info": self.info} if self.info else {}),
+            **({"K_final": self.K_final.tolist()} if self.K_final is not None else {}),
         }
 
     @classmethod
@@ -149,7 +156,7 @@ class LinearSubject(Subject):
         """Build from `to_dict`'s JSON. Unknown keys are an error, so typos do not pass silently."""
         if not isinstance(obj, dict):
             raise SubjectError(f"a subject must be a JSON object, but got {type(obj).__name__}")
-        allowed = {"type", "name", "K", "B", "M", "posture", "background_force", "noise", "info"}
+        allowed = {"type", "name", "K", "B", "M", "posture", "background_force", "noise", "info", "K_final"}
         unknown = sorted(set(obj) - allowed)
         if unknown:
             raise SubjectError(f"linear subject: unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(allowed))}")
@@ -158,7 +165,7 @@ class LinearSubject(Subject):
         noise = obj.get("noise", {})
         if not isinstance(noise, dict) or set(noise) - {"force_rms", "position_rms"}:
             raise SubjectError(f"linear subject: 'noise' must be an object with force_rms and/or position_rms, but got {noise!r}")
-        kwargs = {k: obj[k] for k in ("K", "B", "M", "posture", "background_force") if k in obj}
+        kwargs = {k: obj[k] for k in ("K", "B", "M", "posture", "background_force", "K_final") if k in obj}
         return cls(**kwargs, noise=Noise(**noise), name=str(obj.get("name", "linear")), info=dict(obj.get("info", {})))
 
     def truth(self) -> dict[str, Any]:
@@ -175,7 +182,12 @@ class LinearSubject(Subject):
         rng = np.random.default_rng(seed)
         t, d = schedule.t, schedule.displacement
         v, a = schedule.derivatives()
-        force = self.background_force - d @ self.K.T - v @ self.B.T - a @ self.M.T
+        if self.K_final is None:
+            force = self.background_force - d @ self.K.T - v @ self.B.T - a @ self.M.T
+        else:
+            frac = (t - t[0]) / (t[-1] - t[0])
+            k_t = self.K[None] + frac[:, None, None] * (self.K_final - self.K)[None]
+            force = self.background_force - np.einsum("nij,nj->ni", k_t, d) - v @ self.B.T - a @ self.M.T
         force = force + rng.normal(0.0, self.noise.force_rms, force.shape)
         commanded = self.posture + d
         position = commanded + rng.normal(0.0, self.noise.position_rms, d.shape)
@@ -191,6 +203,10 @@ class LinearSubject(Subject):
             "synthetic": True,
             "truth": self.truth(),
         }
+        if self.K_final is not None:
+            frac = (t[::10] - t[0]) / (t[-1] - t[0])
+            kt = self.K.ravel()[None] + frac[:, None] * (self.K_final - self.K).ravel()[None]
+            meta["truth"]["K_t"] = np.column_stack([t[::10], kt]).tolist()  # rows t, Kxx, Kxy, Kyx, Kyy
         if "from_arm" in self.info:
             meta["posture"]["q_deg"] = self.info["from_arm"]["q_deg"]
             meta["link_lengths_m"] = self.info["from_arm"]["lengths_m"]

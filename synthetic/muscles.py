@@ -21,7 +21,7 @@ from protocols.errors import SubjectError
 from .chain import PlanarChain
 from .joint_space import endpoint_to_joint_stiffness
 
-__all__ = ["MuscleStiffness", "solve_muscle_stiffness", "muscle_joint_stiffness"]
+__all__ = ["MuscleStiffness", "solve_muscle_stiffness", "fit_muscle_groups", "muscle_joint_stiffness"]
 
 #: Relative residual (||R(rs, re, rt) - R_target||_F / ||R_target||_F) below which the target is realised.
 FEASIBILITY_TOL = 1e-6
@@ -90,7 +90,17 @@ def solve_muscle_stiffness(K_endpoint: ArrayLike, q: ArrayLike, chain: PlanarCha
     """
     if chain.n_links != 2:
         raise SubjectError(f"the muscle model of Fig. 3 is for two links, but the chain has {chain.n_links}")
-    target = endpoint_to_joint_stiffness(K_endpoint, q, chain)
+    return fit_muscle_groups(endpoint_to_joint_stiffness(K_endpoint, q, chain), two_joint=two_joint, tol=tol)
+
+
+def fit_muscle_groups(R_target: ArrayLike, two_joint: bool = True, *, tol: float = FEASIBILITY_TOL) -> MuscleStiffness:
+    """Closest non-negative (rs, re, rt) to a 2x2 joint stiffness (N m/rad), least squares in cvxpy + Clarabel.
+
+    Only the symmetric part of `R_target` can be matched: muscles are springs.
+    """
+    target = np.asarray(R_target, dtype=float)
+    if target.shape != (2, 2) or not np.all(np.isfinite(target)):
+        raise SubjectError(f"the joint stiffness must be a finite 2x2 matrix, but got {R_target!r}")
     scale = float(np.linalg.norm(target))
     if scale == 0.0:
         return MuscleStiffness(0.0, 0.0, 0.0, target, 0.0, 0.0, True)

@@ -1,0 +1,308 @@
+"""Dynamic estimator: F(t) = F0 - K d(t) - B d'(t) - M d''(t) on whole time series.
+
+Filtering and differentiation (the choice that keeps the estimate unbiased):
+one linear filter, a zero-phase 4th-order Butterworth low-pass at `cutoff`
+(scipy ``sosfiltfilt``), is applied to position and force alike, then velocity
+and acceleration are central differences of the filtered position. Because
+the model is linear and time-invariant, filtering both sides leaves it exactly
+true; differentiating the *filtered* position (rather than fitting a
+Savitzky-Golay derivative of the raw one next to a force filtered otherwise)
+keeps position, its derivatives and the force on the same frequency response,
+so the inertial term cannot leak into K. Central differences of a band-limited
+signal are exact to (w dt)^2 / 6 (0.07 % at 10 Hz and 1 kHz). The first and
+last 3/cutoff seconds (filter transients) are dropped, and the series is
+thinned to about 5 x cutoff samples per second, which loses nothing a
+cutoff-limited signal holds.
+
+Solving: columns (1, dx, dy, vx, vy, ax, ay) are scaled to unit RMS, both force
+rows are fitted by least squares on the same design. The residuals are
+coloured, so the covariance is Newey-West HAC (`ident.hac`); `cov_type` says
+so. Variants: ``constrained`` (Ks, Bs and M positive semi-definite, M
+symmetric; cvxpy + Clarabel on the Cholesky-reduced problem, so the data size
+does not matter) and ``robust`` (Huber loss, scipy ``least_squares``, scale
+from the MAD of the least-squares residuals).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize, signal, stats
+
+from protocols.errors import ConditioningWarning, DesignError, RecordingError
+from protocols.recording import Recording
+
+from .hac import newey_west
+from .inference import heteronymous_flag
+from .stiffness import Stiffness
+
+__all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics"]
+
+DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
+_NAMES = ("F0", "K", "B", "M")
+#: Condition number (scaled design) above which the fit warns, and above which it refuses.
+COND_WARN, COND_RANK = 1e4, 1e8
+
+
+def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 4):
+    """Zero-phase low-pass of position and force with one filter, then central-difference derivatives.
+
+    Returns (x_f, v, a, f_f), all (n, 2).
+    """
+    rate = 1.0 / float(np.median(np.diff(t)))
+    if not 0 < cutoff < rate / 2:
+        raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
+    sos = signal.butter(order, cutoff, fs=rate, output="sos")
+    both = signal.sosfiltfilt(sos, np.column_stack([x, f]), axis=0)
+    xf, ff = both[:, :2], both[:, 2:]
+    v = np.gradient(xf, t, axis=0)
+    return xf, v, np.gradient(v, t, axis=0), ff
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicFit:
+    """Result of the dynamic fit.
+
+    Attributes
+    ----------
+    params : ndarray (7, 2)
+        Coefficients of (1, dx, dy, vx, vy, ax, ay) for Fx and Fy (columns).
+    cov : ndarray (14, 14)
+        Covariance of vec(params) (Fx's 7 coefficients, then Fy's), HAC.
+    residuals : ndarray (n, 2)
+        Force residuals on the thinned series, N.
+    variant, cov_type : str
+    cutoff, delay : float
+        Filter corner (Hz) and the force-position delay used (s).
+    n_samples : int
+        Samples in the regression (after trimming and thinning).
+    """
+
+    params: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    residuals: NDArray[np.float64]
+    variant: str
+    cov_type: str
+    cutoff: float
+    delay: float
+    n_samples: int
+    condition_number: float
+    source: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+    n_epochs: int = 0
+
+    method = "dynamic"
+
+    def _matrix(self, rows: slice) -> NDArray[np.float64]:
+        return -self.params[rows].T  # row i of K is minus the coefficients of F_i
+
+    @property
+    def K(self) -> NDArray[np.float64]:
+        return self._matrix(slice(1, 3))
+
+    @property
+    def B(self) -> NDArray[np.float64]:
+        return self._matrix(slice(3, 5))
+
+    @property
+    def M(self) -> NDArray[np.float64]:
+        return self._matrix(slice(5, 7))
+
+    @property
+    def F0(self) -> NDArray[np.float64]:
+        return self.params[0].copy()
+
+    def _se(self, rows: slice) -> NDArray[np.float64]:
+        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(2, 7)  # [equation, coefficient]
+        return se[:, rows]
+
+    @property
+    def K_se(self):
+        return self._se(slice(1, 3))
+
+    @property
+    def B_se(self):
+        return self._se(slice(3, 5))
+
+    @property
+    def M_se(self):
+        return self._se(slice(5, 7))
+
+    @cached_property
+    def stiffness(self) -> Stiffness:
+        return Stiffness(self.K)
+
+    @cached_property
+    def curl_se(self) -> float:
+        c = np.zeros(14)
+        c[2], c[7 + 1] = 1.0, -1.0  # curl = Kyx - Kxy = -(p[1, y]) + p[2, x]
+        return float(np.sqrt(c @ self.cov @ c))
+
+    def curl_test(self, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
+        """Two-sided z-test of curl = 0 (HAC standard error, large n) and its (1 - alpha) CI."""
+        curl, se = self.stiffness.curl, self.curl_se
+        if not se > 0:
+            return float("nan"), (float("nan"), float("nan"))
+        z = stats.norm.ppf(1 - alpha / 2)
+        return float(2 * stats.norm.sf(abs(curl / se))), (curl - z * se, curl + z * se)
+
+    def conf_int(self, alpha: float = 0.05) -> dict[str, NDArray[np.float64]]:
+        """Normal (1 - alpha) intervals of K, B, M: {'K': (2, 2, 2), ...}, [..., 0] lower, [..., 1] upper."""
+        z = stats.norm.ppf(1 - alpha / 2)
+        out = {}
+        for name in ("K", "B", "M"):
+            est, se = getattr(self, name), getattr(self, f"{name}_se")
+            out[name] = np.stack([est - z * se, est + z * se], axis=-1)
+        return out
+
+    def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
+        """One-row pandas DataFrame for batch tables."""
+        from .frames import fit_row
+
+        return fit_row(self, alpha=alpha, min_ratio=min_ratio)
+
+    def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
+        k = self.stiffness
+        p, ci = self.curl_test(alpha)
+        return {
+            "method": self.method, "n_epochs": self.n_epochs, "K": self.K.tolist(), "K_se": self.K_se.tolist(),
+            "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist(), "ka": k.ka, "curl": k.curl, "curl_se": self.curl_se,
+            "curl_ci": list(ci), "curl_p": p, "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio,
+            "ellipse": k.ellipse.to_dict(), "B": self.B.tolist(), "M": self.M.tolist(),
+            "heteronymous_feedback": heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
+            "alpha": alpha, "min_ratio": min_ratio, "source": self.source,
+            "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "cov_type": self.cov_type,
+            "variant": self.variant, "cutoff_hz": self.cutoff, "delay_s": self.delay, "n_samples": self.n_samples,
+        }
+
+    def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+        from .summary import dynamic_summary
+
+        return dynamic_summary(self, alpha=alpha, min_ratio=min_ratio)
+
+
+def _scaled_design(x, v, a):
+    cols = np.column_stack([np.ones(x.shape[0]), x - x.mean(axis=0), v, a])
+    scale = np.sqrt(np.mean(cols**2, axis=0))
+    scale[0] = 1.0
+    return cols, scale
+
+
+_LABELS = ("x displacement", "y displacement", "x velocity", "y velocity", "x acceleration", "y acceleration")
+
+
+def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff: float = 30.0, delay: float = 0.0,
+                hac_lags: int | None = None, phases: tuple[str, ...] | None = None) -> DynamicFit:
+    """Fit K, B and M from the whole time series of a recording.
+
+    Parameters
+    ----------
+    recording : Recording
+    variant : {'unconstrained', 'constrained', 'robust'}
+    cutoff : float
+        Low-pass corner applied to position and force alike, Hz (default 30).
+    delay : float
+        Force lags position by this much, s (default 0); rounded to samples.
+    hac_lags : int, optional
+        Newey-West lags (default: the 1994 rule).
+    phases : tuple of str, optional
+        Keep only samples in these phases (e.g. ``("hold",)``); default all.
+
+    Raises
+    ------
+    DesignError
+        If the perturbation does not excite some regressor (for example no y
+        motion), naming what is missing; warns when it is only weak.
+    """
+    if variant not in DYNAMIC_VARIANTS:
+        raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(DYNAMIC_VARIANTS)}, but got {variant!r}")
+    t, x, f = recording.t, recording.position, recording.force
+    rate = recording.rate
+    lag = int(round(delay * rate))
+    if lag < 0 or lag >= t.size // 2:
+        raise DesignError(f"invalid value for the 'delay' parameter: expected 0 <= delay < half the recording, but got {delay!r}")
+    if lag:
+        t, x, f = t[:-lag], x[:-lag], f[lag:]
+    if t.size < 50:
+        raise RecordingError(f"{recording.source}: {t.size} samples are too few for a dynamic fit")
+    xf, v, a, ff = filtered_kinematics(t, x, f, cutoff=cutoff)
+    trim = int(np.ceil(3.0 / cutoff * rate))
+    keep = np.zeros(t.size, dtype=bool)
+    keep[trim : t.size - trim] = True
+    if phases is not None and recording.phase is not None:
+        ph = recording.phase[: t.size]
+        keep &= np.isin(ph, phases)
+    step = max(1, int(rate // (5.0 * cutoff)))
+    idx = np.flatnonzero(keep)[::step]
+    if idx.size < 30:
+        raise RecordingError(f"{recording.source}: only {idx.size} usable samples after trimming the filter edges")
+    cols, scale = _scaled_design(xf[idx], v[idx], a[idx])
+    xs = cols / scale
+    y = ff[idx]
+    sv = np.linalg.svd(xs, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    rms = np.sqrt(np.mean((cols[:, 1:] - cols[:, 1:].mean(axis=0)) ** 2, axis=0))
+    if cond > COND_RANK or np.any(rms == 0):
+        weak = [lab for lab, r in zip(_LABELS, rms / np.maximum(rms.max(), 1e-300)) if r < 1e-6]
+        what = ", ".join(weak) if weak else "two regressors move together"
+        raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
+                          f"(condition number {cond:.3g}; missing: {what}); perturb in x and y with a broadband signal")
+    if cond > COND_WARN:
+        warnings.warn(f"{recording.source}: the dynamic design is ill-conditioned (condition number {cond:.3g})",
+                      ConditioningWarning, stacklevel=2)
+    gram = xs.T @ xs
+    theta_s = np.linalg.solve(gram, xs.T @ y)
+    cov_s, lags = newey_west(xs, y - xs @ theta_s, hac_lags)
+    cov_type = f"HAC (Newey-West, Bartlett kernel, {lags} lags at {rate / step:g} Hz)"
+    if variant == "constrained":
+        theta_s = _constrained(gram, xs.T @ y, scale)
+        cov_type += "; constrained estimate, unconstrained covariance"
+    elif variant == "robust":
+        theta_s = _robust(xs, y, theta_s)
+        cov_type += "; Huber estimate, least-squares covariance"
+    theta = theta_s / scale[:, None]
+    unscale = np.kron(np.eye(2), np.diag(1.0 / scale))
+    cov = unscale @ cov_s @ unscale
+    # the intercept was fitted at the mean position; report F0 there (the model's d is x - mean x)
+    resid = y - cols @ theta
+    n_epochs = len(recording.epochs) if recording.phase is not None else 0
+    return DynamicFit(params=theta, cov=cov, residuals=resid, variant=variant, cov_type=cov_type, cutoff=float(cutoff),
+                      delay=lag / rate, n_samples=int(idx.size), condition_number=cond, source=recording.source,
+                      metadata=dict(recording.metadata), n_epochs=n_epochs)
+
+
+def _constrained(gram, xty, scale):
+    """Least squares with Ks, Bs, M >= 0 (PSD) and M symmetric, via cvxpy + Clarabel on the Cholesky-reduced problem."""
+    import cvxpy as cp
+
+    chol = np.linalg.cholesky(gram)
+    z = np.linalg.solve(chol, xty)  # ||X T - Y||^2 = ||L^T T - z||^2 + const
+    f0 = cp.Variable(2)
+    K, B = cp.Variable((2, 2)), cp.Variable((2, 2))
+    M = cp.Variable((2, 2), symmetric=True)
+    # coefficients of the scaled design: column i of theta is (F0_i, -K_i., -B_i., -M_i.) times the column scales
+    theta = cp.vstack([f0[None, :], -K.T, -B.T, -M.T])
+    theta_s = cp.multiply(np.repeat(scale[:, None], 2, axis=1), theta)
+    constraints = [(K + K.T) / 2 >> 0, (B + B.T) / 2 >> 0, M >> 0]
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(chol.T @ theta_s - z)), constraints)
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise DesignError(f"the constrained dynamic fit did not solve (status {prob.status})")
+    return np.asarray(theta_s.value)
+
+
+def _robust(xs, y, start):
+    """Huber-loss fit of each force row (scipy least_squares), scale from the MAD of the LS residuals."""
+    out = np.empty_like(start)
+    for j in range(y.shape[1]):
+        r0 = y[:, j] - xs @ start[:, j]
+        scale = 1.4826 * np.median(np.abs(r0 - np.median(r0))) or 1.0
+        res = optimize.least_squares(lambda th: (xs @ th - y[:, j]) / scale, start[:, j], jac=lambda th: xs / scale,
+                                     loss="huber", f_scale=1.345, method="trf", x_scale="jac")
+        out[:, j] = res.x
+    return out

@@ -1,0 +1,99 @@
+"""Variants of the static (epoch-mean) fit beyond ordinary least squares.
+
+All work on the epoch means d_i (m) and f_i (N) of `ident.static` and return
+K (2 x 2, N/m) and the covariance of vec K = (Kxx, Kxy, Kyx, Kyy).
+
+- `fit_pd`: least squares weighted by the residual covariance Sigma-hat of the
+  unconstrained fit, subject to Ks positive semi-definite (cvxpy + Clarabel).
+  When the unconstrained estimate is already spring-like the two agree. The
+  covariance reported is the unconstrained one.
+- `fit_tls`: total least squares, for when the displacement means are noisy
+  too: the columns of [D, F] are scaled by the noise level of each epoch mean
+  (white-noise level of the samples from their first differences, times
+  sqrt(1/n_hold + 1/n_baseline)), then K comes from the SVD of the scaled
+  matrix. Covariance by epoch bootstrap.
+- `fit_huber`: a multivariate Huber M-estimator by iteratively reweighted least
+  squares: each epoch's weight is min(1, c / r_i), r_i its residual's
+  Mahalanobis length under the current Sigma, c = 1.345 * sqrt(2); Sigma is
+  re-estimated from the weighted residuals. It down-weights epochs where the
+  subject pushed voluntarily. Covariance: Sigma_w (x) (D^T W D)^-1 at the
+  final weights.
+- `bootstrap_ls`: the epoch bootstrap of the least-squares K, vectorised.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["fit_pd", "fit_tls", "fit_huber", "bootstrap_ls", "HUBER_C"]
+
+HUBER_C = 1.345 * np.sqrt(2.0)
+
+
+def fit_pd(d: NDArray, f: NDArray, sigma: NDArray) -> NDArray:
+    """K minimising the Sigma-weighted residuals with (K + K^T)/2 >= 0."""
+    import cvxpy as cp
+
+    w = np.linalg.cholesky(np.linalg.inv(sigma))  # w w^T = Sigma^-1, so ||r w||^2 is the Mahalanobis norm
+    K = cp.Variable((2, 2))
+    prob = cp.Problem(cp.Minimize(cp.sum_squares((f + d @ K.T) @ w)), [(K + K.T) / 2 >> 0])
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        raise ValueError(f"positive-definite fit did not solve (status {prob.status})")
+    return np.asarray(K.value)
+
+
+def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
+    c = np.column_stack([d / sd_d, -f / sd_f])
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    v = vt.T
+    x = -v[:2, 2:] @ np.linalg.inv(v[2:, 2:])
+    return (np.diag(1.0 / sd_d) @ x @ np.diag(sd_f)).T
+
+
+def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int = 1000, seed: int = 0):
+    """Total least squares K and its epoch-bootstrap covariance."""
+    k = _tls(d, f, sd_d, sd_f)
+    rng = np.random.default_rng(seed)
+    n = d.shape[0]
+    boots = []
+    for idx in rng.integers(0, n, (n_boot, n)):
+        try:
+            boots.append(_tls(d[idx], f[idx], sd_d, sd_f).ravel())
+        except np.linalg.LinAlgError:
+            continue
+    return k, np.cov(np.array(boots).T)
+
+
+def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-10):
+    """Multivariate Huber estimate: (K, cov of vec K, final epoch weights)."""
+    n = d.shape[0]
+    w = np.ones(n)
+    k = None
+    for _ in range(iterations):
+        dw = d * w[:, None]
+        kt = np.linalg.solve(d.T @ dw, dw.T @ -f)
+        r = f + d @ kt
+        sigma = (r * w[:, None]).T @ r / max(w.sum() - 2.0, 1.0)
+        dist = np.sqrt(np.einsum("ij,jk,ik->i", r, np.linalg.inv(sigma), r))
+        w_new = np.minimum(1.0, HUBER_C / np.maximum(dist, 1e-300))
+        done = k is not None and np.max(np.abs(kt.T - k)) <= tol * (1.0 + np.max(np.abs(k)))
+        k, w = kt.T, w_new
+        if done:
+            break
+    cov = np.kron(sigma, np.linalg.inv(d.T @ (d * w[:, None])))
+    return k, cov, w
+
+
+def bootstrap_ls(d: NDArray, f: NDArray, n_boot: int, seed: int) -> NDArray:
+    """Least-squares K of `n_boot` epoch resamples, shape (n_boot, 2, 2)."""
+    rng = np.random.default_rng(seed)
+    n = d.shape[0]
+    idx = rng.integers(0, n, (n_boot, n))
+    db, fb = d[idx], f[idx]
+    gram = np.einsum("bni,bnj->bij", db, db)
+    rhs = np.einsum("bni,bnj->bij", db, -fb)
+    ok = np.linalg.det(gram) > 1e-12 * np.einsum("bii->b", gram) ** 2
+    kt = np.linalg.solve(gram[ok], rhs[ok])
+    return np.transpose(kt, (0, 2, 1))
