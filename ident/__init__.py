@@ -4,7 +4,7 @@ Uses protocols, and synthetic's mechanics only.
 """
 
 from .dynamic import DYNAMIC_VARIANTS, DynamicFit, filtered_kinematics, fit_dynamic
-from .hac import default_lags, newey_west
+from .hac import default_lags, newey_west, newey_west_direct
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
 from .joint import JointStiffness, joint_stiffness, posture_from_metadata
 from .static import VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
@@ -17,7 +17,7 @@ __all__ = [
     "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS",
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
-    "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "default_lags",
+    "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
     "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GRID",
     "joint_stiffness", "JointStiffness", "posture_from_metadata",
 ]

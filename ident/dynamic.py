@@ -1,15 +1,20 @@
 """Dynamic estimator: F(t) = F0 - K d(t) - B d'(t) - M d''(t) on whole time series.
 
 Filtering and differentiation (the choice that keeps the estimate unbiased):
-one linear filter, a zero-phase 4th-order Butterworth low-pass at `cutoff`
-(scipy ``sosfiltfilt``), is applied to position and force alike, then velocity
+one linear filter, a zero-phase Butterworth low-pass at `cutoff` (2nd order
+run forwards and backwards by scipy ``sosfiltfilt``: the magnitude of a 4th
+order, -6 dB at the cutoff, no phase), is applied to position and force alike, then velocity
 and acceleration are central differences of the filtered position. Because
 the model is linear and time-invariant, filtering both sides leaves it exactly
 true; differentiating the *filtered* position (rather than fitting a
 Savitzky-Golay derivative of the raw one next to a force filtered otherwise)
 keeps position, its derivatives and the force on the same frequency response,
-so the inertial term cannot leak into K. Central differences of a band-limited
-signal are exact to (w dt)^2 / 6 (0.07 % at 10 Hz and 1 kHz). The first and
+so the inertial term cannot leak into K. The derivatives are fourth-order
+central differences, exact to (w dt)^4 / 30 (velocity) and (w dt)^4 / 90
+(acceleration): 1e-6 at 12 Hz and 1 kHz. Second-order ones (np.gradient twice)
+err by (w dt)^2 / 3 in the acceleration, 0.2 % at 12 Hz, and because the
+inertial force there is some 30 times the elastic one that error alone biased
+K by 0.5 % in our tests. The first and
 last 3/cutoff seconds (filter transients) are dropped, and the series is
 thinned to about 5 x cutoff samples per second, which loses nothing a
 cutoff-limited signal holds.
@@ -49,19 +54,46 @@ _NAMES = ("F0", "K", "B", "M")
 COND_WARN, COND_RANK = 1e4, 1e8
 
 
-def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 4):
-    """Zero-phase low-pass of position and force with one filter, then central-difference derivatives.
+_D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2
+_D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
 
-    Returns (x_f, v, a, f_f), all (n, 2).
+
+def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 2,
+                        at: NDArray | None = None):
+    """Zero-phase low-pass of position and force with one filter, then fourth-order central differences.
+
+    Returns (x_f, v, a, f_f), each (n, 2), or only at the sample indices `at`
+    (which must be at least 2 samples from either end). The samples must be
+    evenly spaced (within 1 %).
     """
-    rate = 1.0 / float(np.median(np.diff(t)))
+    n = t.size
+    dt = float(t[-1] - t[0]) / max(n - 1, 1)
+    dt_all = np.diff(t)
+    if dt_all.min() < 0.99 * dt or dt_all.max() > 1.01 * dt:
+        raise RecordingError("the dynamic fit needs evenly spaced samples; resample the recording first")
+    rate = 1.0 / dt
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
+    if n < 16:
+        raise RecordingError(f"{n} samples are too few to filter and differentiate")
     sos = signal.butter(order, cutoff, fs=rate, output="sos")
-    both = signal.sosfiltfilt(sos, np.column_stack([x, f]), axis=0)
-    xf, ff = both[:, :2], both[:, 2:]
-    v = np.gradient(xf, t, axis=0)
-    return xf, v, np.gradient(v, t, axis=0), ff
+    stacked = np.empty((4, n))
+    stacked[:2], stacked[2:] = x.T, f.T
+    both = signal.sosfiltfilt(sos, stacked, axis=-1)  # (4, n): contiguous rows filter fastest
+    idx = np.arange(2, n - 2) if at is None else np.asarray(at)
+    steps = np.diff(idx)
+    if idx.size > 1 and np.all(steps == steps[0]):  # a regular grid: strided views instead of gathers
+        lo, st = int(idx[0]), int(steps[0])
+        hi = int(idx[-1]) + 1
+        shifted = np.stack([both[:2, lo + k : hi + k : st] for k in range(-2, 3)])
+    else:
+        shifted = np.stack([both[:2, idx + k] for k in range(-2, 3)])  # (5, 2, m)
+    v = np.tensordot(_D1, shifted, axes=1) / dt
+    a = np.tensordot(_D2, shifted, axes=1) / (dt * dt)
+    if at is not None:
+        return both[:2, idx].T, v.T, a.T, both[2:, idx].T
+    pad = lambda z: np.concatenate([np.repeat(z[:, :1], 2, 1), z, np.repeat(z[:, -1:], 2, 1)], axis=1).T  # noqa: E731
+    return both[:2].T, pad(v), pad(a), both[2:].T
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +229,8 @@ _LABELS = ("x displacement", "y displacement", "x velocity", "y velocity", "x ac
 
 
 def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff: float = 30.0, delay: float = 0.0,
-                hac_lags: int | None = None, phases: tuple[str, ...] | None = None) -> DynamicFit:
+                hac_lags: int | None = None, phases: tuple[str, ...] | None = None,
+                symmetric_mass: bool = True) -> DynamicFit:
     """Fit K, B and M from the whole time series of a recording.
 
     Parameters
@@ -212,6 +245,10 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         Newey-West lags (default: the 1994 rule).
     phases : tuple of str, optional
         Keep only samples in these phases (e.g. ``("hold",)``); default all.
+    symmetric_mass : bool
+        constrained variant: also require M symmetric (default True; a mass
+        matrix is). Without it the constraints are the three PSD ones only, and
+        an unconstrained estimate that meets them is returned unchanged.
 
     Raises
     ------
@@ -222,7 +259,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     if variant not in DYNAMIC_VARIANTS:
         raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(DYNAMIC_VARIANTS)}, but got {variant!r}")
     t, x, f = recording.t, recording.position, recording.force
-    rate = recording.rate
+    rate = (t.size - 1) / float(t[-1] - t[0])
     lag = int(round(delay * rate))
     if lag < 0 or lag >= t.size // 2:
         raise DesignError(f"invalid value for the 'delay' parameter: expected 0 <= delay < half the recording, but got {delay!r}")
@@ -230,8 +267,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         t, x, f = t[:-lag], x[:-lag], f[lag:]
     if t.size < 50:
         raise RecordingError(f"{recording.source}: {t.size} samples are too few for a dynamic fit")
-    xf, v, a, ff = filtered_kinematics(t, x, f, cutoff=cutoff)
-    trim = int(np.ceil(3.0 / cutoff * rate))
+    trim = max(2, int(np.ceil(3.0 / cutoff * rate)))
     keep = np.zeros(t.size, dtype=bool)
     keep[trim : t.size - trim] = True
     if phases is not None and recording.phase is not None:
@@ -241,26 +277,31 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     idx = np.flatnonzero(keep)[::step]
     if idx.size < 30:
         raise RecordingError(f"{recording.source}: only {idx.size} usable samples after trimming the filter edges")
-    cols, scale = _scaled_design(xf[idx], v[idx], a[idx])
+    xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
+    cols, scale = _scaled_design(xf, v, a)
+    raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
+    rms = np.sqrt(np.clip(np.diag(raw_gram)[1:] - raw_gram[0, 1:] ** 2, 0.0, None))
+    per_kind = [rms[0:2], rms[2:4], rms[4:6]]
+    weak = [lab for k, (lab, r) in enumerate(zip(_LABELS, rms)) if not r > 1e-6 * per_kind[k // 2].max()]
+    if weak:
+        raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
+                          f"(missing: {', '.join(weak)}); perturb in x and y with a broadband signal")
     xs = cols / scale
-    y = ff[idx]
-    sv = np.linalg.svd(xs, compute_uv=False)
-    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-    rms = np.sqrt(np.mean((cols[:, 1:] - cols[:, 1:].mean(axis=0)) ** 2, axis=0))
-    if cond > COND_RANK or np.any(rms == 0):
-        weak = [lab for lab, r in zip(_LABELS, rms / np.maximum(rms.max(), 1e-300)) if r < 1e-6]
-        what = ", ".join(weak) if weak else "two regressors move together"
+    gram = raw_gram / np.outer(scale, scale) * cols.shape[0]  # = xs^T xs
+    ev = np.linalg.eigvalsh(gram)
+    cond = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
+    if cond > COND_RANK:
+        what = "two regressors move together"
         raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
                           f"(condition number {cond:.3g}; missing: {what}); perturb in x and y with a broadband signal")
     if cond > COND_WARN:
         warnings.warn(f"{recording.source}: the dynamic design is ill-conditioned (condition number {cond:.3g})",
                       ConditioningWarning, stacklevel=2)
-    gram = xs.T @ xs
     theta_s = np.linalg.solve(gram, xs.T @ y)
     cov_s, lags = newey_west(xs, y - xs @ theta_s, hac_lags)
     cov_type = f"HAC (Newey-West, Bartlett kernel, {lags} lags at {rate / step:g} Hz)"
     if variant == "constrained":
-        theta_s = _constrained(gram, xs.T @ y, scale)
+        theta_s = _constrained(gram, xs.T @ y, scale, symmetric_mass)
         cov_type += "; constrained estimate, unconstrained covariance"
     elif variant == "robust":
         theta_s = _robust(xs, y, theta_s)
@@ -276,19 +317,19 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                       metadata=dict(recording.metadata), n_epochs=n_epochs)
 
 
-def _constrained(gram, xty, scale):
-    """Least squares with Ks, Bs, M >= 0 (PSD) and M symmetric, via cvxpy + Clarabel on the Cholesky-reduced problem."""
+def _constrained(gram, xty, scale, symmetric_mass):
+    """Least squares with Ks, Bs, Ms >= 0 (PSD), M symmetric if asked, via cvxpy + Clarabel (Cholesky-reduced)."""
     import cvxpy as cp
 
     chol = np.linalg.cholesky(gram)
     z = np.linalg.solve(chol, xty)  # ||X T - Y||^2 = ||L^T T - z||^2 + const
     f0 = cp.Variable(2)
     K, B = cp.Variable((2, 2)), cp.Variable((2, 2))
-    M = cp.Variable((2, 2), symmetric=True)
+    M = cp.Variable((2, 2), symmetric=symmetric_mass)
     # coefficients of the scaled design: column i of theta is (F0_i, -K_i., -B_i., -M_i.) times the column scales
     theta = cp.vstack([f0[None, :], -K.T, -B.T, -M.T])
     theta_s = cp.multiply(np.repeat(scale[:, None], 2, axis=1), theta)
-    constraints = [(K + K.T) / 2 >> 0, (B + B.T) / 2 >> 0, M >> 0]
+    constraints = [(K + K.T) / 2 >> 0, (B + B.T) / 2 >> 0, ((M + M.T) / 2 if not symmetric_mass else M) >> 0]
     prob = cp.Problem(cp.Minimize(cp.sum_squares(chol.T @ theta_s - z)), constraints)
     prob.solve(solver=cp.CLARABEL)
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):

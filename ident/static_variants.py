@@ -55,6 +55,8 @@ def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
 def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int = 1000, seed: int = 0):
     """Total least squares K and its epoch-bootstrap covariance."""
     k = _tls(d, f, sd_d, sd_f)
+    if n_boot < 2:
+        return k, np.full((4, 4), np.nan)
     rng = np.random.default_rng(seed)
     n = d.shape[0]
     boots = []

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import fit_static
+from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_kalman, fit_static, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     PROFILES,
@@ -143,8 +143,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
     p.add_argument("recording")
-    p.add_argument("--method", choices=["static"], default="static")
-    p.add_argument("--variant", choices=VARIANTS, default="unconstrained")
+    p.add_argument("--method", choices=["static", "dynamic", "timevarying"], default="static")
+    p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
+                   help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
+    p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
+    p.add_argument("--delay", type=float, default=0.0, help="dynamic: force lags position by this much, s")
+    p.add_argument("--tv-method", choices=["kalman", "ensemble"], default="kalman",
+                   help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
+    p.add_argument("--process-noise", type=_positive, help="timevarying kalman: q per sqrt(s) (default: maximum likelihood)")
+    p.add_argument("--joint-space", action="store_true",
+                   help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
     p.add_argument("--json", dest="json_out", help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
     p.add_argument("--alpha", type=_fraction, default=0.05, help="level of the curl test (default 0.05)")
@@ -260,14 +268,38 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_fit(args) -> int:
+    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[args.method]
+    if args.variant not in allowed:
+        raise UsageError(f"--variant {args.variant} does not apply to --method {args.method}; "
+                         f"expected one of {', '.join(allowed)}")
     recording = _read(args)
-    fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
-                     hold_fraction=args.hold_fraction)
+    if args.method == "static":
+        fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
+                         hold_fraction=args.hold_fraction)
+    elif args.method == "dynamic":
+        fit = fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay)
+    elif args.tv_method == "kalman":
+        fit = fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
+    else:
+        fit = fit_ensemble(recording, cutoff=args.cutoff)
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
+    joint = None
+    if args.joint_space:
+        found = posture_from_metadata(recording.metadata)
+        if found is None:
+            raise UsageError(f"{recording.source}: --joint-space needs link_lengths_m and posture.q_deg in the metadata")
+        joint = joint_stiffness(fit.K, found[1], found[0])
+        obj["joint_space"] = joint.to_dict()
     text = json.dumps(to_jsonable(obj), indent=2)
     if args.json_out:
         write_text(args.json_out, text + "\n", force=args.force)
-    print(text if args.format == "json" else fit.summary(alpha=args.alpha, min_ratio=args.min_ratio))
+    if args.format == "json":
+        print(text)
+    else:
+        print(fit.summary(alpha=args.alpha, min_ratio=args.min_ratio))
+        if joint is not None:
+            print()
+            print(joint.summary())
     return 0
 
 

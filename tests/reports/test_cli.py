@@ -220,3 +220,42 @@ def test_synth_arm_subject_and_population(tmp_path, capsys):
     bad.write_text(json.dumps({"cv": {"stiffnes": 0.3}}))
     assert main(["synth", "population", "--n", "2", "--spread", str(bad), "-o", str(tmp_path / "p2")]) == 2
     _one_line_error(capsys, "spread 'cv'")
+
+
+def test_fit_dynamic_and_timevarying_from_the_command_line(tmp_path, capsys):
+    sched = tmp_path / "ms.csv"
+    assert main(["protocol", "multisine", "--periods", "1", "--period", "8", "-o", str(sched)]) == 0
+    rec = tmp_path / "rec.parquet"
+    assert main(["synth", "--protocol", str(sched), "-o", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--method", "dynamic", "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert FIT_KEYS <= set(out) and {"B_se", "M_se", "cov_type"} <= set(out)
+    truth = json.loads((tmp_path / "rec.json").read_text())["truth"]
+    np.testing.assert_allclose(out["K"], truth["K"], rtol=0.05, atol=2.0)
+    assert np.array(out["M"]).shape == (2, 2)
+    assert main(["fit", str(rec), "--method", "dynamic", "--variant", "constrained"]) == 0
+    assert "constrained" in capsys.readouterr().out
+    assert main(["fit", str(rec), "--method", "timevarying", "--format", "json", "--process-noise", "0.01"]) == 0
+    tv = json.loads(capsys.readouterr().out)
+    assert tv["tv_method"] == "kalman" and len(tv["K_t"]) == len(tv["t"])
+    assert main(["fit", str(rec), "--method", "dynamic", "--variant", "huber"]) == 2
+    _one_line_error(capsys, "does not apply to --method dynamic")
+
+
+def test_fit_joint_space(tmp_path, capsys):
+    arm = tmp_path / "arm.json"
+    arm.write_text(json.dumps({"type": "arm", "reflex": {"position_gain": [[0, 3], [0, 0]]}}))
+    sched = tmp_path / "s.csv"
+    assert main(["protocol", "ramp-hold", "--repetitions", "1", "-o", str(sched)]) == 0
+    rec = tmp_path / "r.csv"
+    assert main(["synth", "--subject", str(arm), "--protocol", str(sched), "-o", str(rec)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--joint-space", "--format", "json"]) == 0
+    js = json.loads(capsys.readouterr().out)["joint_space"]
+    assert js["reflex_antisymmetric"] == pytest.approx(1.5, abs=0.3)
+    plain = tmp_path / "plain.csv"
+    assert main(["synth", "-o", str(plain)]) == 0  # the linear subject: metadata has q_deg and link lengths too
+    capsys.readouterr()
+    assert main(["fit", str(plain), "--joint-space"]) == 0
+    assert "Joint stiffness R" in capsys.readouterr().out
