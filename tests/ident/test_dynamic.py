@@ -113,3 +113,17 @@ def test_to_frame_has_the_batch_columns(multisine_rec):
     assert len(row) == 1
     for col in ("Kxx", "Kxy_se", "Bxx", "Myy_se", "curl_p", "antisym_ratio", "shape", "orientation_deg"):
         assert col in row.columns
+
+
+def test_recovers_the_arm_subject():
+    """The arm's linearisation: K = J^-T R J^-1, B likewise, M = W^-1; second-order effects grow with amplitude."""
+    from synthetic import ArmSubject
+
+    sched = multisine(rms=0.002, f_min=0.3, f_max=10.0, period=10.0, periods=1, seed=1)
+    rec = ArmSubject().simulate(sched, seed=2)
+    fit = fit_dynamic(rec)
+    truth = rec.metadata["truth"]
+    assert _rel(fit.K, np.array(truth["K"])) < 0.04
+    assert _rel(fit.B, np.array(truth["B"])) < 0.03
+    assert _rel(fit.M, np.array(truth["M"])) < 0.02
+    assert np.all(np.abs(fit.K - np.array(truth["K"])) < 3 * fit.K_se)
