@@ -160,7 +160,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baseline-window", type=_positive, default=0.2, help="s before each onset (default 0.2)")
     p.add_argument("--hold-fraction", type=float, default=0.5, help="trailing fraction of the hold (default 0.5)")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
+    p.add_argument("--report", metavar="DIR", help="also write DIR/report.html with the figures and the summary")
     _reader_options(p)
+
+    p = sub.add_parser("report", help="fit many recordings: one table and one HTML page")
+    p.add_argument("recordings", nargs="+")
+    p.add_argument("--out", required=True, help="output folder (results.csv, results.parquet, report.html)")
+    p.add_argument("--method", choices=["static", "dynamic", "timevarying"], default="static")
+    p.add_argument("--variant", default="unconstrained", help="the method's variant (as for fit)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    g.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (the dask extra)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted batch in the same folder")
+    p.add_argument("--holm", action="store_true", help="Holm-correct the curl p-values across the batch")
+    p.add_argument("--alpha", type=_fraction, default=0.05)
+    p.add_argument("--min-ratio", type=float, default=0.05)
+    p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
     return parser
 
 
@@ -293,6 +308,10 @@ def _cmd_fit(args) -> int:
     text = json.dumps(to_jsonable(obj), indent=2)
     if args.json_out:
         write_text(args.json_out, text + "\n", force=args.force)
+    if args.report:
+        from .pages import write_fit_report
+
+        write_fit_report(fit, args.report, alpha=args.alpha, min_ratio=args.min_ratio, force=args.force)
     if args.format == "json":
         print(text)
     else:
@@ -303,7 +322,30 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-_COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit}
+def _cmd_report(args) -> int:
+    from .batch import run_batch
+
+    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[args.method]
+    if args.variant not in allowed:
+        raise UsageError(f"--variant {args.variant} does not apply to --method {args.method}; "
+                         f"expected one of {', '.join(allowed)}")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers must be a positive integer")
+    options = {"variant": args.variant} if args.method != "timevarying" else {}
+    result = run_batch(args.recordings, args.out, method=args.method, options=options, workers=args.workers,
+                       scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,
+                       alpha=args.alpha, min_ratio=args.min_ratio)
+    n = len(result.rows)
+    print(f"{args.out}: {n - result.n_failed} of {n} recordings fitted, {result.n_flagged} flagged, "
+          f"{result.n_failed} failed; results.csv, results.parquet, report.html")
+    for r in result.rows:
+        if r.get("error"):
+            print(f"springlike: error: {r['file']}: {r['error']}", file=sys.stderr)
+    return 2 if result.n_failed else 0
+
+
+_COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit,
+             "report": _cmd_report}
 
 
 def main(argv: list[str] | None = None) -> int:

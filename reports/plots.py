@@ -1,4 +1,4 @@
-"""Figures (matplotlib, object-oriented API: no pyplot state, no ``show()``).
+"""Figures of the stiffness itself (matplotlib object API: no pyplot state, no ``show()``).
 
 Every function takes ``ax=None`` (a new Figure is made) and returns the Figure.
 """
@@ -12,24 +12,30 @@ from matplotlib.patches import Circle, FancyArrowPatch
 
 from ident.stiffness import Stiffness
 
-__all__ = ["plot_stiffness_ellipse"]
+__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes"]
 
 
-def _axes(ax: Axes | None, figsize=(5.0, 5.0)) -> tuple[Figure, Axes]:
+def new_axes(ax: Axes | None = None, *, figsize=(5.0, 5.0), projection: str | None = None) -> tuple[Figure, Axes]:
+    """`ax` and its figure, or a new constrained-layout Figure with one Axes."""
     if ax is not None:
         return ax.figure, ax
     fig = Figure(figsize=figsize, layout="constrained")
-    return fig, fig.add_subplot()
+    return fig, fig.add_subplot(projection=projection)
+
+
+_axes = new_axes
 
 
 def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, title: str | None = None,
-                           curl_ci: tuple[float, float] | None = None, color: str = "C0") -> Figure:
+                           curl_ci: tuple[float, float] | None = None, color: str = "C0",
+                           compact: bool = False) -> Figure:
     """Stiffness ellipse of Ks with the curl part as a circle of radius |ka|.
 
     The ellipse drawn is the image of the unit circle under Ks (axes l1, l2 along
     the eigenvectors, in N/m; its area is the `size`), not the isopotential
     ellipse of eq. 18 (semi-axes proportional to 1/sqrt(l)). The circle's arrow
-    shows the sense of rotation of the curl field F = -Ka dx.
+    shows the sense of rotation of the curl field F = -Ka dx. `compact` leaves
+    out the legend, caption and labels (for thumbnails).
     """
     fig, ax = _axes(ax)
     theta = np.linspace(0.0, 2.0 * np.pi, 361)
@@ -55,6 +61,10 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     ax.set_aspect("equal")
     ax.axhline(0, color="0.8", lw=0.5)
     ax.axvline(0, color="0.8", lw=0.5)
+    if compact:
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return fig
     ax.set_xlabel("x (N/m)")
     ax.set_ylabel("y (N/m)")
     e = stiffness.ellipse
@@ -66,4 +76,65 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     ax.text(0.02, 0.02, caption, transform=ax.transAxes, fontsize=8, va="bottom",
             bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0})
     ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def plot_pincushion(K, ax: Axes | None = None, *, part: str = "K", n: int = 16, title: str | None = None) -> Figure:
+    """Pincushion diagram (Hogan 1985, Fig. 2A/B): the force F = -K u drawn from the tip of each unit displacement u.
+
+    Parameters
+    ----------
+    K : Stiffness or array_like (2, 2)
+        N/m. Forces are scaled so that the largest is as long as the unit vectors.
+    part : {'K', 'Ks', 'Ka'}
+        The whole stiffness, its spring-like part or its curl part.
+    n : int
+        Number of displacement directions around the circle.
+    """
+    s = K if isinstance(K, Stiffness) else Stiffness(K)
+    if part not in ("K", "Ks", "Ka"):
+        raise ValueError(f"invalid value for the 'part' parameter: expected 'K', 'Ks' or 'Ka', but got {part!r}")
+    mat = {"K": s.K, "Ks": s.Ks, "Ka": s.Ka}[part]
+    fig, ax = _axes(ax)
+    ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    u = np.column_stack([np.cos(ang), np.sin(ang)])
+    force = -u @ mat.T
+    scale = 1.0 / max(float(np.abs(np.hypot(*force.T)).max()), 1e-300)
+    circle = np.linspace(0, 2 * np.pi, 181)
+    ax.plot(np.cos(circle), np.sin(circle), color="0.75", lw=0.8)
+    ax.quiver(np.zeros(n), np.zeros(n), u[:, 0], u[:, 1], angles="xy", scale_units="xy", scale=1, color="0.6",
+              width=0.004, label="displacement")
+    ax.quiver(u[:, 0], u[:, 1], force[:, 0] * scale, force[:, 1] * scale, angles="xy", scale_units="xy", scale=1,
+              color="C3", width=0.006, label=f"force of {part} (scaled)")
+    ax.set_aspect("equal")
+    ax.set_xlim(-2.2, 2.2)
+    ax.set_ylim(-2.2, 2.2)
+    ax.set_title(title or f"Pincushion diagram of {part}")
+    ax.legend(loc="lower right", fontsize=8)
+    return fig
+
+
+def plot_potential(K, ax: Axes | None = None, *, extent: float = 1.0, surface: bool = False,
+                   title: str | None = None) -> Figure:
+    """Potential E = 1/2 dx^T Ks dx (eq. 18, Fig. 2C) as contours (or a 3-D surface) with isopotential ellipses.
+
+    The isopotential ellipses have semi-axes proportional to 1/sqrt(l) along Ks's eigenvectors.
+    """
+    s = K if isinstance(K, Stiffness) else Stiffness(K)
+    fig, ax = _axes(ax, projection="3d" if surface else None)
+    g = np.linspace(-extent, extent, 81)
+    xx, yy = np.meshgrid(g, g)
+    pts = np.stack([xx, yy], axis=-1)
+    energy = s.potential(pts)
+    if surface:
+        ax.plot_surface(xx, yy, energy, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
+        ax.contour(xx, yy, energy, levels=8, colors="k", linewidths=0.6, offset=0.0)
+        ax.set_zlabel("E (J)")
+    else:
+        cs = ax.contour(xx, yy, energy, levels=10, cmap="viridis")
+        ax.clabel(cs, fontsize=7, fmt="%.2g")
+        ax.set_aspect("equal")
+    ax.set_xlabel("dx (m)")
+    ax.set_ylabel("dy (m)")
+    ax.set_title(title or "Potential of the spring-like part (isopotential ellipses)")
     return fig

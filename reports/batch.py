@@ -1,0 +1,245 @@
+"""Batches: many recordings to one table and one HTML page, locally or on a Dask cluster.
+
+Each recording is fitted in a worker process (`fit_one`, which never raises:
+a failure becomes its row's `error`). Rows are appended to
+``DIR/progress.jsonl`` as each recording finishes, so an interrupted batch
+resumes (``resume=True``) without refitting what is done; ``results.csv``,
+``results.parquet`` and ``report.html`` are then written atomically from all
+rows. The flag rule's `alpha` and `min_ratio` are options; with `holm` the
+curl p-values are Holm-corrected across the batch before flagging.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult"]
+
+COLUMNS = ["file", "subject", "posture", "method", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
+           "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
+           "error"]
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def holm(p: Sequence[float | None]) -> list[float | None]:
+    """Holm's step-down adjustment; None (no test) stays None."""
+    idx = [i for i, v in enumerate(p) if v is not None and v == v]
+    vals = np.array([p[i] for i in idx], dtype=float)
+    out: list[float | None] = [None] * len(p)
+    if not idx:
+        return out
+    order = np.argsort(vals)
+    m = len(vals)
+    adj = np.maximum.accumulate((m - np.arange(m)) * vals[order])
+    adj = np.minimum(adj, 1.0)
+    for rank, j in enumerate(order):
+        out[idx[j]] = float(adj[rank])
+    return out
+
+
+def _posture_text(meta: dict) -> str | None:
+    p = meta.get("posture")
+    if isinstance(p, dict) and isinstance(p.get("q_deg"), list):
+        return "q = (" + ", ".join(f"{float(v):.1f}" for v in p["q_deg"]) + ") deg"
+    if isinstance(p, dict) and {"x", "y"} <= set(p):
+        return f"x = ({float(p['x']):.3f}, {float(p['y']):.3f}) m"
+    return None
+
+
+def fit_one(path: str, method: str = "static", options: dict | None = None, alpha: float = 0.05,
+            min_ratio: float = 0.05, thumbnail: bool = True) -> dict[str, Any]:
+    """Read and fit one recording; return its table row (never raises)."""
+    import warnings
+
+    from protocols import SpringlikeError, read_recording, with_epochs
+
+    from .pages import run_fit
+
+    row: dict[str, Any] = {c: None for c in COLUMNS}
+    row.update(file=str(path), method=method, flag=False)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rec = with_epochs(read_recording(path))
+            fit = run_fit(rec, method, **(options or {}))
+        d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
+        meta = rec.metadata
+        l1, l2 = fit.stiffness.eigenvalues
+        row.update(subject=meta.get("subject"), posture=_posture_text(meta), n_epochs=d["n_epochs"],
+                   Kxx=d["K"][0][0], Kxy=d["K"][0][1], Kyx=d["K"][1][0], Kyy=d["K"][1][1], l1=float(l1), l2=float(l2),
+                   size=d["ellipse"]["size"], shape=d["ellipse"]["shape"],
+                   orientation_deg=d["ellipse"]["orientation_deg"], ka=d["ka"], curl=d["curl"], curl_se=d["curl_se"],
+                   curl_p=d["curl_p"], antisym_ratio=d["antisym_ratio"], flag=bool(d["heteronymous_feedback"]))
+        if thumbnail:
+            from matplotlib.figure import Figure
+
+            from .html import figure_data_uri
+            from .plots import plot_stiffness_ellipse
+
+            fig = Figure(figsize=(2.4, 2.4), layout="constrained")
+            plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
+            row["thumbnail"] = figure_data_uri(fig, dpi=60)
+    except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
+        row["error"] = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+    except Exception as exc:  # an internal error still must not stop the batch
+        row["error"] = f"internal error: {type(exc).__name__}: {exc}"
+    return row
+
+
+@contextmanager
+def _single_threaded_blas() -> Iterator[None]:
+    """Pin BLAS threads to 1 in the worker processes started inside this block (they copy os.environ)."""
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _key(path: str, method: str) -> str:
+    return f"{os.path.abspath(path)}|{method}"
+
+
+class BatchResult:
+    """Rows of a finished batch and where they were written."""
+
+    def __init__(self, rows: list[dict], out: Path):
+        self.rows, self.out = rows, out
+
+    @property
+    def n_failed(self) -> int:
+        return sum(1 for r in self.rows if r.get("error"))
+
+    @property
+    def n_flagged(self) -> int:
+        return sum(1 for r in self.rows if r.get("flag"))
+
+
+def _iter_rows(paths, method, options, alpha, min_ratio, workers, scheduler):
+    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio)
+    if scheduler:
+        try:
+            from dask.distributed import Client, as_completed
+        except ImportError:
+            from protocols import SpringlikeError
+
+            raise SpringlikeError("--scheduler needs the dask extra: pip install 'springlike[dask]'") from None
+        with Client(scheduler, timeout="10s") as client:
+            futures = client.map(fit_one, paths, **args, pure=False)
+            for fut in as_completed(futures):
+                yield fut.result()
+        return
+    if workers <= 1:
+        for p in paths:
+            yield fit_one(p, **args)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed as done
+
+    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers,
+                                                      mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(fit_one, p, **args) for p in paths]
+        for fut in done(futures):
+            yield fut.result()
+
+
+def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, method: str = "static",
+              options: dict | None = None, workers: int | None = None, scheduler: str | None = None,
+              resume: bool = False, force: bool = False, use_holm: bool = False, alpha: float = 0.05,
+              min_ratio: float = 0.05, progress: bool | None = None) -> BatchResult:
+    """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html."""
+    from tqdm import tqdm
+
+    from protocols import SpringlikeError, check_writable
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "progress.jsonl"
+    finals = [out / "results.csv", out / "results.parquet", out / "report.html"]
+    done: dict[str, dict] = {}
+    if log.exists():
+        if not (resume or force):
+            raise SpringlikeError(f"{out}: holds an earlier batch; pass --resume to continue it or --force to start over")
+        if resume:
+            for line in log.read_text(encoding="utf-8").splitlines():
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut by an interruption: that recording is refitted
+                done[_key(row["file"], row["method"])] = row
+        else:
+            log.unlink()
+    for f in finals:
+        check_writable(f, force=force or resume)
+    paths = [str(p) for p in paths]
+    todo = [p for p in paths if _key(p, method) not in done]
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    show = sys.stderr.isatty() if progress is None else progress
+    with open(log, "a", encoding="utf-8") as fh, tqdm(total=len(paths), initial=len(paths) - len(todo), unit="rec",
+                                                      disable=not show, file=sys.stderr) as bar:
+        for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, scheduler):
+            fh.write(json.dumps(row) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+            done[_key(row["file"], row["method"])] = row
+            bar.update(1)
+    rows = [done[_key(p, method)] for p in paths]
+    adjusted = holm([r.get("curl_p") for r in rows])
+    for r, p_adj in zip(rows, adjusted):
+        r["curl_p_holm"] = p_adj
+        if use_holm and not r.get("error"):
+            ratio = r.get("antisym_ratio")
+            r["flag"] = bool(p_adj is not None and p_adj < alpha and ratio is not None and ratio >= min_ratio)
+    _write_outputs(rows, out, method=method, alpha=alpha, min_ratio=min_ratio, use_holm=use_holm)
+    return BatchResult(rows, out)
+
+
+def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm) -> None:
+    from matplotlib.figure import Figure
+
+    from protocols import atomic_path, write_text
+
+    from .html import render_batch_page
+
+    table = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in rows], columns=COLUMNS)
+    for col in ("subject", "posture", "error", "file", "method"):
+        table[col] = table[col].astype("string")
+    with atomic_path(out / "results.csv", force=True) as tmp:
+        table.to_csv(tmp, index=False)
+    with atomic_path(out / "results.parquet", force=True) as tmp:
+        table.to_parquet(tmp, index=False)
+    ok = [r for r in rows if not r.get("error")]
+    figures = []
+    if ok:
+        fig = Figure(figsize=(5.0, 4.0), layout="constrained")
+        ax = fig.add_subplot()
+        ratio = np.array([r["antisym_ratio"] for r in ok], dtype=float)
+        p = np.array([r.get("curl_p_holm" if use_holm else "curl_p") or np.nan for r in ok], dtype=float)
+        flagged = np.array([bool(r["flag"]) for r in ok])
+        y = -np.log10(np.clip(p, 1e-300, 1.0))
+        ax.scatter(ratio[~flagged], y[~flagged], color="C0", label="not flagged")
+        ax.scatter(ratio[flagged], y[flagged], color="C3", label="flagged")
+        ax.axhline(-np.log10(alpha), color="0.5", ls="--", lw=0.8)
+        ax.axvline(min_ratio, color="0.5", ls=":", lw=0.8)
+        ax.set_xlabel("||Ka|| / ||Ks||")
+        ax.set_ylabel("-log10 curl p" + (" (Holm)" if use_holm else ""))
+        ax.set_title("Curl across the batch")
+        ax.legend(fontsize=8)
+        figures.append(("Curl effect size against its significance; dashed: alpha, dotted: min_ratio", fig))
+    html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
+                             figures=figures)
+    write_text(out / "report.html", html, force=True)

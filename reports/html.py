@@ -1,0 +1,126 @@
+"""Self-contained HTML pages (jinja2, autoescape on): figures are embedded as PNG data URIs.
+
+Metadata from files (subject names, notes) is untrusted: autoescape makes it text.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import jinja2
+from matplotlib.figure import Figure
+
+__all__ = ["figure_data_uri", "render_fit_page", "render_batch_page"]
+
+_ENV = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em; color: #222; }
+pre { background: #f6f6f6; padding: 1em; overflow-x: auto; }
+table { border-collapse: collapse; font-size: 0.85em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; }
+th { background: #eee; cursor: pointer; }
+td.text { text-align: left; }
+tr.flagged { background: #fff1e6; }
+tr.failed { background: #fde8e8; }
+figure { display: inline-block; margin: 0.5em; }
+img.thumb { width: 120px; }
+"""
+
+# Checks in the browser that every embedded figure decoded; tests read the attribute from the DOM.
+_CHECK = """
+window.addEventListener("load", function () {
+  var imgs = document.images, ok = 0;
+  for (var i = 0; i < imgs.length; i++) { if (imgs[i].complete && imgs[i].naturalWidth > 0) ok++; }
+  document.body.setAttribute("data-figures", ok + "/" + imgs.length);
+});
+"""
+
+_SORT = """
+function sortTable(col) {
+  var table = document.getElementById("results"), body = table.tBodies[0];
+  var rows = Array.prototype.slice.call(body.rows);
+  var asc = table.getAttribute("data-sort") !== col + "a";
+  rows.sort(function (a, b) {
+    var x = a.cells[col].getAttribute("data-v"), y = b.cells[col].getAttribute("data-v");
+    var nx = parseFloat(x), ny = parseFloat(y);
+    var c = (isNaN(nx) || isNaN(ny)) ? String(x).localeCompare(String(y)) : nx - ny;
+    return asc ? c : -c;
+  });
+  rows.forEach(function (r) { body.appendChild(r); });
+  table.setAttribute("data-sort", col + (asc ? "a" : "d"));
+}
+"""
+
+_FIT = _ENV.from_string("""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>springlike: {{ source }}</title>
+<style>{{ style }}</style><script>{{ check | safe }}</script></head>
+<body>
+<h1>springlike {{ method }} fit</h1>
+<p>Recording <code>{{ source }}</code>{% if subject %}, subject <b>{{ subject }}</b>{% endif %}.</p>
+<pre>{{ summary }}</pre>
+{% for fig in figures %}<figure><img src="{{ fig.uri }}" alt="{{ fig.caption }}"><figcaption>{{ fig.caption }}</figcaption></figure>
+{% endfor %}
+</body></html>
+""")
+
+_BATCH = _ENV.from_string("""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>springlike batch report</title>
+<style>{{ style }}</style><script>{{ check | safe }}{{ sort | safe }}</script></head>
+<body>
+<h1>springlike batch report</h1>
+<p id="summary">{{ n_ok }} of {{ n_total }} recordings fitted ({{ method }});
+<b>{{ n_flagged }}</b> flagged for heteronymous feedback (curl p{% if holm %} Holm-corrected{% endif %} &lt; {{ alpha }}
+and ||Ka||/||Ks|| &ge; {{ min_ratio }}); {{ n_failed }} failed.</p>
+{% for fig in figures %}<figure><img src="{{ fig.uri }}" alt="{{ fig.caption }}"><figcaption>{{ fig.caption }}</figcaption></figure>
+{% endfor %}
+<table id="results">
+<thead><tr>{% for col in columns %}<th onclick="sortTable({{ loop.index0 }})">{{ col }}</th>{% endfor %}<th>ellipse</th></tr></thead>
+<tbody>
+{% for row in rows %}<tr class="{{ row.css }}">{% for cell in row.cells %}<td class="{{ cell.css }}" data-v="{{ cell.sort }}">{{ cell.text }}</td>{% endfor %}<td>{% if row.thumb %}<img class="thumb" src="{{ row.thumb }}" alt="ellipse">{% endif %}</td></tr>
+{% endfor %}</tbody></table>
+</body></html>
+""")
+
+
+def figure_data_uri(fig: Figure, *, dpi: int = 100) -> str:
+    """PNG data URI of a figure."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def render_fit_page(*, source: str, method: str, subject: str | None, summary: str,
+                    figures: list[tuple[str, Figure]]) -> str:
+    figs = [{"uri": figure_data_uri(f), "caption": c} for c, f in figures]
+    return _FIT.render(source=source, method=method, subject=subject, summary=summary, figures=figs,
+                       style=_STYLE, check=_CHECK)
+
+
+def _fmt(v) -> tuple[str, str]:
+    if v is None or (isinstance(v, float) and v != v):
+        return "", ""
+    if isinstance(v, bool):
+        return ("yes" if v else "no"), str(int(v))
+    if isinstance(v, float):
+        return f"{v:.4g}", repr(v)
+    return str(v), str(v)
+
+
+def render_batch_page(rows: list[dict], columns: list[str], *, method: str, alpha: float, min_ratio: float,
+                      holm: bool, figures: list[tuple[str, Figure]]) -> str:
+    body = []
+    for r in rows:
+        cells = []
+        for c in columns:
+            text, sort = _fmt(r.get(c))
+            cells.append({"text": text, "sort": sort, "css": "" if isinstance(r.get(c), (int, float)) else "text"})
+        css = "failed" if r.get("error") else ("flagged" if r.get("flag") else "")
+        body.append({"cells": cells, "css": css, "thumb": r.get("thumbnail")})
+    n_failed = sum(1 for r in rows if r.get("error"))
+    return _BATCH.render(rows=body, columns=columns, n_total=len(rows), n_ok=len(rows) - n_failed, n_failed=n_failed,
+                         n_flagged=sum(1 for r in rows if r.get("flag")), method=method, alpha=alpha,
+                         min_ratio=min_ratio, holm=holm, figures=[{"uri": figure_data_uri(f), "caption": c}
+                                                                   for c, f in figures],
+                         style=_STYLE, check=_CHECK, sort=_SORT)

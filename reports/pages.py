@@ -1,0 +1,67 @@
+"""Fitting one recording by name of method, and the HTML page of one fit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from matplotlib.figure import Figure
+
+from ident import fit_dynamic, fit_ensemble, fit_kalman, fit_static, posture_from_metadata
+
+from .html import render_fit_page
+from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
+from .plots_limb import plot_postures, plot_residuals, plot_stiffness_timecourse
+
+__all__ = ["run_fit", "fit_figures", "write_fit_report"]
+
+
+def run_fit(recording, method: str = "static", **options: Any):
+    """Fit `recording` with the named method ('static', 'dynamic', 'timevarying'/'kalman', 'ensemble')."""
+    if method == "static":
+        return fit_static(recording, **options)
+    if method == "dynamic":
+        return fit_dynamic(recording, **options)
+    if method in ("timevarying", "kalman"):
+        return fit_kalman(recording, **options)
+    if method == "ensemble":
+        return fit_ensemble(recording, **options)
+    raise ValueError(f"unknown method {method!r}")
+
+
+def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
+    """The figures of a fit's page, with captions."""
+    k = fit.stiffness
+    figs: list[tuple[str, Figure]] = []
+    if fit.method == "timevarying":
+        truth = (fit.metadata.get("truth") or {}).get("K_t") if isinstance(fit.metadata.get("truth"), dict) else None
+        figs.append(("K(t) with 95% bands", plot_stiffness_timecourse(fit, alpha=alpha, truth=truth)))
+    ci = None
+    if hasattr(fit, "curl_test"):
+        p, ci = fit.curl_test(alpha)
+    caption = "Stiffness ellipse (image of the unit circle under Ks) and the curl part"
+    if ci is not None and ci[0] == ci[0]:
+        caption += f"; curl {100 * (1 - alpha):g}% CI [{ci[0]:.3g}, {ci[1]:.3g}] N/m"
+    figs.append((caption, plot_stiffness_ellipse(k, curl_ci=ci)))
+    for part in ("K", "Ks", "Ka"):
+        figs.append((f"Pincushion diagram of {part}", plot_pincushion(k, part=part)))
+    extent = 0.01
+    figs.append(("Potential of Ks over +/- 10 mm (isopotential ellipses)", plot_potential(k, extent=extent)))
+    found = posture_from_metadata(fit.metadata)
+    if found is not None:
+        chain, q = found
+        figs.append(("Stiffness ellipse on the arm at the recorded posture", plot_postures(chain, [q], [k])))
+    if fit.method == "static":
+        figs.append(("Residual diagnostics", plot_residuals(fit)))
+    return figs
+
+
+def write_fit_report(fit, out: str | Path, *, alpha: float = 0.05, min_ratio: float = 0.05, force: bool = False) -> Path:
+    """Write DIR/report.html for one fit (atomically)."""
+    from protocols import write_text
+
+    out = Path(out)
+    html = render_fit_page(source=fit.source, method=fit.method, subject=fit.metadata.get("subject"),
+                           summary=fit.summary(alpha=alpha, min_ratio=min_ratio),
+                           figures=fit_figures(fit, alpha=alpha))
+    return write_text(out / "report.html", html, force=force)

@@ -1,0 +1,111 @@
+"""Figures on the limb: stiffness ellipses across postures drawn on the arm, mobility ellipses,
+K(t) with bands, and residual diagnostics. Each takes ``ax=None`` and returns the Figure."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from ident.stiffness import Stiffness
+from synthetic.chain import PlanarChain
+
+from .plots import new_axes
+
+__all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals"]
+
+
+def _ellipse_points(matrix: np.ndarray, n: int = 121) -> np.ndarray:
+    theta = np.linspace(0, 2 * np.pi, n)
+    return np.column_stack([np.cos(theta), np.sin(theta)]) @ matrix.T
+
+
+def plot_postures(chain: PlanarChain, postures: Sequence, stiffnesses: Sequence, ax: Axes | None = None, *,
+                  scale: float | None = None, title: str | None = None) -> Figure:
+    """Stiffness ellipses (image of the unit circle under Ks) at the hand, drawn on the arm at each posture.
+
+    `postures` are joint angles (rad); `scale` is metres per N/m (default: the largest ellipse spans 40 %
+    of the forearm).
+    """
+    fig, ax = new_axes(ax, figsize=(6.0, 6.0))
+    ks = [s if isinstance(s, Stiffness) else Stiffness(s) for s in stiffnesses]
+    if len(ks) != len(postures):
+        raise ValueError(f"give one stiffness per posture: {len(postures)} postures, {len(ks)} stiffnesses")
+    if scale is None:
+        biggest = max(float(k.eigenvalues.max()) for k in ks) or 1.0
+        scale = 0.4 * float(chain.lengths[-1]) / biggest
+    for i, (q, k) in enumerate(zip(postures, ks)):
+        joints = chain.joint_positions(q)
+        ax.plot(joints[:, 0], joints[:, 1], "-o", color="0.4", lw=2, ms=4, label="arm" if i == 0 else None)
+        pts = joints[-1] + scale * _ellipse_points(k.Ks)
+        ax.plot(pts[:, 0], pts[:, 1], color="C0", lw=1.5, label="stiffness ellipse" if i == 0 else None)
+    ax.plot([0], [0], "ks", ms=6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or f"Stiffness across postures ({scale * 1e3:.2g} mm per N/m)")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_mobility(chain: PlanarChain, postures: Sequence, ax: Axes | None = None, *, title: str | None = None) -> Figure:
+    """Mobility ellipses (Fig. 4B-E): the end-point momenta of equal kinetic energy, axes along W's
+    eigenvectors with lengths proportional to the square roots of the apparent masses."""
+    fig, ax = new_axes(ax, figsize=(6.0, 6.0))
+    reach = float(chain.lengths.sum())
+    for i, q in enumerate(postures):
+        joints = chain.joint_positions(q)
+        w = chain.endpoint_mobility(q)
+        vals, vecs = np.linalg.eigh(w)
+        axes = vecs @ np.diag(1.0 / np.sqrt(vals)) @ vecs.T  # sqrt of the mass matrix: momentum of unit energy
+        pts = joints[-1] + 0.15 * reach / max(1.0 / np.sqrt(vals.min()), 1e-12) * _ellipse_points(axes)
+        ax.plot(joints[:, 0], joints[:, 1], "-o", color="0.4", lw=2, ms=4, label="linkage" if i == 0 else None)
+        ax.plot(pts[:, 0], pts[:, 1], color="C2", lw=1.5, label="mobility ellipse" if i == 0 else None)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title or "End-point mobility ellipses")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_stiffness_timecourse(fit, ax: Axes | None = None, *, alpha: float = 0.05, truth=None,
+                              title: str | None = None) -> Figure:
+    """K(t) of a time-varying fit with its (1 - alpha) bands; `truth` rows (t, Kxx, Kxy, Kyx, Kyy) if known."""
+    fig, ax = new_axes(ax, figsize=(7.0, 4.0))
+    lo, hi = fit.bands(alpha)
+    for c, (name, i, j) in enumerate((("Kxx", 0, 0), ("Kxy", 0, 1), ("Kyx", 1, 0), ("Kyy", 1, 1))):
+        ax.fill_between(fit.t, lo[:, i, j], hi[:, i, j], color=f"C{c}", alpha=0.25, linewidth=0)
+        ax.plot(fit.t, fit.K_t[:, i, j], color=f"C{c}", lw=1.2, label=name)
+        if truth is not None:
+            tr = np.asarray(truth, dtype=float)
+            ax.plot(tr[:, 0], tr[:, 1 + 2 * i + j], "--", color=f"C{c}", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("stiffness (N/m)")
+    ax.set_title(title or f"K(t), {fit.tv_method}, {100 * (1 - alpha):g}% bands" + (" (dashed: truth)" if truth is not None else ""))
+    ax.legend(loc="best", fontsize=8, ncol=4)
+    return fig
+
+
+def plot_residuals(fit, fig: Figure | None = None) -> Figure:
+    """Residual diagnostics of a static fit: residual force against epoch (time order) and against direction."""
+    fig = fig or Figure(figsize=(8.0, 3.5), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    r = fit.residuals
+    d = fit.means.displacement
+    onsets = np.array([e.onset for e in fit.means.epochs])
+    direction = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360
+    for k, name in enumerate(("x", "y")):
+        ax1.plot(onsets, r[:, k], "o", ms=3, label=f"F{name}")
+        ax2.plot(direction, r[:, k], "o", ms=3, label=f"F{name}")
+    for ax in (ax1, ax2):
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.set_ylabel("residual force (N)")
+        ax.legend(fontsize=8)
+    ax1.set_xlabel("epoch onset (s)")
+    ax2.set_xlabel("displacement direction (deg)")
+    ax1.set_title("Residuals against time")
+    ax2.set_title("Residuals against direction")
+    return fig

@@ -1,0 +1,133 @@
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from protocols import ramp_and_hold, write_recording
+from reports import main
+from reports.batch import COLUMNS, holm, run_batch
+from synthetic import ArmSubject, LinearSubject, Reflex
+
+SCHED = ramp_and_hold(repetitions=2, seed=1)
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("recs")
+    paths = []
+    for i in range(4):
+        K = np.array([[300.0, 0.0], [0.0, 200.0]]) + (np.array([[0, 20.0], [-20.0, 0]]) if i == 3 else 0)
+        rec = LinearSubject(K=K, name=f"S{i}" if i else "<script>alert('x')</script>").simulate(SCHED, seed=i)
+        paths.append(write_recording(rec, folder / f"r{i}.csv"))
+    bad = folder / "broken.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 100)
+    return paths + [bad]
+
+
+def test_holm_adjustment():
+    assert holm([0.01, 0.04, 0.03, None]) == pytest.approx([0.03, 0.06, 0.06, None], abs=1e-12)
+    assert holm([0.5, 0.9]) == [1.0, 1.0]
+
+
+def test_batch_table_and_page(tmp_path, recordings):
+    out = tmp_path / "batch"
+    res = run_batch(recordings, out, workers=1)
+    table = pd.read_csv(out / "results.csv")
+    assert list(table.columns) == COLUMNS
+    assert len(table) == 5 and res.n_failed == 1
+    assert table["error"].notna().sum() == 1 and "broken.mcap" in table.loc[table["error"].notna(), "file"].item()
+    assert table.loc[3, "flag"] and not table.loc[1, "flag"]
+    pq = pd.read_parquet(out / "results.parquet")
+    assert list(pq.columns) == COLUMNS and len(pq) == 5
+    html = (out / "report.html").read_text()
+    assert "<script>alert('x')</script>" not in html
+    assert "&lt;script&gt;alert(&#39;x&#39;)&lt;/script&gt;" in html
+    assert "1</b> flagged" in html and "4 of 5 recordings fitted" in html
+
+
+def test_holm_flag_and_options(tmp_path, recordings):
+    res = run_batch(recordings[:4], tmp_path / "h", workers=1, use_holm=True, alpha=0.01, min_ratio=0.2)
+    rows = res.rows
+    assert all(r["curl_p_holm"] >= r["curl_p"] for r in rows)
+    assert not rows[3]["flag"]  # ratio 0.08 < min_ratio 0.2
+    assert "&lt; 0.01" in (tmp_path / "h" / "report.html").read_text()
+
+
+def test_interrupted_batch_resumes_without_refitting(tmp_path, recordings, monkeypatch):
+    out = tmp_path / "r"
+    run_batch(recordings[:2], out, workers=1)
+    lines = (out / "progress.jsonl").read_text().splitlines()
+    (out / "progress.jsonl").write_text("\n".join(lines[:1]) + "\n" + lines[1][:20])  # killed mid-write
+    import reports.batch as batch
+
+    fitted = []
+    real = batch.fit_one
+    monkeypatch.setattr(batch, "fit_one", lambda p, **k: fitted.append(p) or real(p, **k))
+    with pytest.raises(Exception, match="--resume"):
+        run_batch(recordings[:3], out, workers=1)
+    res = run_batch(recordings[:3], out, workers=1, resume=True)
+    assert fitted == [str(recordings[1]), str(recordings[2])]
+    assert len(res.rows) == 3 and len(pd.read_csv(out / "results.csv")) == 3
+
+
+def test_process_pool(tmp_path, recordings):
+    res = run_batch(recordings, tmp_path / "pool", workers=2)
+    serial = run_batch(recordings, tmp_path / "serial", workers=1)
+    for a, b in zip(res.rows, serial.rows):
+        assert a["file"] == b["file"] and a["Kxx"] == b["Kxx"] and a["error"] == b["error"]
+
+
+def test_report_command(tmp_path, recordings, capsys):
+    out = tmp_path / "cli"
+    assert main(["report", *map(str, recordings), "--out", str(out), "--workers", "1", "--holm"]) == 2
+    captured = capsys.readouterr()
+    assert "4 of 5 recordings fitted" in captured.out and "broken.mcap" in captured.err
+    assert main(["report", *map(str, recordings[:4]), "--out", str(tmp_path / "ok"), "--workers", "1"]) == 0
+
+
+def test_fit_report_page(tmp_path, recordings, capsys):
+    assert main(["fit", str(recordings[0]), "--report", str(tmp_path / "one")]) == 0
+    html = (tmp_path / "one" / "report.html").read_text()
+    assert html.count("<img") >= 6 and "&lt;script&gt;" in html and "<script>alert" not in html
+
+
+def test_dask_cluster_on_loopback(tmp_path, recordings):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True,
+                                  dashboard_address=None) as cluster:
+        res = run_batch(recordings, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    local = run_batch(recordings, tmp_path / "local", workers=1)
+    assert [r["Kxx"] for r in res.rows] == [r["Kxx"] for r in local.rows]
+    assert res.n_failed == 1
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def test_report_renders_in_headless_chromium(tmp_path, recordings):
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("headless Chromium is not installed (.ci/run installs Debian's chromium when it can)")
+    out = tmp_path / "view"
+    run_batch(recordings, out, workers=1)
+    profile = tempfile.mkdtemp()
+    dom = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                          "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                          f"--user-data-dir={profile}", "--virtual-time-budget=3000", "--dump-dom",
+                          (out / "report.html").resolve().as_uri()],
+                         capture_output=True, text=True, timeout=120).stdout
+    assert dom.count("<tr class") == 5  # one rendered row per recording
+    n_img = (out / "report.html").read_text().count("<img")
+    assert f'data-figures="{n_img}/{n_img}"' in dom  # every embedded figure decoded
+    assert "<script>alert" not in dom
