@@ -3,6 +3,8 @@
 Uses protocols, and synthetic's mechanics only.
 """
 
+from .design import (NoiseModel, StaticDesign, compare_protocols, default_candidates, min_detectable_ratio,
+                     optimal_directions, power, predict_dynamic, predict_static, repetitions_needed)
 from .dynamic import DYNAMIC_VARIANTS, DynamicFit, filtered_kinematics, fit_dynamic
 from .hac import default_lags, newey_west, newey_west_direct
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
@@ -20,4 +22,6 @@ __all__ = [
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
     "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GRID",
     "joint_stiffness", "JointStiffness", "posture_from_metadata",
+    "NoiseModel", "StaticDesign", "predict_static", "predict_dynamic", "power", "min_detectable_ratio",
+    "repetitions_needed", "optimal_directions", "compare_protocols", "default_candidates",
 ]

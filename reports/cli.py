@@ -176,6 +176,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=_fraction, default=0.05)
     p.add_argument("--min-ratio", type=float, default=0.05)
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
+
+    p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
+    p.add_argument("--protocol", help="a ramp-and-hold schedule file (default: compare candidate protocols)")
+    p.add_argument("--directions", type=int, help="build the protocol: number of directions")
+    p.add_argument("--amplitude", type=_positive, help="build the protocol: amplitude, m (default 0.008)")
+    p.add_argument("--repetitions", type=int, help="build the protocol: repetitions (default 5)")
+    p.add_argument("--hold", type=_positive, help="build the protocol: hold duration, s (default 0.5)")
+    p.add_argument("--stiffness", help="JSON with K (N/m), or a subject file (its true K); default the demo arm's K")
+    p.add_argument("--force-noise", type=float, default=0.1, help="force noise RMS, N (default 0.1)")
+    p.add_argument("--force-bandwidth", type=_positive, help="force noise corner, Hz (default: white)")
+    p.add_argument("--position-noise", type=float, default=20e-6, help="encoder noise RMS, m (default 2e-5)")
+    p.add_argument("--stiffness-cv", type=float, default=0.0, help="trial-to-trial stiffness variability (CV)")
+    p.add_argument("--curl-ratio", type=float, default=0.1, help="the antisym_ratio to detect (default 0.1)")
+    p.add_argument("--power", type=_fraction, default=0.9, help="the wanted power (default 0.9)")
+    p.add_argument("--alpha", type=_fraction, default=0.05)
+    p.add_argument("--optimal", type=int, metavar="N", help="also print D- and curl-optimal directions for N epochs")
+    p.add_argument("--json", dest="json_out", help="write the table as JSON")
+    p.add_argument("--plot", help="draw power against curl ratio for the protocols (PNG)")
+    p.add_argument("--force", action="store_true")
     return parser
 
 
@@ -344,8 +363,14 @@ def _cmd_report(args) -> int:
     return 2 if result.n_failed else 0
 
 
+def _cmd_design(args) -> int:
+    from .design_cli import run_design
+
+    return run_design(args)
+
+
 _COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit,
-             "report": _cmd_report}
+             "report": _cmd_report, "design": _cmd_design}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,323 @@
+"""Experiment design: the predicted precision of a protocol and its power to detect curl.
+
+Static (Mussa-Ivaldi) estimate, for a schedule with epochs i of commanded hold
+displacement d_i (m), hold window = the last half of the hold (n_h samples),
+baseline window = 0.2 s before onset (n_b samples):
+
+1. Noise of an epoch's force mean. The force noise has RMS s_F and
+   autocorrelation rho(tau): white (rho = delta) or a first-order low-pass of
+   corner f_c (rho = exp(-2 pi f_c |tau|)). The difference of the hold and
+   baseline means then has variance
+       v = s_F^2 [S_HH / n_h^2 + S_BB / n_b^2 - 2 S_HB / (n_h n_b)],
+   S_XY = sum over j in X, k in Y of rho(t_j - t_k), computed exactly from the
+   windows' sample times. White noise gives s_F^2 (1/n_h + 1/n_b).
+2. Encoder noise s_x (white) makes the displacement means noisy by
+   s_x^2 (1/n_h + 1/n_b) per axis; to first order it adds K Sigma_d K^T to the
+   force residual (the small attenuation it also causes is ignored).
+3. Trial-to-trial variability of the stiffness with coefficient of variation cv
+   adds cv^2 (K d_i)(K d_i)^T to epoch i's residual (heteroskedastic).
+4. Cov(vec K) = (I (x) C) [sum_i Omega_i (x) d_i d_i^T] (I (x) C), C = (D^T D)^-1,
+   Omega_i the epoch's residual covariance (the sandwich; with no variability it
+   is Sigma (x) C, the estimator's own formula). The curl's standard error is
+   sqrt(c^T Cov c) for c picking Kyx - Kxy.
+5. Power of the two-sided t-test at level alpha for a true curl of size delta:
+   P(|T| > t_{1-alpha/2}) with T noncentral t, df from Satterthwaite (as the
+   estimator's) and noncentrality delta / se. A curl of antisym_ratio r on a
+   given Ks is delta = sqrt(2) r ||Ks||_F (since ||Ka||_F = sqrt(2) |ka| and
+   curl = -2 ka).
+
+Assumptions: epochs independent (noise correlation time much shorter than the
+rest between epochs); the hold force has settled (no viscous or inertial
+force in the hold window); a linear subject. The Monte Carlo of
+``tests/benchmarks/bench_design_mc.py`` checks the formulas against the real
+estimator on synthetic subjects.
+
+Dynamic estimate, for a stochastic or multisine schedule: the design X of
+(1, d, d', d'') from the schedule, filtered and thinned as `fit_dynamic` does;
+with force noise of autocorrelation rho, Cov = (X^T X)^-1 X^T Omega X (X^T X)^-1,
+Omega_ts = s_F^2 rho(t - s) (exact for the thinned series).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import optimize, stats
+
+from protocols.errors import DesignError
+from protocols.schedule import Schedule, ramp_and_hold
+
+from .inference import satterthwaite_df
+from .stiffness import Stiffness
+
+__all__ = ["NoiseModel", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
+           "optimal_directions", "predict_dynamic", "compare_protocols", "default_candidates"]
+
+_C = np.array([0.0, -1.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Force noise (RMS N, white when bandwidth is None, else a first-order low-pass corner in Hz),
+    encoder noise (RMS m, white) and trial-to-trial stiffness variability (coefficient of variation)."""
+
+    force_rms: float = 0.1
+    force_bandwidth: float | None = None
+    position_rms: float = 20e-6
+    stiffness_cv: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("force_rms", "position_rms", "stiffness_cv"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise DesignError(f"invalid value for the noise '{name}' parameter: expected >= 0, but got {v!r}")
+        if self.force_bandwidth is not None and not self.force_bandwidth > 0:
+            raise DesignError(f"invalid value for 'force_bandwidth': expected > 0 Hz or None, but got {self.force_bandwidth!r}")
+
+    def rho(self, lag_s: NDArray) -> NDArray:
+        """Autocorrelation of the force noise at lags (s)."""
+        if self.force_bandwidth is None:
+            return (np.asarray(lag_s) == 0).astype(float)
+        return np.exp(-2.0 * np.pi * self.force_bandwidth * np.abs(lag_s))
+
+
+def _window_sums(rho, times_a: NDArray, times_b: NDArray) -> float:
+    """sum_{j in A, k in B} rho(t_j - t_k) for evenly spaced windows, via the distribution of lags."""
+    dt = times_a[1] - times_a[0] if times_a.size > 1 else 1.0
+    na, nb = times_a.size, times_b.size
+    offset = int(round((times_a[0] - times_b[0]) / dt))
+    lags = np.arange(-(nb - 1), na)  # j - k in samples, with j, k counted from each window's start
+    counts = np.minimum(np.minimum(lags + nb, na - lags), min(na, nb)).clip(min=0)
+    return float(np.sum(counts * rho((lags + offset) * dt)))
+
+
+@dataclass(frozen=True, eq=False)
+class StaticDesign:
+    """Predicted precision of the static estimate under a schedule and noise model."""
+
+    cov: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+    curl_se: float
+    curl_df: float
+    n_epochs: int
+    K: NDArray[np.float64]
+    protocol: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def K_se(self) -> NDArray[np.float64]:
+        return np.sqrt(np.diag(self.cov)).reshape(2, 2)
+
+    def curl_for_ratio(self, ratio: float) -> float:
+        """|curl| (N/m) of an antisymmetric part with ||Ka||/||Ks|| = ratio on this K's Ks."""
+        return float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(self.K).Ks))
+
+    def power(self, ratio: float, alpha: float = 0.05) -> float:
+        return power(self.curl_for_ratio(ratio), self.curl_se, self.curl_df, alpha)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"n_epochs": self.n_epochs, "K_se": self.K_se.tolist(), "curl_se": self.curl_se,
+                "curl_df": self.curl_df, "protocol": self.protocol}
+
+
+def _epoch_design(schedule: Schedule, baseline_window: float, hold_fraction: float):
+    d, windows = [], []
+    for e in schedule.epochs:
+        hold = (schedule.t >= e.hold_end - hold_fraction * e.hold_duration - 1e-9) & (schedule.t <= e.hold_end + 1e-9)
+        base = (schedule.t >= e.onset - baseline_window - 1e-9) & (schedule.t < e.onset - 1e-9)
+        if hold.sum() < 2 or base.sum() < 2:
+            raise DesignError(f"epoch {e.index} lacks a hold window or a {baseline_window:g} s baseline window")
+        d.append(schedule.displacement[hold].mean(axis=0) - schedule.displacement[base].mean(axis=0))
+        windows.append((schedule.t[hold], schedule.t[base]))
+    return np.array(d), windows
+
+
+def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseModel(), *,
+                   baseline_window: float = 0.2, hold_fraction: float = 0.5) -> StaticDesign:
+    """Predicted covariance of the static K estimate, the curl's standard error and its degrees of freedom."""
+    K = np.asarray(K, dtype=float)
+    d, windows = _epoch_design(schedule, baseline_window, hold_fraction)
+    n = d.shape[0]
+    if n < 3:
+        raise DesignError(f"{n} epochs: the static fit needs at least 3")
+    sv = np.linalg.svd(d, compute_uv=False)
+    if sv[1] * 1e3 <= sv[0]:
+        raise DesignError("all epoch displacements lie on one line: K cannot be identified")
+    c = np.linalg.inv(d.T @ d)
+    meat = np.zeros((4, 4))
+    sigma_mean = np.zeros((2, 2))
+    for di, (th, tb) in zip(d, windows):
+        nh, nb = th.size, tb.size
+        v = noise.force_rms**2 * (_window_sums(noise.rho, th, th) / nh**2 + _window_sums(noise.rho, tb, tb) / nb**2
+                                  - 2 * _window_sums(noise.rho, th, tb) / (nh * nb))
+        vd = noise.position_rms**2 * (1.0 / nh + 1.0 / nb)
+        kd = K @ di
+        omega = v * np.eye(2) + vd * K @ K.T + noise.stiffness_cv**2 * np.outer(kd, kd)
+        sigma_mean += omega / n
+        meat += np.kron(omega, np.outer(di, di))
+    bread = np.kron(np.eye(2), c)
+    cov = bread @ meat @ bread
+    curl_se = float(np.sqrt(_C @ cov @ _C))
+    cx, cy = _C[:2], _C[2:]
+    q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
+    df = satterthwaite_df(sigma_mean, q, n - 2)
+    return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df, n_epochs=n, K=K,
+                        protocol=dict(schedule.options))
+
+
+def power(curl: float, se: float, df: float, alpha: float = 0.05) -> float:
+    """Power of the two-sided t-test of curl = 0 when the true curl is `curl` (noncentral t)."""
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    lam = abs(curl) / se
+    upper = float(stats.nct.sf(crit, df, lam))
+    lower = float(stats.nct.cdf(-crit, df, lam))  # the wrong-sign tail; scipy returns nan once it underflows
+    return min(1.0, upper + (lower if np.isfinite(lower) else 0.0))
+
+
+def min_detectable_ratio(design: StaticDesign, *, alpha: float = 0.05, target: float = 0.8) -> float:
+    """Smallest antisym_ratio detected with probability `target` at level `alpha`."""
+    f = lambda r: design.power(r, alpha) - target  # noqa: E731
+    hi = 1e-3
+    while f(hi) < 0:
+        hi *= 2
+        if hi > 1e3:
+            return float("inf")
+    return float(optimize.brentq(f, 0.0, hi, xtol=1e-6))
+
+
+def repetitions_needed(make_schedule, K: ArrayLike, noise: NoiseModel, *, ratio: float, alpha: float = 0.05,
+                       target: float = 0.9, max_repetitions: int = 200) -> int | None:
+    """Smallest number of repetitions r for which `make_schedule(r)` detects `ratio` with power `target`."""
+    for r in range(1, max_repetitions + 1):
+        try:
+            if predict_static(make_schedule(r), K, noise).power(ratio, alpha) >= target:
+                return r
+        except DesignError:
+            continue
+    return None
+
+
+def _curl_var_and_logdet(angles: NDArray, sigma: NDArray) -> tuple[float, float]:
+    u = np.column_stack([np.cos(angles), np.sin(angles)])
+    m = u.T @ u
+    det = np.linalg.det(m)
+    if det <= 1e-12:
+        return float("inf"), -float("inf")
+    c = np.linalg.inv(m)
+    return float(_C @ np.kron(sigma, c) @ _C), float(np.log(det))
+
+
+def optimal_directions(n_epochs: int, *, criterion: str = "D", sigma: ArrayLike = np.eye(2), seed: int = 0,
+                       starts: int = 20) -> NDArray[np.float64]:
+    """Directions (deg, in [0, 360)) of `n_epochs` equal-amplitude steps, optimal for K ('D': maximum
+    det D^T D) or for the curl ('curl': minimum variance of Kyx - Kxy under residual covariance `sigma`)."""
+    if n_epochs < 2:
+        raise DesignError("at least 2 epochs are needed to identify K")
+    sigma = np.asarray(sigma, dtype=float)
+    idx = 0 if criterion == "curl" else 1
+    if criterion not in ("D", "curl"):
+        raise DesignError(f"invalid value for the 'criterion' parameter: expected 'D' or 'curl', but got {criterion!r}")
+    sign = 1.0 if idx == 0 else -1.0
+    rng = np.random.default_rng(seed)
+    best, best_val = None, np.inf
+    for s in range(starts):
+        x0 = np.linspace(0, np.pi, n_epochs, endpoint=False) if s == 0 else rng.uniform(0, 2 * np.pi, n_epochs)
+        res = optimize.minimize(lambda a: sign * _curl_var_and_logdet(a, sigma)[idx], x0, method="Nelder-Mead",
+                                options={"xatol": 1e-6, "fatol": 1e-12, "maxiter": 4000})
+        if res.fun < best_val:
+            best, best_val = res.x, res.fun
+    return np.sort(np.degrees(best) % 360.0)
+
+
+def predict_dynamic(schedule: Schedule, K: ArrayLike, B: ArrayLike, M: ArrayLike, noise: NoiseModel = NoiseModel(),
+                    *, cutoff: float = 30.0) -> dict[str, NDArray[np.float64]]:
+    """Predicted standard errors of the dynamic estimate's K, B and M ({'K_se': (2, 2), ...})."""
+    from .dynamic import filtered_kinematics
+
+    t = schedule.t
+    rate = schedule.rate
+    trim = int(np.ceil(3.0 / cutoff * rate))
+    step = max(1, int(rate // (5.0 * cutoff)))
+    idx = np.arange(trim, t.size - trim, step)
+    xf, v, a, _ = filtered_kinematics(t, schedule.displacement, np.zeros_like(schedule.displacement), cutoff=cutoff,
+                                      at=idx)
+    x = np.column_stack([np.ones(idx.size), xf - xf.mean(axis=0), v, a])
+    xtx_inv = np.linalg.inv(x.T @ x)
+    dt = step / rate
+    # correlation of the force noise after the estimator's low-pass: white noise becomes band-limited at the
+    # cutoff (sinc); coloured noise slower than the cutoff keeps its own exponential correlation
+    if noise.force_bandwidth is None:
+        var, rho = noise.force_rms**2 * 2 * cutoff / rate, lambda lag: np.sinc(2 * cutoff * lag)
+    else:
+        eff = NoiseModel(force_rms=noise.force_rms, force_bandwidth=min(noise.force_bandwidth, cutoff))
+        var, rho = noise.force_rms**2, eff.rho
+    meat = x.T @ x * rho(0.0)
+    for lag in range(1, min(idx.size - 1, 400)):
+        r = float(rho(lag * dt))
+        if abs(r) < 1e-4 and lag > 20:
+            break
+        cross = x[lag:].T @ x[:-lag]
+        meat += r * (cross + cross.T)
+    cov = var * xtx_inv @ meat @ xtx_inv
+    se = np.sqrt(np.diag(cov))
+    # both force rows share the design and independent, equal noise: Kyx (row y, d_x) and Kxy (row x, d_y)
+    return {"K_se": np.tile(se[1:3], (2, 1)), "B_se": np.tile(se[3:5], (2, 1)), "M_se": np.tile(se[5:7], (2, 1)),
+            "curl_se": float(np.hypot(se[1], se[2]))}
+
+
+def compare_protocols(schedules: dict[str, Schedule], K: ArrayLike, noise: NoiseModel, *, ratio: float,
+                      alpha: float = 0.05, target: float = 0.9, B: ArrayLike | None = None,
+                      M: ArrayLike | None = None) -> list[dict[str, Any]]:
+    """One row per named schedule: epochs, duration, predicted SEs, power at `ratio`, and the minimum
+    detectable ratio at `target` power. Ramp-and-hold schedules get the static prediction; stochastic and
+    multisine ones (one long epoch) the dynamic one, with `B` and `M` (default the demo arm's)."""
+    rows = []
+    for name, sched in schedules.items():
+        if sched.options.get("protocol") in ("stochastic", "multisine"):
+            rows.append(_dynamic_row(name, sched, K, noise, ratio, alpha, target, B, M))
+            continue
+        des = predict_static(sched, K, noise)
+        rows.append({"protocol": name, "n_epochs": des.n_epochs, "duration_s": sched.duration,
+                     "K_se_mean": float(des.K_se.mean()), "curl_se": des.curl_se, "curl_df": des.curl_df,
+                     "power": des.power(ratio, alpha),
+                     "min_detectable_ratio": min_detectable_ratio(des, alpha=alpha, target=target)})
+    return rows
+
+
+def _dynamic_row(name, sched, K, noise, ratio, alpha, target, B, M) -> dict[str, Any]:
+    if B is None or M is None:
+        from synthetic.linear import LinearSubject
+
+        arm = LinearSubject.from_arm(np.radians([45.0, 90.0]))
+        B, M = arm.B if B is None else B, arm.M if M is None else M
+    pred = predict_dynamic(sched, K, B, M, noise)
+    delta = float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(K).Ks))
+    big = 10_000.0  # the dynamic fit's degrees of freedom are in the thousands: a normal reference
+    f = lambda r: power(np.sqrt(2.0) * r * np.linalg.norm(Stiffness(K).Ks), pred["curl_se"], big, alpha) - target  # noqa: E731
+    hi = 1e-3
+    while f(hi) < 0 and hi < 1e3:
+        hi *= 2
+    return {"protocol": name, "n_epochs": len(sched.epochs), "duration_s": sched.duration,
+            "K_se_mean": float(pred["K_se"].mean()), "curl_se": pred["curl_se"], "curl_df": big,
+            "power": power(delta, pred["curl_se"], big, alpha),
+            "min_detectable_ratio": float(optimize.brentq(f, 0.0, hi, xtol=1e-6)) if f(hi) >= 0 else float("inf"),
+            "estimate": "dynamic"}
+
+
+def default_candidates(amplitude: float = 0.008, repetitions: int = 5, hold: float = 0.5) -> dict[str, Schedule]:
+    """The candidate protocols `springlike design` compares when none is given."""
+    out = {}
+    for n in (4, 8, 16):
+        out[f"{n} directions x {repetitions} reps, {1e3 * amplitude:g} mm"] = ramp_and_hold(
+            n, amplitude, repetitions=repetitions, hold=hold, seed=0)
+    out[f"8 directions x {repetitions} reps, {1e3 * amplitude / 2:g} mm"] = ramp_and_hold(
+        8, amplitude / 2, repetitions=repetitions, hold=hold, seed=0)
+    out[f"8 directions x {2 * repetitions} reps, {1e3 * amplitude:g} mm"] = ramp_and_hold(
+        8, amplitude, repetitions=2 * repetitions, hold=hold, seed=0)
+    from protocols.stochastic import stochastic
+
+    for bw in (5.0, 10.0):
+        out[f"stochastic 2 mm RMS, {bw:g} Hz, 45 s"] = stochastic(0.002, bw, 45.0, seed=0)
+    return out

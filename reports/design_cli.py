@@ -1,0 +1,110 @@
+"""``springlike design``: predicted precision and power of protocols, as a table, JSON and a plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ident.design import (NoiseModel, compare_protocols, default_candidates, optimal_directions, power,
+                          predict_static, repetitions_needed)
+from protocols import SpringlikeError, atomic_path, ramp_and_hold, read_schedule, to_jsonable, write_text
+
+__all__ = ["run_design", "load_stiffness"]
+
+
+def load_stiffness(path: str | None) -> np.ndarray:
+    """K from {"K": ...}, from a subject file (its true K), or the demo arm's K when `path` is None."""
+    from synthetic import LinearSubject, Subject
+
+    if path is None:
+        return LinearSubject.from_arm(np.radians([45.0, 90.0])).K
+    try:
+        obj = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpringlikeError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SpringlikeError(f"{path}: not valid JSON ({exc})") from None
+    if isinstance(obj, dict) and set(obj) == {"K"}:
+        K = np.asarray(obj["K"], dtype=float) if isinstance(obj["K"], list) else None
+        if K is None or K.shape != (2, 2) or not np.all(np.isfinite(K)):
+            raise SpringlikeError(f"{path}: 'K' must be a finite 2x2 matrix (N/m)")
+        return K
+    subject = Subject.from_dict(obj)
+    return np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K)
+
+
+def run_design(args) -> int:
+    K = load_stiffness(args.stiffness)
+    noise = NoiseModel(force_rms=args.force_noise, force_bandwidth=args.force_bandwidth,
+                       position_rms=args.position_noise, stiffness_cv=args.stiffness_cv)
+    built = any(v is not None for v in (args.directions, args.amplitude, args.repetitions, args.hold))
+    if args.protocol and built:
+        raise SpringlikeError("give either --protocol or the protocol options (--directions, ...), not both")
+    if args.protocol:
+        schedules = {Path(args.protocol).name: read_schedule(args.protocol)}
+        makers = {}
+    elif built:
+        opts = dict(directions=args.directions or 8, amplitude=args.amplitude or 0.008, hold=args.hold or 0.5)
+        reps = args.repetitions or 5
+        name = f"{opts['directions']} directions x {reps} reps, {1e3 * opts['amplitude']:g} mm"
+        schedules = {name: ramp_and_hold(opts["directions"], opts["amplitude"], repetitions=reps, hold=opts["hold"], seed=0)}
+        makers = {name: lambda r, o=opts: ramp_and_hold(o["directions"], o["amplitude"], repetitions=r, hold=o["hold"], seed=0)}
+    else:
+        schedules = default_candidates()
+        makers = {}
+        for name, sched in schedules.items():
+            o = sched.options
+            if o.get("protocol") == "ramp-hold":
+                makers[name] = lambda r, o=o: ramp_and_hold(o["directions_deg"], o["amplitude_m"], repetitions=r,
+                                                            hold=o["hold_s"], seed=0)
+    rows = compare_protocols(schedules, K, noise, ratio=args.curl_ratio, alpha=args.alpha, target=args.power)
+    for row in rows:
+        maker = makers.get(row["protocol"])
+        row["repetitions_needed"] = (repetitions_needed(maker, K, noise, ratio=args.curl_ratio, alpha=args.alpha,
+                                                        target=args.power) if maker else None)
+    print(f"Predicted precision of the static estimate; K = {np.round(K, 1).tolist()} N/m; force noise "
+          f"{args.force_noise:g} N ({'white' if args.force_bandwidth is None else f'{args.force_bandwidth:g} Hz'}), "
+          f"encoder {1e6 * args.position_noise:g} um, stiffness CV {args.stiffness_cv:g}")
+    print(f"power at curl ratio {args.curl_ratio:g} (alpha {args.alpha:g}); minimum detectable ratio at power {args.power:g}")
+    print()
+    head = f"{'protocol':<36} {'epochs':>6} {'time s':>7} {'K se':>8} {'curl se':>8} {'power':>6} {'min ratio':>9} {'reps':>5}"
+    print(head)
+    for r in rows:
+        reps = str(r["repetitions_needed"]) if r["repetitions_needed"] else (">200" if r["protocol"] in makers else "-")
+        print(f"{r['protocol']:<36} {r['n_epochs']:>6} {r['duration_s']:>7.1f} {r['K_se_mean']:>8.3f} "
+              f"{r['curl_se']:>8.3f} {r['power']:>6.3f} {r['min_detectable_ratio']:>9.4f} {reps:>5}")
+    result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "power": args.power,
+              "alpha": args.alpha, "protocols": rows}
+    if args.optimal:
+        ramp = [sc for sc in schedules.values() if sc.options.get("protocol") == "ramp-hold"]
+        sigma = predict_static(ramp[0], K, noise).sigma if ramp else np.eye(2)
+        d_opt = optimal_directions(args.optimal, criterion="D")
+        c_opt = optimal_directions(args.optimal, criterion="curl", sigma=sigma)
+        result["optimal_directions"] = {"D": d_opt.tolist(), "curl": c_opt.tolist()}
+        print()
+        print(f"D-optimal directions for {args.optimal} epochs (deg): {', '.join(f'{a:.1f}' for a in d_opt)}")
+        print(f"curl-optimal directions (deg):            {', '.join(f'{a:.1f}' for a in c_opt)}")
+    if args.json_out:
+        write_text(args.json_out, json.dumps(to_jsonable(result), indent=2) + "\n", force=args.force)
+    if args.plot:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(6.0, 4.0), layout="constrained")
+        ax = fig.add_subplot()
+        ratios = np.linspace(0.0, max(3 * args.curl_ratio, 0.01), 60)
+        by_name = {r["protocol"]: r for r in rows}
+        for name, sched in schedules.items():
+            row = by_name[name]
+            curl = lambda x: np.sqrt(2.0) * x * np.linalg.norm((K + K.T) / 2)  # noqa: E731
+            ax.plot(ratios, [power(curl(x), row["curl_se"], row["curl_df"], args.alpha) for x in ratios], label=name)
+        ax.axhline(args.power, color="0.5", ls="--", lw=0.8)
+        ax.axvline(args.curl_ratio, color="0.5", ls=":", lw=0.8)
+        ax.set_xlabel("antisym_ratio ||Ka|| / ||Ks||")
+        ax.set_ylabel(f"power (alpha = {args.alpha:g})")
+        ax.set_ylim(0, 1.02)
+        ax.legend(fontsize=7)
+        with atomic_path(args.plot, force=args.force) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    return 0

@@ -1,0 +1,93 @@
+import json
+
+import numpy as np
+import pytest
+
+from ident import fit_dynamic, fit_static
+from ident.design import (NoiseModel, min_detectable_ratio, optimal_directions, power, predict_dynamic,
+                          predict_static, repetitions_needed)
+from protocols import DesignError, multisine, ramp_and_hold
+from reports import main
+from synthetic import LinearSubject, Noise
+from tests.benchmarks.bench_design_mc import validate
+
+KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
+
+
+def test_monte_carlo_validation_small():
+    """The benchmark's Monte Carlo with 150 runs: wide enough for chance, narrow enough to fail a wrong formula
+    (dropping the baseline window's noise is a 50 % error in SE; ignoring noise colour, several-fold)."""
+    for row in validate(150, seed0=7):
+        assert row["empirical_sd"] / row["predicted_se"] == pytest.approx(1.0, abs=0.15), row
+        assert abs(row["rejection_rate"] - row["predicted_power"]) < 0.12, row
+
+
+def test_white_noise_prediction_is_the_estimators_formula():
+    sched = ramp_and_hold(8, 0.008, repetitions=2, seed=0)
+    des = predict_static(sched, KS, NoiseModel(0.1, None, 0.0))
+    d = np.array([[e.amplitude * np.cos(np.radians(e.direction_deg)), e.amplitude * np.sin(np.radians(e.direction_deg))]
+                  for e in sched.epochs])
+    n_hold, n_base = 250, 200
+    sigma = 0.1**2 * (1 / n_hold + 1 / n_base) * np.eye(2)
+    expected = np.kron(sigma, np.linalg.inv(d.T @ d))
+    np.testing.assert_allclose(des.cov, expected, rtol=1e-3, atol=1e-9 * np.abs(expected).max())  # zeros: round-off
+    assert des.curl_df == pytest.approx(2 * (sched.n_epochs - 2), rel=1e-6)  # isotropic, balanced
+
+
+def test_power_and_detectable_ratio():
+    assert power(0.0, 1.0, 30) == pytest.approx(0.05, abs=1e-9)
+    assert power(1.0, 1.0, 30) < power(2.0, 1.0, 30) < power(4.0, 1.0, 30) < 1.0
+    des = predict_static(ramp_and_hold(8, repetitions=2, seed=0), KS, NoiseModel())
+    r = min_detectable_ratio(des, target=0.9)
+    assert des.power(r) == pytest.approx(0.9, abs=1e-4)
+    more = predict_static(ramp_and_hold(8, repetitions=8, seed=0), KS, NoiseModel())
+    assert min_detectable_ratio(more, target=0.9) == pytest.approx(r / 2, rel=0.05)  # SE ~ 1/sqrt(reps)
+    reps = repetitions_needed(lambda k: ramp_and_hold(8, repetitions=k, seed=0), KS, NoiseModel(0.5), ratio=0.01)
+    assert predict_static(ramp_and_hold(8, repetitions=reps, seed=0), KS, NoiseModel(0.5)).power(0.01) >= 0.9
+    assert predict_static(ramp_and_hold(8, repetitions=reps - 1, seed=0), KS, NoiseModel(0.5)).power(0.01) < 0.9
+
+
+def test_optimal_directions():
+    d_opt = np.radians(optimal_directions(6, criterion="D"))
+    u = np.column_stack([np.cos(d_opt), np.sin(d_opt)])
+    np.testing.assert_allclose(u.T @ u, 3 * np.eye(2), atol=1e-4)  # balanced: D^T D proportional to I
+    sigma = np.diag([1.0, 9.0])
+    c_opt = np.radians(optimal_directions(6, criterion="curl", sigma=sigma))
+    even = np.radians(np.arange(6) * 30.0)
+
+    def curl_var(a):
+        uu = np.column_stack([np.cos(a), np.sin(a)])
+        c = np.linalg.inv(uu.T @ uu)
+        return sigma[0, 0] * c[1, 1] + sigma[1, 1] * c[0, 0]
+
+    assert curl_var(c_opt) < 0.9 * curl_var(even)
+    with pytest.raises(DesignError):
+        optimal_directions(1)
+
+
+def test_dynamic_prediction_matches_repeated_fits():
+    K, B, M = KS, np.array([[8.0, 1.0], [1.0, 6.0]]), np.array([[1.5, -0.3], [-0.3, 1.1]])
+    sched = multisine(rms=0.003, f_min=0.3, f_max=10.0, period=10.0, periods=1, seed=2)
+    pred = predict_dynamic(sched, K, B, M, NoiseModel(0.2, None, 0.0))
+    ks = [fit_dynamic(LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, 0.0)).simulate(sched, seed=s)).K for s in range(30)]
+    np.testing.assert_allclose(np.std(ks, axis=0, ddof=1), pred["K_se"], rtol=0.35)
+
+
+def test_design_command(tmp_path, capsys):
+    spec = tmp_path / "k.json"
+    spec.write_text(json.dumps({"K": KS.tolist()}))
+    out, png = tmp_path / "d.json", tmp_path / "p.png"
+    assert main(["design", "--stiffness", str(spec), "--curl-ratio", "0.01", "--power", "0.9", "--json", str(out),
+                 "--plot", str(png), "--optimal", "8"]) == 0
+    text = capsys.readouterr().out
+    assert "min ratio" in text and "D-optimal directions for 8 epochs" in text
+    obj = json.loads(out.read_text())
+    assert len(obj["protocols"]) == 5 and all(0 <= p["power"] <= 1 for p in obj["protocols"])
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    sched = tmp_path / "s.csv"
+    assert main(["protocol", "ramp-hold", "--directions", "4", "-o", str(sched)]) == 0
+    assert main(["design", "--protocol", str(sched), "--force-noise", "0.2"]) == 0
+    capsys.readouterr()
+    assert main(["design", "--protocol", str(sched), "--directions", "4"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(["design", "--stiffness", str(tmp_path / "nope.json")]) == 2
