@@ -316,6 +316,8 @@ def default_candidates(amplitude: float = 0.008, repetitions: int = 5, hold: flo
         8, amplitude / 2, repetitions=repetitions, hold=hold, seed=0)
     out[f"8 directions x {2 * repetitions} reps, {1e3 * amplitude:g} mm"] = ramp_and_hold(
         8, amplitude, repetitions=2 * repetitions, hold=hold, seed=0)
+    out[f"8 directions x {repetitions} reps, {1e3 * amplitude:g} mm, hold {hold / 2:g} s"] = ramp_and_hold(
+        8, amplitude, repetitions=repetitions, hold=hold / 2, seed=0)
     from protocols.stochastic import stochastic
 
     for bw in (5.0, 10.0):

@@ -82,7 +82,7 @@ def test_design_command(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "min ratio" in text and "D-optimal directions for 8 epochs" in text
     obj = json.loads(out.read_text())
-    assert len(obj["protocols"]) == 7 and all(0 <= p["power"] <= 1 for p in obj["protocols"])
+    assert len(obj["protocols"]) == 8 and all(0 <= p["power"] <= 1 for p in obj["protocols"])
     assert png.read_bytes()[:4] == b"\x89PNG"
     sched = tmp_path / "s.csv"
     assert main(["protocol", "ramp-hold", "--directions", "4", "-o", str(sched)]) == 0
