@@ -69,11 +69,11 @@ def run_design(args) -> int:
           f"encoder {1e6 * args.position_noise:g} um, stiffness CV {args.stiffness_cv:g}")
     print(f"power at curl ratio {args.curl_ratio:g} (alpha {args.alpha:g}); minimum detectable ratio at power {args.power:g}")
     print()
-    head = f"{'protocol':<36} {'epochs':>6} {'time s':>7} {'K se':>8} {'curl se':>8} {'power':>6} {'min ratio':>9} {'reps':>5}"
+    head = f"{'protocol':<44} {'epochs':>6} {'time s':>7} {'K se':>8} {'curl se':>8} {'power':>6} {'min ratio':>9} {'reps':>5}"
     print(head)
     for r in rows:
         reps = str(r["repetitions_needed"]) if r["repetitions_needed"] else (">200" if r["protocol"] in makers else "-")
-        print(f"{r['protocol']:<36} {r['n_epochs']:>6} {r['duration_s']:>7.1f} {r['K_se_mean']:>8.3f} "
+        print(f"{r['protocol']:<44} {r['n_epochs']:>6} {r['duration_s']:>7.1f} {r['K_se_mean']:>8.3f} "
               f"{r['curl_se']:>8.3f} {r['power']:>6.3f} {r['min_detectable_ratio']:>9.4f} {reps:>5}")
     result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "power": args.power,
               "alpha": args.alpha, "protocols": rows}
