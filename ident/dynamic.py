@@ -43,7 +43,7 @@ from protocols.errors import ConditioningWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
 from .hac import newey_west
-from .inference import heteronymous_flag
+from .inference import fit_json
 from .stiffness import Stiffness
 
 __all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics"]
@@ -199,15 +199,12 @@ class DynamicFit:
         return fit_row(self, alpha=alpha, min_ratio=min_ratio)
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
-        k = self.stiffness
         p, ci = self.curl_test(alpha)
+        out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
+                       curl_se=self.curl_se, curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio,
+                       source=self.source, B=self.B, M=self.M)
         return {
-            "method": self.method, "n_epochs": self.n_epochs, "K": self.K.tolist(), "K_se": self.K_se.tolist(),
-            "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist(), "ka": k.ka, "curl": k.curl, "curl_se": self.curl_se,
-            "curl_ci": list(ci), "curl_p": p, "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio,
-            "ellipse": k.ellipse.to_dict(), "B": self.B.tolist(), "M": self.M.tolist(),
-            "heteronymous_feedback": heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
-            "alpha": alpha, "min_ratio": min_ratio, "source": self.source,
+            **out,
             "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "cov_type": self.cov_type,
             "variant": self.variant, "cutoff_hz": self.cutoff, "delay_s": self.delay, "n_samples": self.n_samples,
         }

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-__all__ = ["satterthwaite_df", "t_test", "heteronymous_flag", "format_p"]
+__all__ = ["satterthwaite_df", "t_test", "heteronymous_flag", "format_p", "fit_json"]
 
 
 def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: float) -> float:
@@ -53,3 +53,18 @@ def format_p(p: float | None) -> str:
     if p < 1e-30:
         return "p < 1e-30"
     return f"p = {p:.3g}"
+
+
+def fit_json(*, method: str, n_epochs: int, stiffness, K_se, curl_se, curl_p, curl_ci, alpha: float,
+             min_ratio: float, source: str, B=None, M=None) -> dict:
+    """DESIGN.md's `fit --json` object, with its keys in order (the estimators add their own after these)."""
+    k = stiffness
+    return {
+        "method": method, "n_epochs": n_epochs, "K": k.K.tolist(), "K_se": np.asarray(K_se).tolist(),
+        "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist(), "ka": k.ka, "curl": k.curl, "curl_se": curl_se,
+        "curl_ci": None if curl_ci is None else list(curl_ci), "curl_p": curl_p,
+        "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio, "ellipse": k.ellipse.to_dict(),
+        "B": None if B is None else np.asarray(B).tolist(), "M": None if M is None else np.asarray(M).tolist(),
+        "heteronymous_feedback": heteronymous_flag(curl_p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
+        "alpha": alpha, "min_ratio": min_ratio, "source": source,
+    }

@@ -269,32 +269,12 @@ class StaticFit:
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
         """The JSON object of the command line (DESIGN.md)."""
-        from .inference import heteronymous_flag
+        from .inference import fit_json
 
-        k = self.stiffness
         p, ci = self.curl_test(alpha)
-        return {
-            "method": self.method,
-            "n_epochs": self.n_epochs,
-            "K": self.params.tolist(),
-            "K_se": self.K_se.tolist(),
-            "Ks": k.Ks.tolist(),
-            "Ka": k.Ka.tolist(),
-            "ka": k.ka,
-            "curl": k.curl,
-            "curl_se": self.curl_se if self.variant != "symmetric" else 0.0,
-            "curl_ci": list(ci),
-            "curl_p": p,
-            "antisym_ratio": k.antisym_ratio,
-            "k_ratio": k.k_ratio,
-            "ellipse": k.ellipse.to_dict(),
-            "B": None,
-            "M": None,
-            "heteronymous_feedback": heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
-            "alpha": alpha,
-            "min_ratio": min_ratio,
-            "source": self.source,
-        }
+        return fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
+                        curl_se=self.curl_se if self.variant != "symmetric" else 0.0, curl_p=p, curl_ci=ci,
+                        alpha=alpha, min_ratio=min_ratio, source=self.source)
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         """A text summary a person reads."""

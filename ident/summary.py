@@ -16,6 +16,13 @@ __all__ = ["static_summary", "dynamic_summary", "posture_text"]
 _NAMES = (("Kxx", 0, 0), ("Kxy", 0, 1), ("Kyx", 1, 0), ("Kyy", 1, 1))
 
 
+def _ellipse_lines(k) -> list[str]:
+    l1, l2 = k.eigenvalues
+    e = k.ellipse
+    return [f"Spring-like part Ks   eigenvalues {l1:.1f}, {l2:.1f} N/m",
+            f"  ellipse size {e.size:.3g} (N/m)^2, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f} deg"]
+
+
 def posture_text(metadata: dict) -> str:
     """'subject S01, posture q = (45.0, 90.0) deg' from whatever the metadata holds."""
     parts = []
@@ -52,10 +59,7 @@ def static_summary(fit: "StaticFit", *, alpha: float = 0.05, min_ratio: float = 
             f"[{ci[i, j, 0]:7.1f}, {ci[i, j, 1]:7.1f}]"
         )
     lines.append("")
-    l1, l2 = k.eigenvalues
-    e = k.ellipse
-    lines.append(f"Spring-like part Ks   eigenvalues {l1:.1f}, {l2:.1f} N/m")
-    lines.append(f"  ellipse size {e.size:.3g} (N/m)^2, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f} deg")
+    lines += _ellipse_lines(k)
     p, (lo, hi) = fit.curl_test(alpha)
     if fit.variant == "symmetric":
         lines.append("Curl part Ka          constrained to zero (symmetric fit); fit unconstrained to test it")
@@ -109,10 +113,7 @@ def dynamic_summary(fit, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str
     for title, name, unit in (("Stiffness", "K", "N/m"), ("Viscosity", "B", "N s/m"), ("Mass", "M", "kg")):
         lines += _matrix_rows(title, name, getattr(fit, name), getattr(fit, f"{name}_se"), ci[name], unit, level)
     lines.append("")
-    l1, l2 = k.eigenvalues
-    e = k.ellipse
-    lines.append(f"Spring-like part Ks   eigenvalues {l1:.1f}, {l2:.1f} N/m")
-    lines.append(f"  ellipse size {e.size:.3g} (N/m)^2, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f} deg")
+    lines += _ellipse_lines(k)
     p, (lo, hi) = fit.curl_test(alpha)
     lines.append(f"Curl part Ka          ka = {k.ka:.2f} N/m, curl = {k.curl:.2f} +/- {fit.curl_se:.2f} N/m, "
                  f"{format_p(p)} (z), CI [{lo:.2f}, {hi:.2f}]")

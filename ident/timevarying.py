@@ -79,15 +79,14 @@ class TimeVaryingFit:
         return np.stack([lo, hi], axis=-1)
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
-        k = self.stiffness
+        from .inference import fit_json
+
         lo, hi = self.bands(alpha)
+        out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness,
+                       K_se=np.sqrt(np.mean(self.K_t_se**2, axis=0)), curl_se=None, curl_p=None, curl_ci=None,
+                       alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B_t.mean(axis=0))
         return {
-            "method": self.method, "n_epochs": self.n_epochs, "K": self.K.tolist(),
-            "K_se": np.sqrt(np.mean(self.K_t_se**2, axis=0)).tolist(), "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist(),
-            "ka": k.ka, "curl": k.curl, "curl_se": None, "curl_ci": None, "curl_p": None,
-            "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio, "ellipse": k.ellipse.to_dict(),
-            "B": self.B_t.mean(axis=0).tolist(), "M": None, "heteronymous_feedback": False,
-            "alpha": alpha, "min_ratio": min_ratio, "source": self.source,
+            **out,
             "tv_method": self.tv_method, "process_noise": self.process_noise,
             "t": self.t.tolist(), "K_t": self.K_t.reshape(-1, 4).tolist(),
             "K_t_lo": lo.reshape(-1, 4).tolist(), "K_t_hi": hi.reshape(-1, 4).tolist(),

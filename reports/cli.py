@@ -301,11 +301,14 @@ def _cmd_synth(args) -> int:
     return 0
 
 
+def _check_variant(method: str, variant: str) -> None:
+    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[method]
+    if variant not in allowed:
+        raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
+
+
 def _cmd_fit(args) -> int:
-    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[args.method]
-    if args.variant not in allowed:
-        raise UsageError(f"--variant {args.variant} does not apply to --method {args.method}; "
-                         f"expected one of {', '.join(allowed)}")
+    _check_variant(args.method, args.variant)
     recording = _read(args)
     if args.method == "static":
         fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
@@ -344,10 +347,7 @@ def _cmd_fit(args) -> int:
 def _cmd_report(args) -> int:
     from .batch import run_batch
 
-    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[args.method]
-    if args.variant not in allowed:
-        raise UsageError(f"--variant {args.variant} does not apply to --method {args.method}; "
-                         f"expected one of {', '.join(allowed)}")
+    _check_variant(args.method, args.variant)
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be a positive integer")
     options = {"variant": args.variant} if args.method != "timevarying" else {}
