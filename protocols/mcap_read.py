@@ -80,6 +80,12 @@ def _select(idx: McapIndex, role: str, types: tuple[str, ...], topic: str | None
     return []
 
 
+def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic) -> dict[str, list[int]]:
+    """Channel ids of the force and pose topics (required) and of the joint and phase topics (optional)."""
+    named = {"force": force_topic, "pose": pose_topic, "joint": joint_topic, "phase": phase_topic}
+    return {role: _select(idx, role, _ROLES[role], named[role], role in ("force", "pose")) for role in _ROLES}
+
+
 class _Streams:
     """Per-channel decoded arrays, accumulated chunk by chunk."""
 
@@ -302,10 +308,7 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
         raise RecordingError(f"{source}: a column mapping applies to CSV, Parquet and JSON-channel MCAP files, "
                              "not to ROS 2 topics (name those with --force-topic/--pose-topic)")
     if idx.indexed and not is_json:
-        roles = {"force": _select(idx, "force", _ROLES["force"], force_topic, True),
-                 "pose": _select(idx, "pose", _ROLES["pose"], pose_topic, True),
-                 "joint": _select(idx, "joint", _ROLES["joint"], joint_topic, False),
-                 "phase": _select(idx, "phase", _ROLES["phase"], phase_topic, False)}
+        roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic)
         want = {cid: role for role, ids in roles.items() for cid in ids}
         streams, strings = _decode_ros2(idx, want, log_range)
     elif idx.indexed:
@@ -319,10 +322,7 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
         else:
             if not idx.channels:
                 raise RecordingError(f"{source}: no channels found (empty or corrupt MCAP file)")
-            roles = {"force": _select(idx, "force", _ROLES["force"], force_topic, True),
-                     "pose": _select(idx, "pose", _ROLES["pose"], pose_topic, True),
-                     "joint": _select(idx, "joint", _ROLES["joint"], joint_topic, False),
-                     "phase": _select(idx, "phase", _ROLES["phase"], phase_topic, False)}
+            roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic)
         meta = _read_metadata(idx)
         t0 = meta.get("start_time_ns", t0)
     if idx.truncated:
