@@ -278,8 +278,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
     rms = np.sqrt(np.clip(np.diag(raw_gram)[1:] - raw_gram[0, 1:] ** 2, 0.0, None))
-    per_kind = [rms[0:2], rms[2:4], rms[4:6]]
-    weak = [lab for k, (lab, r) in enumerate(zip(_LABELS, rms)) if not r > 1e-6 * per_kind[k // 2].max()]
+    kind_scale = np.repeat(rms.reshape(3, 2).max(axis=1), 2)  # largest x/y RMS of displacement, velocity, acceleration
+    weak = [lab for lab, r, big in zip(_LABELS, rms, kind_scale) if not r > 1e-6 * big]
     if weak:
         raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
                           f"(missing: {', '.join(weak)}); perturb in x and y with a broadband signal")

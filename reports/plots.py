@@ -23,8 +23,6 @@ def new_axes(ax: Axes | None = None, *, figsize=(5.0, 5.0), projection: str | No
     return fig, fig.add_subplot(projection=projection)
 
 
-_axes = new_axes
-
 
 def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, title: str | None = None,
                            curl_ci: tuple[float, float] | None = None, color: str = "C0",
@@ -37,7 +35,7 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     shows the sense of rotation of the curl field F = -Ka dx. `compact` leaves
     out the legend, caption and labels (for thumbnails).
     """
-    fig, ax = _axes(ax)
+    fig, ax = new_axes(ax)
     theta = np.linspace(0.0, 2.0 * np.pi, 361)
     unit = np.column_stack([np.cos(theta), np.sin(theta)])
     pts = unit @ stiffness.Ks.T
@@ -95,7 +93,7 @@ def plot_pincushion(K, ax: Axes | None = None, *, part: str = "K", n: int = 16, 
     if part not in ("K", "Ks", "Ka"):
         raise ValueError(f"invalid value for the 'part' parameter: expected 'K', 'Ks' or 'Ka', but got {part!r}")
     mat = {"K": s.K, "Ks": s.Ks, "Ka": s.Ka}[part]
-    fig, ax = _axes(ax)
+    fig, ax = new_axes(ax)
     ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     u = np.column_stack([np.cos(ang), np.sin(ang)])
     force = -u @ mat.T
@@ -121,7 +119,7 @@ def plot_potential(K, ax: Axes | None = None, *, extent: float = 1.0, surface: b
     The isopotential ellipses have semi-axes proportional to 1/sqrt(l) along Ks's eigenvectors.
     """
     s = K if isinstance(K, Stiffness) else Stiffness(K)
-    fig, ax = _axes(ax, projection="3d" if surface else None)
+    fig, ax = new_axes(ax, projection="3d" if surface else None)
     g = np.linspace(-extent, extent, 81)
     xx, yy = np.meshgrid(g, g)
     pts = np.stack([xx, yy], axis=-1)

@@ -22,6 +22,7 @@ costs about what one subject costs.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -141,11 +142,10 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
 
     # trial-to-trial variability of the muscle stiffness (per muscle group, lognormal)
     factors = [_lognormal(r, s.noise.stiffness_cv, s.muscles.stiffness.size) for r, s in zip(rngs, subjects)]
-    def joint(s, f, attr):
-        a = s.muscles.moment_arms
-        return s.muscles.coactivation * a.T @ ((getattr(s.muscles, attr) * f)[:, None] * a)
-    R = np.stack([joint(s, f, "stiffness") for s, f in zip(subjects, factors)])
-    Rv = np.stack([joint(s, f, "viscosity") for s, f in zip(subjects, factors)])
+    trial_muscles = [replace(s.muscles, stiffness=s.muscles.stiffness * f, viscosity=s.muscles.viscosity * f)
+                     for s, f in zip(subjects, factors)]
+    R = np.stack([m.joint_stiffness() for m in trial_muscles])
+    Rv = np.stack([m.joint_viscosity() for m in trial_muscles])
     Gp = np.stack([s.reflex.position_gain for s in subjects])
     Gv = np.stack([s.reflex.velocity_gain for s in subjects])
     Kr = np.array([s.robot.stiffness for s in subjects])[:, None]
