@@ -31,7 +31,10 @@ def load_stiffness(path: str | None) -> np.ndarray:
         if K is None or K.shape != (2, 2) or not np.all(np.isfinite(K)):
             raise SpringlikeError(f"{path}: 'K' must be a finite 2x2 matrix (N/m)")
         return K
-    subject = Subject.from_dict(obj)
+    try:
+        subject = Subject.from_dict(obj)
+    except SpringlikeError as exc:
+        raise SpringlikeError(f"{path}: {exc}") from None
     return np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K)
 
 
