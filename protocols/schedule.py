@@ -76,11 +76,18 @@ class Schedule:
     acceleration: NDArray[np.float64] | None = None
 
     def derivatives(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Velocity and acceleration of the displacement: exact when known, else second-order differences."""
+        """Velocity and acceleration of the displacement: exact when known (generated schedules), else
+        fourth-order central differences (second-order ones at the two samples next to each end)."""
         if self.velocity is not None and self.acceleration is not None:
             return self.velocity, self.acceleration
-        v = np.gradient(self.displacement, self.t, axis=0, edge_order=2)
-        return v, np.gradient(v, self.t, axis=0, edge_order=2)
+        x, t = self.displacement, self.t
+        v = np.gradient(x, t, axis=0, edge_order=2)
+        a = np.gradient(v, t, axis=0, edge_order=2)
+        if t.size >= 5:
+            dt = (t[-1] - t[0]) / (t.size - 1)
+            v[2:-2] = (x[:-4] - 8 * x[1:-3] + 8 * x[3:-1] - x[4:]) / (12 * dt)
+            a[2:-2] = (-x[:-4] + 16 * x[1:-3] - 30 * x[2:-2] + 16 * x[3:-1] - x[4:]) / (12 * dt * dt)
+        return v, a
 
     @property
     def duration(self) -> float:

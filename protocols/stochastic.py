@@ -4,13 +4,18 @@ Each is one long epoch: a quiet ``baseline``, a min-jerk fade-in (``ramp``),
 the perturbation at full strength (``hold``), a fade-out (``return``) and a
 quiet ``rest``. x and y are independent.
 
-- `stochastic`, ``kind="gaussian"``: white Gaussian noise through a zero-phase
-  4th-order Butterworth low-pass at `bandwidth` Hz (scipy ``sosfiltfilt``),
-  scaled to `rms` per axis over the full-strength part.
+- `stochastic`, ``kind="gaussian"``: white Gaussian noise through the
+  magnitude response of a zero-phase 4th-order Butterworth low-pass at
+  `bandwidth` Hz, 1 / (1 + (f / f_c)^8), applied circularly by FFT (so the
+  signal is exactly band-limited and its velocity and acceleration are exact
+  spectral derivatives), scaled to `rms` per axis over the full-strength part.
 - `stochastic`, ``kind="prbs"``: a maximum-length binary sequence
   (scipy ``max_len_seq``), one bit every 1/(2 `bandwidth`) s, smoothed by the
   same low-pass (a robot cannot step), scaled to `rms`. x and y use different
   (shifted) sequences.
+
+All schedules carry exact velocity and acceleration (taper included, by the
+product rule with the min-jerk envelope's exact derivatives).
 - `multisine`: sines at harmonics k/T of the period T inside
   [`f_min`, `f_max`] with random (seeded) phases, x on the odd harmonics and y
   on the even ones (so they are uncorrelated), equal amplitudes scaled to
@@ -116,7 +121,6 @@ def stochastic(
         raise ScheduleError(f"invalid value for the 'bandwidth' parameter: must be below the Nyquist frequency {rate / 2:g} Hz, but got {bandwidth!r}")
     n, n_base, n_taper, n_full, phase, epoch = _layout(duration, taper, baseline, rest, rate)
     rng = np.random.default_rng(seed)
-    sos = signal.butter(4, bandwidth, fs=rate, output="sos")
     m = 2 * n_taper + n_full
     if kind == "gaussian":
         raw = rng.standard_normal((m, 2))
@@ -126,18 +130,37 @@ def stochastic(
         seq = np.resize(np.repeat(signal.max_len_seq(nbits)[0] * 2.0 - 1.0, bit), m)
         shifts = rng.integers(0, m, 2)
         raw = np.column_stack([np.roll(seq, shifts[0]), np.roll(seq[::-1], shifts[1])])
-    smooth = signal.sosfiltfilt(sos, raw, axis=0)
+    smooth, vel, acc = _circular_lowpass(raw, bandwidth, rate)
     full = slice(n_taper, n_taper + n_full)
     smooth = smooth - smooth[full].mean(axis=0)
-    smooth *= rms / smooth[full].std(axis=0)
-    env = _envelope(n, n_base, n_taper, n_full, rate, 0)
-    disp = np.zeros((n, 2))
-    disp[n_base : n_base + m] = smooth
-    disp *= env[:, None]
+    gain = rms / smooth[full].std(axis=0)
+    env, denv, ddenv = (_envelope(n, n_base, n_taper, n_full, rate, k)[:, None] for k in range(3))
+    parts = []
+    for z in (smooth * gain, vel * gain, acc * gain):
+        full_z = np.zeros((n, 2))
+        full_z[n_base : n_base + m] = z
+        parts.append(full_z)
+    s0, s1, s2 = parts
+    disp = s0 * env
+    velocity = s1 * env + s0 * denv
+    acceleration = s2 * env + 2.0 * s1 * denv + s0 * ddenv
     options: dict[str, Any] = {"protocol": "stochastic", "kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth,
                                "duration_s": duration, "taper_s": taper, "baseline_s": baseline, "rest_s": rest,
                                "rate_hz": rate, "seed": seed}
-    return _finish(np.arange(n) / rate, disp, phase, epoch, rate, options)
+    return _finish(np.arange(n) / rate, disp, phase, epoch, rate, options, velocity, acceleration)
+
+
+def _circular_lowpass(raw: NDArray[np.float64], bandwidth: float, rate: float):
+    """`raw` low-passed with the magnitude of a zero-phase 4th-order Butterworth, 1 / (1 + (f / f_c)^8),
+    applied circularly in the frequency domain, with its exact first and second time derivatives
+    (those of the trigonometric interpolant: the signal is band-limited far below Nyquist)."""
+    m = raw.shape[0]
+    f = np.fft.rfftfreq(m, 1.0 / rate)
+    spec = np.fft.rfft(raw, axis=0) / (1.0 + (f / bandwidth) ** 8)[:, None]
+    jw = (2j * np.pi * f)[:, None]
+    if m % 2 == 0:
+        jw[-1] = 0.0  # the Nyquist bin has no derivative of a real signal (and is ~1e-14 here anyway)
+    return tuple(np.fft.irfft(spec * jw**k, n=m, axis=0) for k in range(3))
 
 
 def multisine(

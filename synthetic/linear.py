@@ -1,9 +1,13 @@
 """The linear subject: an end-point impedance moved exactly along a schedule.
 
 An ideal robot moves the hand along the commanded displacement d(t); the hand
-exerts F(t) = F0 - K d - B d' - M d'' on the handle (N), and the logs add white
-force-sensor noise and encoder noise. The schedule's exact derivatives are
-used when it has them (generated schedules), else second-order differences.
+exerts F(t) = F0 - K d - B d' - M d'' on the handle (N), and the logs add
+force-sensor noise (white, or coloured by a first-order low-pass) and white
+encoder noise. With trial-to-trial variability (`Noise.stiffness_cv`) each
+epoch's K is K g_i, g_i lognormal with mean 1 and coefficient of variation
+`stiffness_cv` (the variability of co-contraction between trials). The
+schedule's exact derivatives are used when it has them (every generated
+schedule), else fourth-order central differences.
 """
 
 from __future__ import annotations
@@ -59,19 +63,58 @@ class Noise:
     Attributes
     ----------
     force_rms : float
-        White force-sensor noise per axis, N RMS (default 0.1).
+        Force-sensor noise per axis, N RMS (default 0.1).
     position_rms : float
-        Encoder noise per axis, m RMS (default 20e-6).
+        Encoder noise per axis, m RMS (default 20e-6), white.
+    force_bandwidth : float or None
+        None for white force noise (default); else the corner (Hz) of the
+        first-order low-pass that colours it (autocorrelation
+        exp(-2 pi f_c |tau|), as `ident.NoiseModel` assumes), still `force_rms` RMS.
+    stiffness_cv : float
+        Trial-to-trial variability: each epoch's K is scaled by a lognormal
+        factor of mean 1 and this coefficient of variation (default 0).
     """
 
     force_rms: float = 0.1
     position_rms: float = 20e-6
+    force_bandwidth: float | None = None
+    stiffness_cv: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("force_rms", "position_rms"):
+        for name in ("force_rms", "position_rms", "stiffness_cv"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v >= 0):
                 raise SubjectError(f"invalid value for the noise '{name}' parameter: expected >= 0, but got {v!r}")
+        bw = self.force_bandwidth
+        if bw is not None and not (isinstance(bw, (int, float)) and np.isfinite(bw) and bw > 0):
+            raise SubjectError(f"invalid value for the noise 'force_bandwidth' parameter: expected > 0 Hz or null, but got {bw!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"force_rms": self.force_rms, "position_rms": self.position_rms}
+        if self.force_bandwidth is not None:
+            out["force_bandwidth"] = self.force_bandwidth
+        if self.stiffness_cv:
+            out["stiffness_cv"] = self.stiffness_cv
+        return out
+
+    def force_noise(self, rng: np.random.Generator, n: int, rate: float) -> NDArray[np.float64]:
+        """(n, 2) force-sensor noise at `rate` Hz: white, or an exact-variance AR(1) for a coloured one."""
+        white = rng.standard_normal((n, 2))
+        if self.force_bandwidth is None:
+            return self.force_rms * white
+        from scipy import signal
+
+        phi = float(np.exp(-2.0 * np.pi * self.force_bandwidth / rate))
+        white[0] /= np.sqrt(1.0 - phi * phi)  # start in the stationary distribution
+        ar = signal.lfilter([1.0], [1.0, -phi], white, axis=0)
+        return self.force_rms * np.sqrt(1.0 - phi * phi) * ar
+
+    def epoch_gains(self, rng: np.random.Generator, n_epochs: int) -> NDArray[np.float64]:
+        """Lognormal stiffness factors of mean 1 and CV `stiffness_cv`, one per epoch."""
+        if not self.stiffness_cv:
+            return np.ones(n_epochs)
+        s2 = np.log1p(self.stiffness_cv**2)
+        return np.exp(np.sqrt(s2) * rng.standard_normal(n_epochs) - s2 / 2.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +189,7 @@ class LinearSubject(Subject):
             "M": self.M.tolist(),
             "posture": self.posture.tolist(),
             "background_force": self.background_force.tolist(),
-            "noise": {"force_rms": self.noise.force_rms, "position_rms": self.noise.position_rms},
+            "noise": self.noise.to_dict(),
             **({"info": self.info} if self.info else {}),
             **({"K_final": self.K_final.tolist()} if self.K_final is not None else {}),
         }
@@ -163,8 +206,9 @@ class LinearSubject(Subject):
         if "K" not in obj:
             raise SubjectError("linear subject: 'K' (N/m, 2x2) is required")
         noise = obj.get("noise", {})
-        if not isinstance(noise, dict) or set(noise) - {"force_rms", "position_rms"}:
-            raise SubjectError(f"linear subject: 'noise' must be an object with force_rms and/or position_rms, but got {noise!r}")
+        if not isinstance(noise, dict) or set(noise) - {"force_rms", "position_rms", "force_bandwidth", "stiffness_cv"}:
+            raise SubjectError("linear subject: 'noise' must be an object with force_rms, position_rms, force_bandwidth "
+                               f"and/or stiffness_cv, but got {noise!r}")
         kwargs = {k: obj[k] for k in ("K", "B", "M", "posture", "background_force", "K_final") if k in obj}
         return cls(**kwargs, noise=Noise(**noise), name=str(obj.get("name", "linear")), info=dict(obj.get("info", {})))
 
@@ -182,13 +226,16 @@ class LinearSubject(Subject):
         rng = np.random.default_rng(seed)
         t, d = schedule.t, schedule.displacement
         v, a = schedule.derivatives()
-        if self.K_final is None:
-            force = self.background_force - d @ self.K.T - v @ self.B.T - a @ self.M.T
-        else:
+        elastic = d @ self.K.T
+        if self.K_final is not None:
             frac = (t - t[0]) / (t[-1] - t[0])
             k_t = self.K[None] + frac[:, None, None] * (self.K_final - self.K)[None]
-            force = self.background_force - np.einsum("nij,nj->ni", k_t, d) - v @ self.B.T - a @ self.M.T
-        force = force + rng.normal(0.0, self.noise.force_rms, force.shape)
+            elastic = np.einsum("nij,nj->ni", k_t, d)
+        if self.noise.stiffness_cv:
+            gains = np.append(self.noise.epoch_gains(rng, max(len(schedule.epochs), 1)), 1.0)
+            elastic = elastic * gains[np.where(schedule.epoch >= 0, schedule.epoch, -1)][:, None]
+        force = self.background_force - elastic - v @ self.B.T - a @ self.M.T
+        force = force + self.noise.force_noise(rng, t.size, schedule.rate)
         commanded = self.posture + d
         position = commanded + rng.normal(0.0, self.noise.position_rms, d.shape)
         meta = {
