@@ -20,11 +20,20 @@ baseline window = 0.2 s before onset (n_b samples):
    Omega_i the epoch's residual covariance (the sandwich; with no variability it
    is Sigma (x) C, the estimator's own formula). The curl's standard error is
    sqrt(c^T Cov c) for c picking Kyx - Kxy.
-5. Power of the two-sided t-test at level alpha for a true curl of size delta:
-   P(|T| > t_{1-alpha/2}) with T noncentral t, df from Satterthwaite (as the
-   estimator's) and noncentrality delta / se. A curl of antisym_ratio r on a
-   given Ks is delta = sqrt(2) r ||Ks||_F (since ||Ka||_F = sqrt(2) |ka| and
-   curl = -2 ka).
+5. The estimator's own (robust, CR2) variance of the curl, V = sum_i (a_i^T e^_i)^2
+   with a_i = u_i / sqrt(1 - h_i) (`ident.robust`), has the exact expectation
+   E V = sum_i a_i^T [sum_j (I - P)_ij^2 Omega_j] a_i. It equals the true
+   variance when the epochs share one Omega, and exceeds it under trial-to-trial
+   variability in small protocols (residual leakage: at 8 epochs and cv 0.1 the
+   reported SE is about 1.8 times the true SD, at 40 epochs 1.16). The design
+   reports both (`curl_se`, the true SD; `reported_se`, sqrt(E V)).
+6. Power of the two-sided t-test at level alpha for a true curl of size delta:
+   T = c^ / sqrt(V) with c^ ~ N(delta, se^2) and V ~ E V chi2_nu / nu, nu the
+   Bell-McCaffrey df under the true Omega_j; the test compares |T| with the
+   t quantile at the estimator's df (Bell-McCaffrey under its pooled working
+   model). So P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)),
+   t' noncentral. A curl of antisym_ratio r on a given Ks is
+   delta = sqrt(2) r ||Ks||_F (since ||Ka||_F = sqrt(2) |ka| and curl = -2 ka).
 
 Assumptions: epochs independent (noise correlation time much shorter than the
 rest between epochs); the hold force has settled (no viscous or inertial
@@ -50,7 +59,7 @@ from scipy import optimize, stats
 from protocols.errors import DesignError
 from protocols.schedule import Schedule, ramp_and_hold
 
-from .inference import satterthwaite_df
+from .robust import _adjust, bm_df
 from .stiffness import Stiffness
 
 __all__ = ["NoiseModel", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
@@ -105,6 +114,8 @@ class StaticDesign:
     n_epochs: int
     K: NDArray[np.float64]
     protocol: dict[str, Any] = field(default_factory=dict)
+    reported_se: float | None = None  # sqrt(E V) of the estimator's robust curl variance (default: curl_se)
+    variance_df: float | None = None  # df of V's scaled chi-square under the true Omega (default: curl_df)
 
     @property
     def K_se(self) -> NDArray[np.float64]:
@@ -115,11 +126,13 @@ class StaticDesign:
         return float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(self.K).Ks))
 
     def power(self, ratio: float, alpha: float = 0.05) -> float:
-        return power(self.curl_for_ratio(ratio), self.curl_se, self.curl_df, alpha)
+        return power(self.curl_for_ratio(ratio), self.curl_se, self.curl_df, alpha,
+                     reported_se=self.reported_se, variance_df=self.variance_df)
 
     def to_dict(self) -> dict[str, Any]:
         return {"n_epochs": self.n_epochs, "K_se": self.K_se.tolist(), "curl_se": self.curl_se,
-                "curl_df": self.curl_df, "protocol": self.protocol}
+                "reported_se": self.reported_se, "curl_df": self.curl_df, "variance_df": self.variance_df,
+                "protocol": self.protocol}
 
 
 def _epoch_design(schedule: Schedule, baseline_window: float, hold_fraction: float):
@@ -148,6 +161,7 @@ def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseMo
     c = np.linalg.inv(d.T @ d)
     meat = np.zeros((4, 4))
     sigma_mean = np.zeros((2, 2))
+    omegas = []
     for di, (th, tb) in zip(d, windows):
         nh, nb = th.size, tb.size
         v = noise.force_rms**2 * (_window_sums(noise.rho, th, th) / nh**2 + _window_sums(noise.rho, tb, tb) / nb**2
@@ -157,22 +171,37 @@ def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseMo
         omega = v * np.eye(2) + vd * K @ K.T + noise.stiffness_cv**2 * np.outer(kd, kd)
         sigma_mean += omega / n
         meat += np.kron(omega, np.outer(di, di))
+        omegas.append(omega)
     bread = np.kron(np.eye(2), c)
     cov = bread @ meat @ bread
     curl_se = float(np.sqrt(_C @ cov @ _C))
-    cx, cy = _C[:2], _C[2:]
-    q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
-    df = satterthwaite_df(sigma_mean, q, n - 2)
-    return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df, n_epochs=n, K=K,
-                        protocol=dict(schedule.options))
+    omegas = np.array(omegas)
+    resid_maker = np.eye(n) - d @ c @ d.T
+    leaked = np.einsum("ij,jrs->irs", resid_maker**2, omegas)  # E[e^_i e^_i^T]
+    a = (d @ c @ _C.reshape(2, 2).T) * _adjust(1.0 - np.diag(resid_maker))[:, None]
+    reported = float(np.sqrt(np.einsum("ir,irs,is->", a, leaked, a)))
+    df_est = bm_df(d, _C, leaked.sum(axis=0) / (n - 2))  # the estimator's df, from its pooled Sigma-hat
+    df_v = bm_df(d, _C, omegas)
+    return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df_est, n_epochs=n, K=K,
+                        protocol=dict(schedule.options), reported_se=reported, variance_df=df_v)
 
 
-def power(curl: float, se: float, df: float, alpha: float = 0.05) -> float:
-    """Power of the two-sided t-test of curl = 0 when the true curl is `curl` (noncentral t)."""
+def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se: float | None = None,
+          variance_df: float | None = None) -> float:
+    """Power of the two-sided t-test of curl = 0 when the true curl is `curl`.
+
+    `se` is the true SD of the estimate and `df` the test's degrees of freedom.
+    When the estimator's variance is not unbiased (`reported_se`, sqrt of its
+    expectation) or has other df than the test uses (`variance_df`), the
+    statistic is t'_nu(curl / se) / sqrt(reported_se^2 / se^2) (design step 6).
+    """
     crit = stats.t.ppf(1 - alpha / 2, df)
+    nu = df if variance_df is None else variance_df
+    if reported_se is not None and se > 0:
+        crit = crit * reported_se / se
     lam = abs(curl) / se
-    upper = float(stats.nct.sf(crit, df, lam))
-    lower = float(stats.nct.cdf(-crit, df, lam))  # the wrong-sign tail; scipy returns nan once it underflows
+    upper = float(stats.nct.sf(crit, nu, lam))
+    lower = float(stats.nct.cdf(-crit, nu, lam))  # the wrong-sign tail; scipy returns nan once it underflows
     return min(1.0, upper + (lower if np.isfinite(lower) else 0.0))
 
 

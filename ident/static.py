@@ -4,17 +4,27 @@ Per epoch i, the displacement d_i and force f_i are hold-window means minus
 baseline-window means (baseline: the last 0.2 s before the epoch's onset;
 hold window: the last half of the hold phase). Then f_i = -K d_i + e_i, with
 e_i ~ N(0, Sigma), is a multivariate regression: each force row has its own
-least-squares fit on the same design D, Cov(vec K) = Sigma (x) (D^T D)^-1 with
-vec K = (Kxx, Kxy, Kyx, Kyy), and Sigma-hat = E^T E / (n - 2).
+least-squares fit on the same design D, vec K = (Kxx, Kxy, Kyx, Kyy).
+
+Covariance (``cov``):
+
+- ``robust`` (the default): the CR2 sandwich over epochs with Bell-McCaffrey
+  degrees of freedom for every entry and for the curl (`ident.robust`). It
+  holds under trial-to-trial stiffness variability (heteroskedastic epochs)
+  and anisotropic, cross-correlated force noise, and is exactly unbiased when
+  the epochs share one residual covariance.
+- ``classical``: Sigma-hat (x) (D^T D)^-1 with Sigma-hat = E^T E / (n - 2) and
+  Satterthwaite degrees of freedom for the curl (`ident.inference`); entries
+  take t(n - 2). Right only when every epoch has the same residual covariance.
 
 Variants: ``unconstrained`` (4 parameters), ``symmetric`` (3; Kxy = Kyx,
 feasible GLS with the unconstrained Sigma-hat), ``pd`` (Ks positive
 semi-definite), ``tls`` (total least squares) and ``huber`` (robust); see
 `ident.static_variants`. The curl test (see `ident.inference`) is that of the
 unconstrained fit, except for ``huber``, whose weighted fit gives its own.
-The nested F-test of the symmetric against the unconstrained model
-(`StaticFit.curl_f_test`) is the same hypothesis and gives the same p-value;
-`StaticFit.curl_bootstrap_ci` resamples epochs.
+The classical nested F-test of the symmetric against the unconstrained model
+(`StaticFit.curl_f_test`) is the same hypothesis; `StaticFit.curl_bootstrap_ci`
+resamples epochs.
 """
 
 from __future__ import annotations
@@ -31,12 +41,16 @@ from protocols.epochs import Epoch
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
+from .checks import check_excitation
 from .inference import satterthwaite_df, t_test
+from .robust import bm_df, cr2_cov, leverages
 from .stiffness import Stiffness
 
-__all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS"]
+__all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS", "COV_TYPES"]
 
 VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
+COV_TYPES = ("robust", "classical")
+_ENTRY = np.eye(4)  # contrasts picking Kxx, Kxy, Kyx, Kyy
 #: Condition number of the displacement design above which a ConditioningWarning is issued
 #: (two directions less than about 4 deg apart).
 COND_WARN = 30.0
@@ -171,6 +185,11 @@ class StaticFit:
         'unconstrained' or 'symmetric'.
     curl_se, curl_df : float
         Standard error and degrees of freedom of the curl (unconstrained fit's).
+    cov_type : str
+        'robust' (CR2, Bell-McCaffrey df), 'classical' (Sigma (x) (D^T D)^-1) or
+        'bootstrap' (tls: epoch bootstrap).
+    K_df : ndarray (2, 2)
+        Degrees of freedom of each entry's t interval.
     condition_number : float
         Of the displacement design.
     source : str
@@ -189,6 +208,9 @@ class StaticFit:
     source: str
     metadata: dict[str, Any] = field(default_factory=dict)
     weights: NDArray[np.float64] | None = None  # huber: final epoch weights
+    cov_type: str = "classical"
+    K_df: NDArray[np.float64] | None = None
+    boot_dropped: int = 0  # tls: degenerate bootstrap resamples left out
 
     method = "static"
 
@@ -215,10 +237,15 @@ class StaticFit:
         return self.n_epochs - 2
 
     def conf_int(self, alpha: float = 0.05) -> NDArray[np.float64]:
-        """(1 - alpha) t intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m."""
+        """(1 - alpha) t intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m.
+
+        Each entry takes its own degrees of freedom (`K_df`: Bell-McCaffrey for the
+        robust covariance, n - 2 for the classical one).
+        """
         from scipy import stats
 
-        half = stats.t.ppf(1 - alpha / 2, self.df_resid) * self.K_se
+        df = self.K_df if self.K_df is not None else np.full((2, 2), float(self.df_resid))
+        half = stats.t.ppf(1 - alpha / 2, df) * self.K_se
         return np.stack([self.params - half, self.params + half], axis=-1)
 
     @property
@@ -235,22 +262,27 @@ class StaticFit:
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
 
     def curl_f_test(self) -> tuple[float | None, float | None]:
-        """Nested F-test of the symmetric model against the unconstrained one: (F, p).
+        """Classical nested F-test of the symmetric model against the unconstrained one: (F, p).
 
         With Sigma-hat fixed, F = (RSS_sym - RSS_unc) / (RSS_unc / (2 (n - 2))) in the
-        Sigma-hat^-1 metric equals t^2 of the curl, so p is the t-test's.
+        Sigma-hat^-1 metric; its reference is F(1, nu) with the classical Satterthwaite
+        df nu. It assumes homoskedastic epochs (the classical covariance), under which
+        it equals the classical t-test; the default robust curl test does not.
         """
         if self.variant not in ("unconstrained",):
             return None, None
+        from scipy import stats
+
         d, f = self.means.displacement, self.means.force
         sinv = np.linalg.inv(self.sigma)
         k_sym, _ = _symmetric_gls(d, f, self.sigma)
         rss = lambda k: float(np.einsum("ij,jk,ik->", f + d @ k.T, sinv, f + d @ k.T))  # noqa: E731
         rss_unc = rss(self.params)
         stat = (rss(k_sym) - rss_unc) / (rss_unc / (2 * (self.n_epochs - 2)))
-        from scipy import stats
-
-        return stat, float(stats.f.sf(stat, 1, self.curl_df))
+        c = np.linalg.inv(d.T @ d)
+        cx, cy = _C_CURL[:2], _C_CURL[2:]
+        q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
+        return stat, float(stats.f.sf(stat, 1, satterthwaite_df(self.sigma, q, self.n_epochs - 2)))
 
     def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
         """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit."""
@@ -272,9 +304,12 @@ class StaticFit:
         from .inference import fit_json
 
         p, ci = self.curl_test(alpha)
-        return fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
-                        curl_se=self.curl_se if self.variant != "symmetric" else 0.0, curl_p=p, curl_ci=ci,
-                        alpha=alpha, min_ratio=min_ratio, source=self.source)
+        out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
+                       curl_se=self.curl_se if self.variant != "symmetric" else 0.0, curl_p=p, curl_ci=ci,
+                       alpha=alpha, min_ratio=min_ratio, source=self.source)
+        return {**out, "variant": self.variant, "cov_type": self.cov_type,
+                "curl_df": None if self.variant == "symmetric" else self.curl_df,
+                "K_df": None if self.K_df is None else self.K_df.tolist()}
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         """A text summary a person reads."""
@@ -283,15 +318,19 @@ class StaticFit:
         return static_summary(self, alpha=alpha, min_ratio=min_ratio)
 
 
-def fit_static(recording: Recording, *, variant: str = "unconstrained", baseline_window: float = 0.2,
-               hold_fraction: float = 0.5) -> StaticFit:
+def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str = "robust",
+               baseline_window: float = 0.2, hold_fraction: float = 0.5) -> StaticFit:
     """Fit K from the epochs of a ramp-and-hold recording (Mussa-Ivaldi et al. 1985).
 
     Parameters
     ----------
     recording : Recording
         With phase labels (epochs).
-    variant : {'unconstrained', 'symmetric'}
+    variant : {'unconstrained', 'symmetric', 'pd', 'tls', 'huber'}
+    cov : {'robust', 'classical'}
+        The covariance and the tests' degrees of freedom (see the module
+        docstring); 'robust' by default. The tls variant always uses its
+        epoch bootstrap.
     baseline_window : float
         Seconds before each onset averaged as the baseline (default 0.2).
     hold_fraction : float
@@ -306,7 +345,7 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", baseline
     DesignError
         Too few epochs, or all displacements along one line.
     RecordingError
-        Missing epochs or windows.
+        Missing epochs or windows, or a force that does not vary beyond its noise.
 
     Examples
     --------
@@ -320,53 +359,75 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", baseline
     """
     if variant not in VARIANTS:
         raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(VARIANTS)}, but got {variant!r}")
+    if cov not in COV_TYPES:
+        raise DesignError(f"invalid value for the 'cov' parameter: expected one of {', '.join(COV_TYPES)}, but got {cov!r}")
     m = epoch_means(recording, baseline_window=baseline_window, hold_fraction=hold_fraction)
     d, f = m.displacement, m.force
     cond = _check_design(d, m.epochs, recording.source)
+    check_excitation(recording)
     n = d.shape[0]
     c = np.linalg.inv(d.T @ d)
     kt, *_ = np.linalg.lstsq(d, -f, rcond=None)  # -f = d K^T
     k_unc = kt.T
     resid = f + d @ k_unc.T
     sigma = resid.T @ resid / (n - 2)
-    cov_unc = np.kron(sigma, c)
-    curl_se = float(np.sqrt(_C_CURL @ cov_unc @ _C_CURL))
-    cx, cy = _C_CURL[:2], _C_CURL[2:]
-    q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
-    curl_df = satterthwaite_df(sigma, q, n - 2)
-    weights = None
-    if variant == "unconstrained":
-        k, cov = k_unc, cov_unc
-    elif variant == "symmetric":
-        k, cov = _symmetric_gls(d, f, sigma)
+    k, weights, boot_dropped = k_unc, None, 0
+    if variant == "huber":
+        from .static_variants import fit_huber
+
+        k, work, weights = fit_huber(d, f)
+    else:
+        work = sigma
+    r_fit = f + d @ k.T
+    if cov == "robust":
+        cov_unc = cr2_cov(d, r_fit, weights)
+        curl_df = bm_df(d, _C_CURL, work, weights)
+        k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
+    else:
+        cov_unc = np.kron(work, np.linalg.inv(d.T @ (d * weights[:, None])) if weights is not None else c)
+        cx, cy = _C_CURL[:2], _C_CURL[2:]
+        q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
+        nu = float(max(weights.sum() - 2.0, 1.0)) if weights is not None else n - 2
+        curl_df = satterthwaite_df(work, q, nu)
+        k_df = np.full((2, 2), float(nu))
+    cov_k = cov_unc
+    cov_type = cov
+    if variant == "symmetric":
+        k, cov_k = _symmetric_gls(d, f, sigma, robust=cov == "robust")
     elif variant == "pd":
         from .static_variants import fit_pd
 
-        k, cov = fit_pd(d, f, sigma), cov_unc
+        k = fit_pd(d, f, sigma)
     elif variant == "tls":
         from .static_variants import fit_tls
 
-        k, cov = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1])
-        curl_se = float(np.sqrt(_C_CURL @ cov @ _C_CURL))
-    else:
-        from .static_variants import fit_huber
-
-        k, cov, weights = fit_huber(d, f)
-        curl_se = float(np.sqrt(_C_CURL @ cov @ _C_CURL))
-        curl_df = float(max(weights.sum() - 2.0, 1.0))
+        k, cov_k, boot_dropped = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1], source=recording.source)
+        cov_type = "bootstrap"
+    curl_se = float(np.sqrt(_C_CURL @ cov_k @ _C_CURL))
     r = f + d @ k.T
-    return StaticFit(params=k, cov=cov, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
-                     curl_df=curl_df, condition_number=cond, source=recording.source,
-                     metadata=dict(recording.metadata), weights=weights)
+    return StaticFit(params=k, cov=cov_k, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
+                     curl_df=float(curl_df), condition_number=cond, source=recording.source,
+                     metadata=dict(recording.metadata), weights=weights, cov_type=cov_type, K_df=k_df,
+                     boot_dropped=boot_dropped)
 
 
 _L_SYM = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # vec K from (Kxx, Kxy = Kyx, Kyy)
 
 
-def _symmetric_gls(d, f, sigma):
-    """Kxy = Kyx by GLS with Sigma-hat: information L^T (Sigma^-1 (x) D^T D) L."""
+def _symmetric_gls(d, f, sigma, *, robust: bool = False):
+    """Kxy = Kyx by GLS with Sigma-hat: information L^T (Sigma^-1 (x) D^T D) L.
+
+    Covariance: the inverse information, or (robust) the sandwich over epochs of
+    the scores s_i = L^T (Sigma^-1 e_i (x) d_i), each scaled by 1 / (1 - h_i) as in CR2.
+    """
     sinv = np.linalg.inv(sigma)
     info = _L_SYM.T @ np.kron(sinv, d.T @ d) @ _L_SYM
     score = _L_SYM.T @ np.kron(sinv, np.eye(2)) @ np.concatenate([d.T @ -f[:, 0], d.T @ -f[:, 1]])
     cov_phi = np.linalg.inv(info)
-    return (_L_SYM @ (cov_phi @ score)).reshape(2, 2), _L_SYM @ cov_phi @ _L_SYM.T
+    k = (_L_SYM @ (cov_phi @ score)).reshape(2, 2)
+    if robust:
+        e = f + d @ k.T
+        room = np.clip(1.0 - leverages(d), 1e-10, None)
+        s = ((e @ sinv)[:, :, None] * d[:, None, :]).reshape(-1, 4) @ _L_SYM / np.sqrt(room)[:, None]
+        cov_phi = cov_phi @ (s.T @ s) @ cov_phi
+    return k, _L_SYM @ cov_phi @ _L_SYM.T

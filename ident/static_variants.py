@@ -11,13 +11,19 @@ K (2 x 2, N/m) and the covariance of vec K = (Kxx, Kxy, Kyx, Kyy).
   too: the columns of [D, F] are scaled by the noise level of each epoch mean
   (white-noise level of the samples from their first differences, times
   sqrt(1/n_hold + 1/n_baseline)), then K comes from the SVD of the scaled
-  matrix. Covariance by epoch bootstrap.
+  matrix. Covariance by epoch bootstrap: resamples whose displacements do
+  not identify K (all on one line, condition number above
+  `ident.static.COND_RANK`) are left out and counted (a DataWarning above
+  5 %). The curl test takes the Bell-McCaffrey df of the least-squares fit
+  (sizes 0.04-0.05 at 8-24 epochs; scaling the bootstrap variance by
+  n / (n - 2), as HC1 does, made it conservative, 0.02 at 8 epochs).
 - `fit_huber`: a multivariate Huber M-estimator by iteratively reweighted least
   squares: each epoch's weight is min(1, c / r_i), r_i its residual's
   Mahalanobis length under the current Sigma, c = 1.345 * sqrt(2); Sigma is
   re-estimated from the weighted residuals. It down-weights epochs where the
-  subject pushed voluntarily. Covariance: Sigma_w (x) (D^T W D)^-1 at the
-  final weights.
+  subject pushed voluntarily. Covariance (in `ident.static`): at the final
+  weights, treated as fixed, the weighted CR2 sandwich (robust) or
+  Sigma_w (x) (D^T W D)^-1 (classical).
 - `bootstrap_ls`: the epoch bootstrap of the least-squares K, vectorised.
 """
 
@@ -52,24 +58,41 @@ def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
     return (np.diag(1.0 / sd_d) @ x @ np.diag(sd_f)).T
 
 
-def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int = 1000, seed: int = 0):
-    """Total least squares K and its epoch-bootstrap covariance."""
+def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int = 1000, seed: int = 0,
+            source: str = "epochs"):
+    """Total least squares K, its epoch-bootstrap covariance and the number of degenerate resamples left out."""
+    import warnings
+
+    from protocols.errors import DataWarning
+
+    from .static import COND_RANK
+
     k = _tls(d, f, sd_d, sd_f)
     if n_boot < 2:
-        return k, np.full((4, 4), np.nan)
+        return k, np.full((4, 4), np.nan), 0
     rng = np.random.default_rng(seed)
     n = d.shape[0]
     boots = []
+    dropped = 0
     for idx in rng.integers(0, n, (n_boot, n)):
+        sv = np.linalg.svd(d[idx], compute_uv=False)
+        if not sv[1] * COND_RANK > sv[0]:
+            dropped += 1
+            continue
         try:
             boots.append(_tls(d[idx], f[idx], sd_d, sd_f).ravel())
         except np.linalg.LinAlgError:
-            continue
-    return k, np.cov(np.array(boots).T)
+            dropped += 1
+    if dropped > 0.05 * n_boot:
+        warnings.warn(f"{source}: {dropped} of {n_boot} bootstrap resamples of the {n} epochs could not identify K "
+                      "and were left out; the TLS standard errors rest on the rest", DataWarning, stacklevel=3)
+    if len(boots) < 2:
+        return k, np.full((4, 4), np.nan), dropped
+    return k, np.cov(np.array(boots).T), dropped
 
 
 def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-10):
-    """Multivariate Huber estimate: (K, cov of vec K, final epoch weights)."""
+    """Multivariate Huber estimate: (K, the weighted residual covariance Sigma_w, final epoch weights)."""
     n = d.shape[0]
     w = np.ones(n)
     k = None
@@ -84,8 +107,7 @@ def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-1
         k, w = kt.T, w_new
         if done:
             break
-    cov = np.kron(sigma, np.linalg.inv(d.T @ (d * w[:, None])))
-    return k, cov, w
+    return k, sigma, w
 
 
 def bootstrap_ls(d: NDArray, f: NDArray, n_boot: int, seed: int) -> NDArray:

@@ -2,10 +2,11 @@
 
 For each protocol, `--runs` synthetic experiments (linear subjects, the real
 static estimator): the empirical SD of the curl estimate against the
-predicted SE (target: within 10 %), and the rejection rate of the 5 % curl
-test at a true curl against the predicted power (target: within 5 percentage
-points). Coloured force noise (first-order low-pass) is added where a protocol
-asks for it.
+predicted SE (target: within 5 %), the RMS of the estimator's reported SE
+against the predicted one, and the rejection rate of the 5 % curl test at a
+true curl against the predicted power (target: within 5 percentage points).
+Coloured force noise (first-order low-pass) and trial-to-trial stiffness
+variability (CV 0.03, 0.1) are simulated where a protocol asks for them.
 
     python tests/benchmarks/bench_design_mc.py [--runs 500]
 """
@@ -28,47 +29,48 @@ def protocols():
         ("4 dirs x 3 reps, 8 mm, white 0.1 N", ramp_and_hold(4, 0.008, repetitions=3, seed=0), NoiseModel(0.1, None, 2e-5)),
         ("8 dirs x 2 reps, 8 mm, white 0.3 N", ramp_and_hold(8, 0.008, repetitions=2, seed=0), NoiseModel(0.3, None, 2e-5)),
         ("16 dirs x 1 rep, 4 mm, 3 Hz 0.2 N", ramp_and_hold(16, 0.004, repetitions=1, seed=0), NoiseModel(0.2, 3.0, 2e-5)),
+        ("8 dirs x 2 reps, 8 mm, 0.1 N, cv 0.03", ramp_and_hold(8, 0.008, repetitions=2, seed=0),
+         NoiseModel(0.1, None, 2e-5, 0.03)),
+        ("8 dirs x 5 reps, 8 mm, 0.1 N, cv 0.1", ramp_and_hold(8, 0.008, repetitions=5, seed=0),
+         NoiseModel(0.1, None, 2e-5, 0.1)),
     ]
 
 
 def simulate(schedule, noise, K, runs, seed0=0):
     from ident import fit_static
-    from protocols import Recording
     from synthetic import LinearSubject, Noise
 
-    subject = LinearSubject(K=K, noise=Noise(0.0 if noise.force_bandwidth else noise.force_rms, noise.position_rms))
-    curls, rejected = [], []
+    subject = LinearSubject(K=K, noise=Noise(noise.force_rms, noise.position_rms, noise.force_bandwidth,
+                                             noise.stiffness_cv))
+    curls, ses, rejected = [], [], []
     for r in range(runs):
-        rec = subject.simulate(schedule, seed=seed0 + r)
-        if noise.force_bandwidth:
-            rng = np.random.default_rng(10_000 + seed0 + r)
-            sos = signal.butter(1, noise.force_bandwidth, fs=schedule.rate, output="sos")
-            e = signal.sosfilt(sos, rng.standard_normal((rec.n_samples + 5000, 2)), axis=0)[5000:]
-            e *= noise.force_rms / np.sqrt(np.mean(e**2))
-            rec = Recording(t=rec.t, position=rec.position, force=rec.force + e, phase=rec.phase)
-        fit = fit_static(rec)
+        fit = fit_static(subject.simulate(schedule, seed=seed0 + r))
         curls.append(fit.curl)
+        ses.append(fit.curl_se)
         rejected.append(fit.curl_test(0.05)[0] < 0.05)
-    return np.array(curls), np.array(rejected)
+    return np.array(curls), np.array(ses), np.array(rejected)
 
 
-def validate(runs: int, seed0: int = 0):
+def validate(runs: int, seed0: int = 0, which=None):
     from ident.design import predict_static
 
     rows = []
-    for name, sched, noise in protocols():
+    for k, (name, sched, noise) in enumerate(protocols()):
+        if which is not None and k not in which:
+            continue
         null = predict_static(sched, KS, noise)
-        curls, _ = simulate(sched, noise, KS, runs, seed0)
+        curls, ses, _ = simulate(sched, noise, KS, runs, seed0)
         # a curl with predicted power about 0.6
-        delta = 2.3 * null.curl_se
+        delta = 2.3 * null.reported_se
         a = delta / 2
         K = KS + np.array([[0.0, -a], [a, 0.0]])  # curl = Kyx - Kxy = delta
         alt = predict_static(sched, K, noise)
         from ident.design import power
 
-        pred_power = power(delta, alt.curl_se, alt.curl_df)
-        _, rej = simulate(sched, noise, K, runs, seed0 + 100_000)
+        pred_power = power(delta, alt.curl_se, alt.curl_df, reported_se=alt.reported_se, variance_df=alt.variance_df)
+        _, _, rej = simulate(sched, noise, K, runs, seed0 + 100_000)
         rows.append({"protocol": name, "predicted_se": null.curl_se, "empirical_sd": float(np.std(curls, ddof=1)),
+                     "predicted_reported_se": null.reported_se, "reported_se": float(np.sqrt(np.mean(ses**2))),
                      "predicted_power": pred_power, "rejection_rate": float(rej.mean())})
     return rows
 
@@ -78,12 +80,14 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=500)
     args = ap.parse_args()
     rows = validate(args.runs)
-    print(f"{'protocol':<36} {'pred SE':>8} {'emp SD':>8} {'ratio':>6} {'pred power':>10} {'rejected':>9} {'diff pp':>8}")
+    print(f"{'protocol':<40} {'pred SE':>8} {'emp SD':>8} {'ratio':>6} {'pred rep SE':>11} {'rep SE':>8} {'ratio':>6} "
+          f"{'pred power':>10} {'rejected':>9} {'diff pp':>8}")
     for r in rows:
-        print(f"{r['protocol']:<36} {r['predicted_se']:8.3f} {r['empirical_sd']:8.3f} "
-              f"{r['empirical_sd'] / r['predicted_se']:6.3f} {r['predicted_power']:10.3f} {r['rejection_rate']:9.3f} "
-              f"{100 * (r['rejection_rate'] - r['predicted_power']):8.1f}")
-    print(f"({args.runs} simulated experiments per protocol and hypothesis; targets: SE within 10 %, power within 5 pp)")
+        print(f"{r['protocol']:<40} {r['predicted_se']:8.3f} {r['empirical_sd']:8.3f} "
+              f"{r['empirical_sd'] / r['predicted_se']:6.3f} {r['predicted_reported_se']:11.3f} {r['reported_se']:8.3f} "
+              f"{r['reported_se'] / r['predicted_reported_se']:6.3f} {r['predicted_power']:10.3f} "
+              f"{r['rejection_rate']:9.3f} {100 * (r['rejection_rate'] - r['predicted_power']):8.1f}")
+    print(f"({args.runs} simulated experiments per protocol and hypothesis; targets: SE within 5 %, power within 5 pp)")
 
 
 if __name__ == "__main__":

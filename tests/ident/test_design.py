@@ -16,9 +16,11 @@ KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 
 def test_monte_carlo_validation_small():
     """The benchmark's Monte Carlo with 150 runs: wide enough for chance, narrow enough to fail a wrong formula
-    (dropping the baseline window's noise is a 50 % error in SE; ignoring noise colour, several-fold)."""
+    (dropping the baseline window's noise is a 50 % error in SE; ignoring noise colour, several-fold; with
+    trial-to-trial variability the reported SE is 1.16-1.8 times the true SD, which the power must include)."""
     for row in validate(150, seed0=7):
         assert row["empirical_sd"] / row["predicted_se"] == pytest.approx(1.0, abs=0.15), row
+        assert row["reported_se"] / row["predicted_reported_se"] == pytest.approx(1.0, abs=0.1), row
         assert abs(row["rejection_rate"] - row["predicted_power"]) < 0.12, row
 
 
@@ -31,7 +33,11 @@ def test_white_noise_prediction_is_the_estimators_formula():
     sigma = 0.1**2 * (1 / n_hold + 1 / n_base) * np.eye(2)
     expected = np.kron(sigma, np.linalg.inv(d.T @ d))
     np.testing.assert_allclose(des.cov, expected, rtol=1e-3, atol=1e-9 * np.abs(expected).max())  # zeros: round-off
-    assert des.curl_df == pytest.approx(2 * (sched.n_epochs - 2), rel=1e-6)  # isotropic, balanced
+    # isotropic, balanced: no leakage, the robust SE's expectation is the SE; the df is the estimator's
+    assert des.reported_se == pytest.approx(des.curl_se, rel=1e-9)
+    fit = fit_static(LinearSubject(K=KS, noise=Noise(0.1, 0.0)).simulate(sched, seed=3))
+    assert des.curl_df == pytest.approx(fit.curl_df, rel=0.1)
+    assert sched.n_epochs - 2 < des.curl_df < 2 * (sched.n_epochs - 2)
 
 
 def test_power_and_detectable_ratio():
@@ -41,7 +47,9 @@ def test_power_and_detectable_ratio():
     r = min_detectable_ratio(des, target=0.9)
     assert des.power(r) == pytest.approx(0.9, abs=1e-4)
     more = predict_static(ramp_and_hold(8, repetitions=8, seed=0), KS, NoiseModel())
-    assert min_detectable_ratio(more, target=0.9) == pytest.approx(r / 2, rel=0.05)  # SE ~ 1/sqrt(reps)
+    assert more.curl_se == pytest.approx(des.curl_se / 2, rel=0.02)  # SE ~ 1/sqrt(reps)
+    # 4x the epochs halve the SE, and the larger df (16 -> 64 epochs) shrinks the t quantile a little more
+    assert 0.85 * r / 2 < min_detectable_ratio(more, target=0.9) < r / 2
     reps = repetitions_needed(lambda k: ramp_and_hold(8, repetitions=k, seed=0), KS, NoiseModel(0.5), ratio=0.01)
     assert predict_static(ramp_and_hold(8, repetitions=reps, seed=0), KS, NoiseModel(0.5)).power(0.01) >= 0.9
     assert predict_static(ramp_and_hold(8, repetitions=reps - 1, seed=0), KS, NoiseModel(0.5)).power(0.01) < 0.9

@@ -1,42 +1,124 @@
-"""Static inference: calibration of the curl test and CIs, the nested F-test, bootstrap, PD, TLS and Huber."""
+"""Static inference: calibration of the curl test and CIs (robust and classical), the nested F-test,
+bootstrap, PD, TLS and Huber. The bounds are two-sided and tight enough that a plausible wrong formula
+fails (see each test); the >= 2000-fit version is `tests/benchmarks/bench_calibration.py`."""
 
 import numpy as np
 import pytest
 
 from ident import fit_static
+from ident.robust import cr2_cov
 from ident.static_variants import bootstrap_ls, fit_tls
-from protocols import Recording, ramp_and_hold
+from protocols import DataWarning, Recording, ramp_and_hold
 from synthetic import LinearSubject, Noise
+from tests.ident import calibration as cal
 
 KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 FAST = ramp_and_hold(directions=8, repetitions=3, seed=0)
 
 
 @pytest.fixture(scope="module")
-def null_fits():
-    """400 symmetric subjects through a 24-epoch protocol."""
-    subject = LinearSubject(K=KS, B=np.eye(2) * 5, M=np.eye(2), noise=Noise(0.1, 20e-6))
-    return [fit_static(subject.simulate(FAST, seed=s)) for s in range(400)]
+def null_8():
+    """1500 symmetric subjects through 8 epochs, isotropic noise: the robust (default) fit."""
+    return cal.run("isotropic", 8, 1500)
 
 
-def test_curl_test_rejects_at_about_alpha(null_fits):
-    rate = np.mean([f.curl_test(0.05)[0] < 0.05 for f in null_fits])
-    assert 0.03 <= rate <= 0.075
+def test_robust_curl_test_size_at_8_epochs(null_8):
+    """Size 0.05 +/- 0.017 (3 binomial SD at 1500 fits). The Bell-McCaffrey df here is about 4-14; with
+    df = 2n - 4 = 12 the size is about 0.077 and with a normal reference 0.10, outside the band."""
+    assert 0.033 <= null_8.size <= 0.067, null_8.size
 
 
-def test_95_percent_intervals_cover_about_95_percent(null_fits):
-    cover = np.mean([(f.conf_int(0.05)[..., 0] <= KS) & (KS <= f.conf_int(0.05)[..., 1]) for f in null_fits], axis=0)
-    assert np.all((0.92 <= cover) & (cover <= 0.98)), cover
-    curl_cover = np.mean([f.curl_test(0.05)[1][0] <= 0.0 <= f.curl_test(0.05)[1][1] for f in null_fits])
-    assert 0.925 <= curl_cover <= 0.97
+def test_robust_intervals_cover_95_percent_at_8_epochs(null_8):
+    cover = null_8.cover.mean(axis=0)
+    assert np.all((0.935 <= cover) & (cover <= 0.965)), cover
+    assert 0.933 <= null_8.curl_cover.mean() <= 0.967
+    assert null_8.sd_over_se == pytest.approx(1.0, abs=0.08)
 
 
-def test_f_test_is_the_t_test(null_fits):
-    for f in null_fits[:20]:
-        stat, p = f.curl_f_test()
-        t = f.curl / f.curl_se
-        assert stat == pytest.approx(t * t, rel=1e-9)
-        assert p == pytest.approx(f.curl_test()[0], rel=1e-9)
+@pytest.mark.parametrize("condition, n_epochs", [("anisotropic 10:1", 16), ("correlation 0.9", 8)])
+def test_robust_curl_test_size_under_anisotropic_and_correlated_noise(condition, n_epochs):
+    out = cal.run(condition, n_epochs, 600, seed0=50_000)
+    assert 0.025 <= out.size <= 0.075, out.size  # 3 binomial SD at 600 fits
+    assert np.all(np.abs(out.cover.mean(axis=0) - 0.95) <= 0.027), out.cover.mean(axis=0)
+
+
+def test_classical_covariance_is_calibrated_when_epochs_are_homoskedastic():
+    out = cal.run("anisotropic 10:1", 8, 800, seed0=90_000, cov="classical")
+    assert 0.027 <= out.size <= 0.073, out.size
+    assert np.all(np.abs(out.cover.mean(axis=0) - 0.95) <= 0.023), out.cover.mean(axis=0)
+
+
+def test_reported_se_under_trial_to_trial_variability_is_the_designs_prediction():
+    """Stiffness CV 0.1, 16 epochs: the classical SE is about 3.8 times the true SD, the robust (CR2) one about
+    1.4 times (residual leakage, `ident.design`); both the true SD and the reported SE match the design's
+    prediction, so its power is the estimator's."""
+    from ident.design import NoiseModel, predict_static
+
+    out = cal.run("cv 0.1", 16, 400, seed0=70_000)
+    des = predict_static(cal.schedule(16), cal.KS, NoiseModel(0.1, None, 20e-6, 0.1))
+    assert out.curl.std(ddof=1) / des.curl_se == pytest.approx(1.0, abs=0.1)
+    assert np.sqrt(np.mean(out.curl_se**2)) / des.reported_se == pytest.approx(1.0, abs=0.08)
+    assert 1.2 < des.reported_se / des.curl_se < 1.6
+    assert out.size <= 0.02  # conservative, as predicted (the design's power includes it)
+
+
+def test_classical_f_test_rejects_at_about_alpha():
+    """The nested F-test (classical, homoskedastic epochs) on 800 isotropic nulls."""
+    sched = cal.schedule(8)
+    rej = [fit_static(cal.recording("isotropic", 8, s, sched=sched)).curl_f_test()[1] < 0.05 for s in range(800)]
+    assert 0.027 <= np.mean(rej) <= 0.073
+
+
+@pytest.mark.parametrize("n_epochs", [8, 12, 24])
+def test_huber_curl_test_size(n_epochs):
+    """Huber (weights treated as fixed, weighted CR2): size 0.05 +/- 0.03 over 300 isotropic nulls; a
+    covariance 10x too large gives 0, one 10x too small more than 0.4."""
+    sched = ramp_and_hold(directions=n_epochs, repetitions=1, seed=0)
+    rej = [fit_static(cal.recording("isotropic", 8, s, sched=sched), variant="huber").curl_test()[0] < 0.05
+           for s in range(300)]
+    assert 0.02 <= np.mean(rej) <= 0.08, np.mean(rej)
+
+
+@pytest.mark.parametrize("n_epochs", [8, 24])
+def test_tls_curl_test_size(n_epochs):
+    """TLS (epoch bootstrap, degenerate resamples left out): size 0.05 +/- 0.03 over 200 isotropic nulls."""
+    sched = ramp_and_hold(directions=n_epochs, repetitions=1, seed=0)
+    fits = [fit_static(cal.recording("isotropic", 8, s, sched=sched), variant="tls") for s in range(200)]
+    rate = np.mean([f.curl_test()[0] < 0.05 for f in fits])
+    assert 0.015 <= rate <= 0.085, rate
+    assert fits[0].to_dict()["cov_type"] == "bootstrap"
+
+
+def test_tls_bootstrap_leaves_out_degenerate_resamples():
+    """4 epochs in 2 directions: many resamples hold one direction only; they are counted, not fitted."""
+    rng = np.random.default_rng(5)
+    d = np.array([[0.008, 0.0], [-0.008, 0.0], [0.0, 0.008], [0.0, -0.008]])
+    f = -d @ KS.T + 0.05 * rng.standard_normal((4, 2))
+    with pytest.warns(DataWarning, match="could not identify K"):
+        k, cov, dropped = fit_tls(d, f, np.full(2, 1e-5), np.full(2, 0.05), n_boot=400, seed=1)
+    assert 0.1 * 400 < dropped < 0.9 * 400
+    ls_se = np.sqrt(np.diag(np.kron((f + d @ k.T).T @ (f + d @ k.T) / 2, np.linalg.inv(d.T @ d))))
+    assert np.all(np.sqrt(np.diag(cov)) < 20 * np.maximum(ls_se, 0.05))  # no resample with a singular design
+
+
+def test_cr2_blocks_are_statsmodels_hc2():
+    """Each force row's block of the CR2 covariance is that row's OLS HC2 covariance (statsmodels)."""
+    sm = pytest.importorskip("statsmodels.api")
+    rng = np.random.default_rng(2)
+    d = rng.standard_normal((12, 2)) * 0.008
+    f = -d @ KS.T + rng.standard_normal((12, 2)) * [0.1, 0.3] * (1 + rng.random((12, 1)))
+    resid = f + d @ np.linalg.lstsq(d, -f, rcond=None)[0]
+    cov = cr2_cov(d, resid)
+    for row in range(2):
+        ref = sm.OLS(-f[:, row], d).fit(cov_type="HC2").cov_params()
+        np.testing.assert_allclose(cov[2 * row : 2 * row + 2, 2 * row : 2 * row + 2], ref, rtol=1e-10)
+
+
+def test_json_names_the_covariance_and_the_df():
+    fit = fit_static(cal.recording("isotropic", 16, 1))
+    out = fit.to_dict()
+    assert out["cov_type"] == "robust" and out["curl_df"] == fit.curl_df and 6 < fit.curl_df < 28
+    assert fit_static(cal.recording("isotropic", 16, 1), cov="classical").to_dict()["cov_type"] == "classical"
 
 
 def test_bootstrap_ci_matches_the_t_interval():
