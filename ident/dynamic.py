@@ -39,19 +39,27 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, signal, stats
 
-from protocols.errors import ConditioningWarning, DesignError, RecordingError
+from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
-from .hac import newey_west
+from .checks import check_excitation
+from .hac import _bartlett_moving, hac_auto
 from .inference import fit_json
 from .stiffness import Stiffness
 
-__all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics"]
+__all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics", "filtered_noise_gain",
+           "encoder_noise_sd", "MIN_SAMPLES"]
 
 DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
 _NAMES = ("F0", "K", "B", "M")
 #: Condition number (scaled design) above which the fit warns, and above which it refuses.
 COND_WARN, COND_RANK = 1e4, 1e8
+#: Fewest regression samples (after trimming and thinning): 25 per parameter, so the HAC covariance
+#: (and its t reference) has room; 100 samples gave 80 % coverage of nominal 95 % intervals.
+MIN_SAMPLES = 350
+#: Largest share of a regressor's filtered variance that encoder noise may make up before the
+#: errors-in-variables correction is refused.
+MAX_NOISE_SHARE = 0.5
 
 
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2
@@ -77,8 +85,10 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
     if n < 16:
         raise RecordingError(f"{n} samples are too few to filter and differentiate")
     sos = signal.butter(order, cutoff, fs=rate, output="sos")
-    stacked = np.empty((4, n))
-    stacked[:2], stacked[2:] = x.T, f.T
+    stacked = np.empty((2 if f is None else 4, n))
+    stacked[:2] = x.T
+    if f is not None:
+        stacked[2:] = f.T
     both = signal.sosfiltfilt(sos, stacked, axis=-1)  # (4, n): contiguous rows filter fastest
     idx = np.arange(2, n - 2) if at is None else np.asarray(at)
     steps = np.diff(idx)
@@ -90,10 +100,38 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
         shifted = np.stack([both[:2, idx + k] for k in range(-2, 3)])  # (5, 2, m)
     v = np.tensordot(_D1, shifted, axes=1) / dt
     a = np.tensordot(_D2, shifted, axes=1) / (dt * dt)
+    ff = None if f is None else both[2:]
     if at is not None:
-        return both[:2, idx].T, v.T, a.T, both[2:, idx].T
+        return both[:2, idx].T, v.T, a.T, None if ff is None else ff[:, idx].T
     pad = lambda z: np.concatenate([np.repeat(z[:, :1], 2, 1), z, np.repeat(z[:, -1:], 2, 1)], axis=1).T  # noqa: E731
-    return both[:2].T, pad(v), pad(a), both[2:].T
+    return both[:2].T, pad(v), pad(a), None if ff is None else ff.T
+
+
+def filtered_noise_gain(rate: float, cutoff: float, order: int = 2) -> NDArray[np.float64]:
+    """3 x 3 covariance of (x, v, a) of unit-variance white position noise after `filtered_kinematics`.
+
+    The impulse response of the zero-phase filter and of the two stencils, squared and summed;
+    x and a are negatively correlated, v is uncorrelated with both (odd against even responses).
+    """
+    half = int(np.ceil(40.0 * rate / cutoff))
+    imp = np.zeros(2 * half + 1)
+    imp[half] = 1.0
+    h = signal.sosfiltfilt(signal.butter(order, cutoff, fs=rate, output="sos"), imp)
+    dt = 1.0 / rate
+    hv = np.convolve(h, _D1[::-1], mode="same") / dt
+    ha = np.convolve(h, _D2[::-1], mode="same") / (dt * dt)
+    cols = np.stack([h, hv, ha])
+    return cols @ cols.T
+
+
+def encoder_noise_sd(position: NDArray[np.float64]) -> NDArray[np.float64]:
+    """White position-noise SD per axis from fifth differences, 1.4826 MAD / sqrt(252), m.
+
+    A perturbation at f Hz logged at rate r leaks (2 pi f / r)^5 of its amplitude into
+    the fifth difference: about 1 nm for a 4 mm, 12 Hz signal at 1 kHz.
+    """
+    d5 = np.diff(position, n=5, axis=0)
+    return 1.4826 * np.median(np.abs(d5 - np.median(d5, axis=0)), axis=0) / np.sqrt(252.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +165,9 @@ class DynamicFit:
     source: str
     metadata: dict[str, Any] = field(default_factory=dict)
     n_epochs: int = 0
+    df: float = float("inf")  # degrees of freedom of the t tests and intervals
+    instrument: str = "none"  # 'command' (IV) or 'none'
+    encoder_noise_m: tuple[float, float] | None = None  # estimated and corrected for (instrument 'none')
 
     method = "dynamic"
 
@@ -176,16 +217,14 @@ class DynamicFit:
         return float(np.sqrt(c @ self.cov @ c))
 
     def curl_test(self, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
-        """Two-sided z-test of curl = 0 (HAC standard error, large n) and its (1 - alpha) CI."""
-        curl, se = self.stiffness.curl, self.curl_se
-        if not se > 0:
-            return float("nan"), (float("nan"), float("nan"))
-        z = stats.norm.ppf(1 - alpha / 2)
-        return float(2 * stats.norm.sf(abs(curl / se))), (curl - z * se, curl + z * se)
+        """Two-sided t-test of curl = 0 (HAC standard error, t with `df`) and its (1 - alpha) CI."""
+        from .inference import t_test
+
+        return t_test(self.stiffness.curl, self.curl_se, self.df, alpha=alpha)
 
     def conf_int(self, alpha: float = 0.05) -> dict[str, NDArray[np.float64]]:
-        """Normal (1 - alpha) intervals of K, B, M: {'K': (2, 2, 2), ...}, [..., 0] lower, [..., 1] upper."""
-        z = stats.norm.ppf(1 - alpha / 2)
+        """t (1 - alpha) intervals of K, B, M ({'K': (2, 2, 2), ...}, [..., 0] lower, [..., 1] upper), df `df`."""
+        z = stats.t.ppf(1 - alpha / 2, self.df)
         out = {}
         for name in ("K", "B", "M"):
             est, se = getattr(self, name), getattr(self, f"{name}_se")
@@ -206,6 +245,8 @@ class DynamicFit:
         return {
             **out,
             "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "cov_type": self.cov_type,
+            "curl_df": self.df, "instrument": self.instrument,
+            "encoder_noise_m": None if self.encoder_noise_m is None else list(self.encoder_noise_m),
             "variant": self.variant, "cutoff_hz": self.cutoff, "delay_s": self.delay, "n_samples": self.n_samples,
         }
 
@@ -227,7 +268,7 @@ _LABELS = ("x displacement", "y displacement", "x velocity", "y velocity", "x ac
 
 def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff: float = 30.0, delay: float = 0.0,
                 hac_lags: int | None = None, phases: tuple[str, ...] | None = None,
-                symmetric_mass: bool = True) -> DynamicFit:
+                symmetric_mass: bool = True, instrument: str = "auto") -> DynamicFit:
     """Fit K, B and M from the whole time series of a recording.
 
     Parameters
@@ -239,31 +280,53 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     delay : float
         Force lags position by this much, s (default 0); rounded to samples.
     hac_lags : int, optional
-        Newey-West lags (default: the 1994 rule).
+        Fixed Newey-West lags instead of the automatic prewhitened bandwidth (`ident.hac.hac_auto`).
     phases : tuple of str, optional
         Keep only samples in these phases (e.g. ``("hold",)``); default all.
     symmetric_mass : bool
         constrained variant: also require M symmetric (default True; a mass
         matrix is). Without it the constraints are the three PSD ones only, and
         an unconstrained estimate that meets them is returned unchanged.
+    instrument : {'auto', 'command', 'none'}
+        'command': the commanded displacement (its filtered derivatives are free of
+        encoder noise) instruments the measured one (IV); 'none': least squares on the
+        measured position, corrected for the encoder noise's errors-in-variables bias;
+        'auto' (default): 'command' when the recording has one (unconstrained variant).
 
     Raises
     ------
     DesignError
         If the perturbation does not excite some regressor (for example no y
-        motion), naming what is missing; warns when it is only weak.
+        motion), naming what is missing; warns when it is only weak. Also when the
+        force or the position carries no response, or the encoder noise dominates
+        the acceleration at this cutoff.
+    RecordingError
+        Too few samples (fewer than `MIN_SAMPLES` after trimming and thinning).
     """
     if variant not in DYNAMIC_VARIANTS:
         raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(DYNAMIC_VARIANTS)}, but got {variant!r}")
+    if instrument not in ("auto", "command", "none"):
+        raise DesignError(f"invalid value for the 'instrument' parameter: expected auto, command or none, but got {instrument!r}")
+    if not (isinstance(delay, (int, float)) and np.isfinite(delay)):
+        raise DesignError(f"invalid value for the 'delay' parameter: expected a finite number of seconds, but got {delay!r}")
+    if instrument == "command" and recording.commanded is None:
+        raise DesignError(f"{recording.source}: --instrument command needs the commanded position "
+                          "(x_cmd, y_cmd columns, or --schedule)")
+    if instrument == "command" and variant != "unconstrained":
+        raise DesignError(f"{recording.source}: the command instrument applies to the unconstrained variant only")
+    use_iv = variant == "unconstrained" and recording.commanded is not None and instrument != "none"
+    check_excitation(recording)
     t, x, f = recording.t, recording.position, recording.force
+    cmd = recording.commanded
     rate = (t.size - 1) / float(t[-1] - t[0])
     lag = int(round(delay * rate))
     if lag < 0 or lag >= t.size // 2:
         raise DesignError(f"invalid value for the 'delay' parameter: expected 0 <= delay < half the recording, but got {delay!r}")
     if lag:
         t, x, f = t[:-lag], x[:-lag], f[lag:]
-    if t.size < 50:
-        raise RecordingError(f"{recording.source}: {t.size} samples are too few for a dynamic fit")
+        cmd = None if cmd is None else cmd[:-lag]
+    if not 0 < cutoff < rate / 2:
+        raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
     trim = max(2, int(np.ceil(3.0 / cutoff * rate)))
     keep = np.zeros(t.size, dtype=bool)
     keep[trim : t.size - trim] = True
@@ -272,8 +335,11 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         keep &= np.isin(ph, phases)
     step = max(1, int(rate // (5.0 * cutoff)))
     idx = np.flatnonzero(keep)[::step]
-    if idx.size < 30:
-        raise RecordingError(f"{recording.source}: only {idx.size} usable samples after trimming the filter edges")
+    if idx.size < MIN_SAMPLES:
+        need = MIN_SAMPLES * step / rate + 2 * trim / rate
+        raise RecordingError(f"{recording.source}: {idx.size} usable samples after trimming the filter edges and "
+                             f"thinning to {rate / step:g} Hz; the dynamic fit needs at least {MIN_SAMPLES} "
+                             f"(about {need:.1f} s at a {cutoff:g} Hz cutoff)")
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
@@ -288,17 +354,69 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     ev = np.linalg.eigvalsh(gram)
     cond = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else float("inf")
     if cond > COND_RANK:
-        what = "two regressors move together"
         raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
-                          f"(condition number {cond:.3g}; missing: {what}); perturb in x and y with a broadband signal")
+                          f"(condition number {cond:.3g}; missing: two regressors move together); "
+                          "perturb in x and y with a broadband signal")
     if cond > COND_WARN:
         warnings.warn(f"{recording.source}: the dynamic design is ill-conditioned (condition number {cond:.3g})",
                       ConditioningWarning, stacklevel=2)
-    theta_s = np.linalg.solve(gram, xs.T @ y)
-    cov_s, lags = newey_west(xs, y - xs @ theta_s, hac_lags)
-    cov_type = f"HAC (Newey-West, Bartlett kernel, {lags} lags at {rate / step:g} Hz)"
+    noise_sd = None
+    correction = np.zeros_like(gram)  # T * Sigma_nn in the scaled design (errors in variables)
+    if use_iv:
+        zf, zv, za, _ = filtered_kinematics(t, cmd, None, cutoff=cutoff, at=idx)
+        zs = np.column_stack([np.ones(idx.size), zf - zf.mean(axis=0), zv, za]) / scale
+        cross = zs.T @ xs
+        theta_s = np.linalg.solve(cross, zs.T @ y)
+        inst = zs
+    else:
+        noise_sd = encoder_noise_sd(x)
+        gain = filtered_noise_gain(rate, cutoff)
+        sigma_nn = np.zeros((7, 7))
+        for axis in range(2):
+            pos = [1 + axis, 3 + axis, 5 + axis]
+            sigma_nn[np.ix_(pos, pos)] = noise_sd[axis] ** 2 * gain
+        correction = sigma_nn / np.outer(scale, scale) * idx.size
+        share = np.diag(correction)[1:] / np.diag(gram)[1:]
+        if share.max() > MAX_NOISE_SHARE:
+            worst = _LABELS[int(np.argmax(share))]
+            raise DesignError(f"{recording.source}: encoder noise ({1e6 * noise_sd.max():.3g} um) makes up "
+                              f"{100 * share.max():.0f} % of the filtered {worst} at a {cutoff:g} Hz cutoff; "
+                              "lower --cutoff or log the commanded position (x_cmd, y_cmd) as an instrument")
+        cross = gram - correction
+        theta_s = np.linalg.solve(cross, xs.T @ y)
+        inst = xs
+    resid_s = y - xs @ theta_s
+    scores = (resid_s.T[:, None, :] * inst.T[None, :, :]).reshape(14, idx.size).T
+    if not use_iv:
+        scores = scores + (correction @ theta_s).T.reshape(14) / idx.size  # the corrected moment condition
+    bread = np.kron(np.eye(2), np.linalg.inv(cross))
+    if hac_lags is not None:
+        lags = int(hac_lags)
+        cov_s = bread @ _bartlett_moving(np.ascontiguousarray(scores.T), lags + 1) @ bread.T
+        df = float("inf")
+        cov_type = f"HAC (Newey-West, Bartlett kernel, {lags} lags at {rate / step:g} Hz, normal reference)"
+    else:
+        hac = hac_auto(scores)
+        cov_s = bread @ hac.meat @ bread.T
+        df = hac.df
+        cov_type = (f"HAC (Bartlett kernel on VAR(1)-prewhitened scores, Andrews bandwidth {hac.bandwidth:.1f} "
+                    f"samples at {rate / step:g} Hz; t with {df:.0f} df)")
+    if use_iv:
+        cov_type += "; instrument: commanded displacement"
+    elif noise_sd is not None and noise_sd.max() > 0:
+        cov_type += f"; errors-in-variables corrected for {1e6 * noise_sd.max():.3g} um encoder noise"
+        naive = np.linalg.solve(gram, xs.T @ y)
+        se = np.sqrt(np.clip(np.diag(cov_s), 0, None)).reshape(2, 7).T
+        bias_se = np.abs(naive - theta_s)[1:] / np.maximum(se[1:], 1e-300)
+        if bias_se.max() > 1.0:
+            names = [f"{n}{'xy'[r]}{'xy'[c % 2]}" for n in "KBM" for c in range(2) for r in range(2)]
+            worst = int(np.argmax(bias_se.T.reshape(-1)))
+            warnings.warn(f"{recording.source}: encoder noise ({1e6 * noise_sd.max():.3g} um) would bias "
+                          f"{names[worst]} by {bias_se.max():.1f} SE at a {cutoff:g} Hz cutoff; the estimate is "
+                          "corrected for it, which rests on the noise being white; log the commanded position "
+                          "(x_cmd, y_cmd) or lower --cutoff", DataWarning, stacklevel=2)
     if variant == "constrained":
-        theta_s = _constrained(gram, xs.T @ y, scale, symmetric_mass)
+        theta_s = _constrained(gram - correction, xs.T @ y, scale, symmetric_mass)
         cov_type += "; constrained estimate, unconstrained covariance"
     elif variant == "robust":
         theta_s = _robust(xs, y, theta_s)
@@ -311,7 +429,9 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     n_epochs = len(recording.epochs) if recording.phase is not None else 0
     return DynamicFit(params=theta, cov=cov, residuals=resid, variant=variant, cov_type=cov_type, cutoff=float(cutoff),
                       delay=lag / rate, n_samples=int(idx.size), condition_number=cond, source=recording.source,
-                      metadata=dict(recording.metadata), n_epochs=n_epochs)
+                      metadata=dict(recording.metadata), n_epochs=n_epochs, df=df,
+                      instrument="command" if use_iv else "none",
+                      encoder_noise_m=None if noise_sd is None else (float(noise_sd[0]), float(noise_sd[1])))
 
 
 def _constrained(gram, xty, scale, symmetric_mass):

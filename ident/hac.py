@@ -10,6 +10,16 @@ scores are g_t = e_t (x) x_t and
 columns of Theta (equation by equation). The default lag is Newey and West's
 (1994) rule L = floor(4 (n / 100)^(2/9)).
 
+`hac_auto` is what the dynamic fit uses: the scores are prewhitened by a
+VAR(1) (Andrews & Monahan 1992; eigenvalues of the VAR matrix capped at
+0.97), the bandwidth of the Bartlett kernel on the whitened scores is
+Andrews' (1991) AR(1) plug-in, b = 1.1447 (alpha(1) T)^(1/3) with
+alpha(1) = sum 4 rho_a^2 s_a^4 / ((1 - rho_a)^6 (1 + rho_a)^2) / sum s_a^4 / (1 - rho_a)^4
+over the score components a, and the long-run covariance is recoloured,
+S = (I - A)^-1 S* (I - A)^-T. Its tests take t quantiles with the equivalent
+degrees of freedom of a Bartlett spectral estimate at frequency zero,
+nu = 1.5 T / b (Priestley 1981; the fixed-b approximation of Kiefer & Vogelsang).
+
 `newey_west` computes S in one pass from moving sums of the scores,
 S = sum_t G_t G_t^T / (L + 1) with G_t = g_t + ... + g_{t+L}: the Bartlett
 kernel exactly, except that the L windows running off the end of the series
@@ -19,10 +29,15 @@ sums the lagged products; the two are tested against each other.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["newey_west", "newey_west_direct", "default_lags"]
+__all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "HacResult", "MAX_VAR_EIGENVALUE"]
+
+#: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
+MAX_VAR_EIGENVALUE = 0.97
 
 
 def default_lags(n: int) -> int:
@@ -66,3 +81,44 @@ def newey_west_direct(x: NDArray[np.float64], e: NDArray[np.float64], lags: int 
     a = np.linalg.inv(x.T @ x)
     bread = np.kron(np.eye(k), a)
     return bread @ s @ bread, lags
+
+
+class HacResult(NamedTuple):
+    """The long-run covariance S of the scores, the Bartlett bandwidth b (samples) and the equivalent df."""
+
+    meat: NDArray[np.float64]
+    bandwidth: float
+    df: float
+
+
+def _bartlett_moving(g: NDArray[np.float64], width: int) -> NDArray[np.float64]:
+    """sum_l (1 - |l| / w) Gamma_l of the rows of g (q, n) from moving sums of width w."""
+    q, n = g.shape
+    c = np.zeros((q, n + 1))
+    np.cumsum(g, axis=1, out=c[:, 1:])
+    w = max(1, min(width, n - 1))
+    moving = c[:, w:] - c[:, :-w]
+    return moving @ moving.T / w
+
+
+def hac_auto(scores: NDArray[np.float64]) -> HacResult:
+    """Long-run covariance of the (n, q) scores: VAR(1) prewhitening, Andrews' bandwidth, Bartlett kernel."""
+    n, q = scores.shape
+    g0, g1 = scores[:-1], scores[1:]
+    a = np.linalg.lstsq(g0, g1, rcond=None)[0].T  # g_t = A g_{t-1} + v_t
+    u, sv, vt = np.linalg.svd(a)
+    if sv.max() > MAX_VAR_EIGENVALUE:
+        a = u @ np.diag(np.minimum(sv, MAX_VAR_EIGENVALUE)) @ vt
+    v = g1 - g0 @ a.T
+    # Andrews (1991) AR(1) plug-in for the Bartlett kernel, equal weights
+    v0, v1 = v[:-1], v[1:]
+    rho = np.clip(np.sum(v0 * v1, axis=0) / np.maximum(np.sum(v0 * v0, axis=0), 1e-300), -0.97, 0.97)
+    s2 = np.mean((v1 - rho * v0) ** 2, axis=0)
+    num = np.sum(4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2))
+    den = np.sum(s2**2 / (1 - rho) ** 4)
+    alpha1 = num / den if den > 0 else 0.0
+    b = float(max(1.0, 1.1447 * (alpha1 * v.shape[0]) ** (1.0 / 3.0)))
+    s_star = _bartlett_moving(np.ascontiguousarray(v.T), int(np.ceil(b)))
+    recolour = np.linalg.inv(np.eye(q) - a)
+    meat = recolour @ s_star @ recolour.T
+    return HacResult(meat=meat, bandwidth=b, df=float(max(1.5 * n / np.ceil(b), 1.0)))

@@ -7,7 +7,8 @@ Two estimators:
   trials' forces from their ensemble mean are regressed on the deviations of
   displacement, velocity and acceleration: F_r(t) - <F>(t) =
   -K(t) (x_r - <x>) - B(t) (v_r - <v>) - M(t) (a_r - <a>), across trials r. It
-  needs more trials than the 6 regressors of each force row.
+  needs more trials than the 6 regressors of each force row; its bands take
+  t quantiles with R - 7 degrees of freedom (R trials).
 - `fit_kalman`: one recording, parameters theta = (F0, K, B, M) as a random
   walk, observed through F(t) = F0 - K d - B d' - M d'' (filterpy's
   KalmanFilter, then its RTS smoother). Position and force are filtered and
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
+from .checks import check_excitation
 from .dynamic import filtered_kinematics, fit_dynamic
 from .stiffness import Stiffness
 
@@ -55,6 +57,7 @@ class TimeVaryingFit:
     log_likelihoods: dict[float, float] = field(default_factory=dict)
     n_epochs: int = 0
     metadata: dict[str, Any] = field(default_factory=dict)
+    df: float | None = None  # t degrees of freedom of the bands (ensemble: trials - 7); None: normal
 
     method = "timevarying"
 
@@ -68,10 +71,10 @@ class TimeVaryingFit:
         return Stiffness(self.K)
 
     def bands(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
-        """Pointwise (1 - alpha) bands of K(t): (lower, upper), each (m, 2, 2)."""
+        """Pointwise (1 - alpha) bands of K(t): (lower, upper), each (m, 2, 2); t(`df`) quantiles, else normal."""
         from scipy import stats
 
-        z = stats.norm.ppf(1 - alpha / 2)
+        z = stats.norm.ppf(1 - alpha / 2) if self.df is None else stats.t.ppf(1 - alpha / 2, self.df)
         return self.K_t - z * self.K_t_se, self.K_t + z * self.K_t_se
 
     def conf_int(self, alpha: float = 0.05) -> NDArray[np.float64]:
@@ -87,7 +90,7 @@ class TimeVaryingFit:
                        alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B_t.mean(axis=0))
         return {
             **out,
-            "tv_method": self.tv_method, "process_noise": self.process_noise,
+            "tv_method": self.tv_method, "process_noise": self.process_noise, "band_df": self.df,
             "t": self.t.tolist(), "K_t": self.K_t.reshape(-1, 4).tolist(),
             "K_t_lo": lo.reshape(-1, 4).tolist(), "K_t_hi": hi.reshape(-1, 4).tolist(),
         }
@@ -129,6 +132,8 @@ def fit_ensemble(recordings: Recording | Sequence[Recording], *, cutoff: float =
         Window around each onset, s (`after` default: as long as every trial allows).
     """
     recs = [recordings] if isinstance(recordings, Recording) else list(recordings)
+    for r in recs:
+        check_excitation(r)
     segs = []  # (onset index, end index, filtered arrays) per trial
     for r in recs:
         if r.phase is None or not r.epochs:
@@ -157,7 +162,8 @@ def fit_ensemble(recordings: Recording | Sequence[Recording], *, cutoff: float =
     gram = np.einsum("rmi,rmj->mij", Xc, Xc)
     theta = np.linalg.solve(gram, np.einsum("rmi,rmk->mik", Xc, Fc))  # (m, 6, 2)
     resid = Fc - np.einsum("rmi,mik->rmk", Xc, theta)
-    s2 = np.einsum("rmk,rmk->mk", resid, resid) / max(rcount - 1 - 6, 1)
+    df = rcount - 1 - 6  # the ensemble mean and the 6 regressors of each force row
+    s2 = np.einsum("rmk,rmk->mk", resid, resid) / df
     ginv = np.linalg.inv(gram)
     se = np.sqrt(np.einsum("mii->mi", ginv)[:, :, None] * s2[:, None, :])  # (m, 6, 2)
     K_t, B_t = -np.transpose(theta[:, 0:2], (0, 2, 1)), -np.transpose(theta[:, 2:4], (0, 2, 1))
@@ -165,7 +171,7 @@ def fit_ensemble(recordings: Recording | Sequence[Recording], *, cutoff: float =
     t = (np.arange(-n_before, n_after)) / rate
     source = recs[0].source if len(recs) == 1 else f"{len(recs)} trials ({recs[0].source}, ...)"
     return TimeVaryingFit(t=t, K_t=K_t, K_t_se=K_se, B_t=B_t, B_t_se=B_se, tv_method="ensemble",
-                          source=source, n_epochs=len(segs), metadata=dict(recs[0].metadata))
+                          source=source, n_epochs=len(segs), metadata=dict(recs[0].metadata), df=float(df))
 
 
 def _kalman_pass(z, H, q_diag, r_var, x0, p0, dt, smooth):

@@ -102,8 +102,9 @@ def test_delay_is_recovered_only_when_given():
 
 def test_one_axis_perturbation_is_rank_deficient():
     sched = multisine(rms=0.004, period=5.0, periods=1, seed=1)
-    only_x = Recording(t=sched.t, position=np.column_stack([sched.displacement[:, 0], np.zeros(sched.t.size)]),
-                       force=np.random.default_rng(0).standard_normal((sched.t.size, 2)))
+    pos = np.column_stack([sched.displacement[:, 0], np.zeros(sched.t.size)])
+    only_x = Recording(t=sched.t, position=pos,
+                       force=-pos @ K.T + 0.1 * np.random.default_rng(0).standard_normal((sched.t.size, 2)))
     with pytest.raises(DesignError, match="missing: y displacement, y velocity, y acceleration"):
         fit_dynamic(only_x)
 

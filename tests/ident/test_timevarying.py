@@ -69,3 +69,22 @@ def test_ensemble_regression_across_trials():
     assert slope == pytest.approx(true_slope, rel=0.2)
     with pytest.raises(DesignError, match="at least 8"):
         fit_ensemble(trials[:5])
+
+
+@pytest.mark.parametrize("n_trials, lo, hi", [(8, 0.92, 0.98), (20, 0.92, 0.98)])
+def test_ensemble_bands_cover_95_percent(n_trials, lo, hi):
+    """Constant K, 50 ensembles of `n_trials` trials, bands at 11 instants each: t(R - 7) quantiles cover
+    95 %; normal quantiles would cover about 0.70 with 8 trials and 0.92 with 20."""
+    K = np.array([[300.0, 20.0], [20.0, 220.0]])
+    inside = []
+    for rep in range(50):
+        trials = [LinearSubject(K=K, B=B, M=M, noise=Noise(0.1, 20e-6)).simulate(
+            stochastic(rms=0.003, bandwidth=8.0, duration=0.6, taper=0.1, baseline=0.25, rest=0.25,
+                       seed=1000 * rep + r), seed=1000 * rep + r) for r in range(n_trials)]
+        fit = fit_ensemble(trials, before=0.0, after=0.6)
+        lo_b, hi_b = fit.bands(0.05)
+        pick = np.linspace(0, fit.t.size - 1, 11).astype(int)
+        inside.append((lo_b[pick] <= K) & (K <= hi_b[pick]))
+        assert fit.df == n_trials - 7
+    cover = np.mean(inside)
+    assert lo <= cover <= hi, cover
