@@ -6,17 +6,20 @@ Uses protocols, and synthetic's mechanics only.
 from .design import (NoiseModel, StaticDesign, compare_protocols, default_candidates, min_detectable_ratio,
                      optimal_directions, power, predict_dynamic, predict_static, repetitions_needed)
 from .dynamic import DYNAMIC_VARIANTS, DynamicFit, filtered_kinematics, fit_dynamic
-from .hac import default_lags, newey_west, newey_west_direct
+from .checks import check_excitation
+from .hac import default_lags, hac_auto, newey_west, newey_west_direct
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
 from .joint import JointStiffness, joint_stiffness, posture_from_metadata
-from .static import VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
+from .robust import bm_df, cr2_cov
+from .static import COV_TYPES, VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
 from .stiffness import Ellipse, Stiffness, orientation_deg
 from .summary import dynamic_summary, posture_text, static_summary
 from .timevarying import PROCESS_NOISE_GRID, TimeVaryingFit, fit_ensemble, fit_kalman
 
 __all__ = [
     "Stiffness", "Ellipse", "orientation_deg",
-    "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS",
+    "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS", "COV_TYPES", "cr2_cov", "bm_df",
+    "check_excitation", "hac_auto",
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",

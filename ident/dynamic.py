@@ -409,8 +409,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         se = np.sqrt(np.clip(np.diag(cov_s), 0, None)).reshape(2, 7).T
         bias_se = np.abs(naive - theta_s)[1:] / np.maximum(se[1:], 1e-300)
         if bias_se.max() > 1.0:
-            names = [f"{n}{'xy'[r]}{'xy'[c % 2]}" for n in "KBM" for c in range(2) for r in range(2)]
-            worst = int(np.argmax(bias_se.T.reshape(-1)))
+            names = [f"{'KBM'[j // 2]}{'xy'[r]}{'xy'[j % 2]}" for r in range(2) for j in range(6)]
+            worst = int(np.argmax(bias_se.T.reshape(-1)))  # bias_se[regressor, force row]
             warnings.warn(f"{recording.source}: encoder noise ({1e6 * noise_sd.max():.3g} um) would bias "
                           f"{names[worst]} by {bias_se.max():.1f} SE at a {cutoff:g} Hz cutoff; the estimate is "
                           "corrected for it, which rests on the noise being white; log the commanded position "

@@ -11,12 +11,12 @@ columns of Theta (equation by equation). The default lag is Newey and West's
 (1994) rule L = floor(4 (n / 100)^(2/9)).
 
 `hac_auto` is what the dynamic fit uses: the scores are prewhitened by a
-VAR(1) (Andrews & Monahan 1992; eigenvalues of the VAR matrix capped at
-0.97), the bandwidth of the Bartlett kernel on the whitened scores is
+VAR (Andrews & Monahan 1992; order 1 by default, or up to `max_order` by BIC, else a
+VAR(1) with its singular values capped at 0.97), the bandwidth of the Bartlett kernel on the whitened scores is
 Andrews' (1991) AR(1) plug-in, b = 1.1447 (alpha(1) T)^(1/3) with
 alpha(1) = sum 4 rho_a^2 s_a^4 / ((1 - rho_a)^6 (1 + rho_a)^2) / sum s_a^4 / (1 - rho_a)^4
 over the score components a, and the long-run covariance is recoloured,
-S = (I - A)^-1 S* (I - A)^-T. Its tests take t quantiles with the equivalent
+S = (I - sum A_k)^-1 S* (I - sum A_k)^-T. Its tests take t quantiles with the equivalent
 degrees of freedom of a Bartlett spectral estimate at frequency zero,
 nu = 1.5 T / b (Priestley 1981; the fixed-b approximation of Kiefer & Vogelsang).
 
@@ -101,15 +101,43 @@ def _bartlett_moving(g: NDArray[np.float64], width: int) -> NDArray[np.float64]:
     return moving @ moving.T / w
 
 
-def hac_auto(scores: NDArray[np.float64]) -> HacResult:
-    """Long-run covariance of the (n, q) scores: VAR(1) prewhitening, Andrews' bandwidth, Bartlett kernel."""
+def _var_fit(scores: NDArray[np.float64], order: int):
+    """Least-squares VAR(order) of the scores: (coefficient matrices, innovations, companion spectral radius)."""
     n, q = scores.shape
-    g0, g1 = scores[:-1], scores[1:]
-    a = np.linalg.lstsq(g0, g1, rcond=None)[0].T  # g_t = A g_{t-1} + v_t
-    u, sv, vt = np.linalg.svd(a)
-    if sv.max() > MAX_VAR_EIGENVALUE:
-        a = u @ np.diag(np.minimum(sv, MAX_VAR_EIGENVALUE)) @ vt
-    v = g1 - g0 @ a.T
+    lagged = np.hstack([scores[order - k - 1 : n - k - 1] for k in range(order)])  # [g_{t-1}, ..., g_{t-p}]
+    coef = np.linalg.lstsq(lagged, scores[order:], rcond=None)[0].T  # (q, q p)
+    mats = [coef[:, k * q : (k + 1) * q] for k in range(order)]
+    comp = np.zeros((q * order, q * order))
+    comp[:q] = coef
+    comp[q:, :-q] = np.eye(q * (order - 1)) if order > 1 else comp[q:, :-q]
+    radius = float(np.max(np.abs(np.linalg.eigvals(comp))))
+    return mats, scores[order:] - lagged @ coef.T, radius
+
+
+def hac_auto(scores: NDArray[np.float64], max_order: int = 1) -> HacResult:
+    """Long-run covariance of the (n, q) scores: VAR prewhitening, Andrews' bandwidth, Bartlett kernel.
+
+    The VAR order (1 to `max_order`, default 1: higher orders chosen by BIC covered no better in our
+    Monte Carlo) minimises BIC among the stable fits (companion spectral radius
+    <= `MAX_VAR_EIGENVALUE`); when none is, a VAR(1) with its singular values capped there is used.
+    """
+    n, q = scores.shape
+    best = None
+    for order in range(1, max_order + 1):
+        mats, v, radius = _var_fit(scores, order)
+        if radius > MAX_VAR_EIGENVALUE:
+            continue
+        _, logdet = np.linalg.slogdet(v.T @ v / v.shape[0])
+        bic = logdet + np.log(v.shape[0]) * order * q * q / v.shape[0]
+        if best is None or bic < best[0]:
+            best = (bic, mats, v)
+    if best is None:
+        mats, _, _ = _var_fit(scores, 1)
+        u, sv, vt = np.linalg.svd(mats[0])
+        mats = [u @ np.diag(np.minimum(sv, MAX_VAR_EIGENVALUE)) @ vt]
+        v = scores[1:] - scores[:-1] @ mats[0].T
+    else:
+        _, mats, v = best
     # Andrews (1991) AR(1) plug-in for the Bartlett kernel, equal weights
     v0, v1 = v[:-1], v[1:]
     rho = np.clip(np.sum(v0 * v1, axis=0) / np.maximum(np.sum(v0 * v0, axis=0), 1e-300), -0.97, 0.97)
@@ -119,6 +147,6 @@ def hac_auto(scores: NDArray[np.float64]) -> HacResult:
     alpha1 = num / den if den > 0 else 0.0
     b = float(max(1.0, 1.1447 * (alpha1 * v.shape[0]) ** (1.0 / 3.0)))
     s_star = _bartlett_moving(np.ascontiguousarray(v.T), int(np.ceil(b)))
-    recolour = np.linalg.inv(np.eye(q) - a)
-    meat = recolour @ s_star @ recolour.T
+    recolour = np.linalg.inv(np.eye(q) - sum(mats))
+    meat = recolour @ s_star @ recolour.T * (n / v.shape[0])
     return HacResult(meat=meat, bandwidth=b, df=float(max(1.5 * n / np.ceil(b), 1.0)))

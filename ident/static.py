@@ -361,10 +361,10 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         raise DesignError(f"invalid value for the 'variant' parameter: expected one of {', '.join(VARIANTS)}, but got {variant!r}")
     if cov not in COV_TYPES:
         raise DesignError(f"invalid value for the 'cov' parameter: expected one of {', '.join(COV_TYPES)}, but got {cov!r}")
+    check_excitation(recording)
     m = epoch_means(recording, baseline_window=baseline_window, hold_fraction=hold_fraction)
     d, f = m.displacement, m.force
     cond = _check_design(d, m.epochs, recording.source)
-    check_excitation(recording)
     n = d.shape[0]
     c = np.linalg.inv(d.T @ d)
     kt, *_ = np.linalg.lstsq(d, -f, rcond=None)  # -f = d K^T

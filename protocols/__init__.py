@@ -5,7 +5,7 @@ Depends on nothing else of springlike.
 
 from .atomic import atomic_path, check_writable, write_text
 from .csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
-from .detect import detect_phases, labels_from_schedule, with_epochs
+from .detect import detect_phases, labels_from_schedule, with_command, with_epochs
 from .dispatch import READERS, WRITERS, read_recording, write_recording
 from .epochs import EPOCH_PHASES, PHASES, Epoch, epochs_from_labels, label_epochs
 from .errors import (
@@ -32,7 +32,7 @@ __all__ = [
     "Schedule", "ramp_and_hold", "stochastic", "multisine", "STOCHASTIC_KINDS", "min_jerk",
     "read_schedule", "write_schedule",
     "Recording", "Epoch", "epochs_from_labels", "label_epochs", "PHASES", "EPOCH_PHASES",
-    "detect_phases", "labels_from_schedule", "with_epochs",
+    "detect_phases", "labels_from_schedule", "with_command", "with_epochs",
     "read_recording", "write_recording", "READERS", "WRITERS",
     "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
     "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",

@@ -41,7 +41,7 @@ from .errors import RecordingError
 from .recording import Recording
 from .schedule import Schedule
 
-__all__ = ["detect_phases", "with_epochs", "labels_from_schedule"]
+__all__ = ["detect_phases", "with_epochs", "with_command", "labels_from_schedule"]
 
 
 def _moving_average(x: NDArray[np.float64], k: int) -> NDArray[np.float64]:
@@ -134,6 +134,20 @@ def labels_from_schedule(recording: Recording, schedule: Schedule) -> tuple[NDAr
     phase = np.where(outside, "rest", schedule.phase[idx])
     epoch = np.where(outside, -1, schedule.epoch[idx])
     return phase, epoch
+
+
+def with_command(recording: Recording, schedule: Schedule) -> Recording:
+    """`recording` with the schedule's displacement, interpolated onto its samples, as the commanded position.
+
+    The schedule's t = 0 is the recording's t = 0; outside the schedule the command is its first or last
+    value. The command is the displacement plus the recording's first position (only its variation matters
+    to its use as an instrument).
+    """
+    disp = np.column_stack([np.interp(recording.t, schedule.t, schedule.displacement[:, k]) for k in range(2)])
+    return Recording(t=recording.t, position=recording.position, force=recording.force,
+                     commanded=disp + recording.position[0], joint_angles=recording.joint_angles,
+                     epoch=recording.epoch, phase=recording.phase,
+                     metadata={**recording.metadata, "command_from": "schedule"})
 
 
 def with_epochs(recording: Recording, schedule: Schedule | None = None) -> Recording:

@@ -32,6 +32,7 @@ from protocols import (
     stochastic,
     to_jsonable,
     check_writable,
+    with_command,
     with_epochs,
     write_recording,
     write_schedule,
@@ -148,6 +149,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
     p.add_argument("--delay", type=float, default=0.0, help="dynamic: force lags position by this much, s")
+    p.add_argument("--cov", choices=["robust", "classical"], default="robust",
+                   help="static: CR2 sandwich over epochs with Bell-McCaffrey df (default) or Sigma (x) (D^T D)^-1")
+    p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
+                   help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
+                        "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default="kalman",
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=_positive, help="timevarying kalman: q per sqrt(s) (default: maximum likelihood)")
@@ -219,6 +225,8 @@ def _read(args):
                    joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source)
     recording = read_recording(args.recording, **options)
     schedule = read_schedule(args.schedule) if args.schedule else None
+    if schedule is not None and recording.commanded is None:
+        recording = with_command(recording, schedule)
     return with_epochs(recording, schedule if recording.phase is None else None)
 
 
@@ -311,10 +319,11 @@ def _cmd_fit(args) -> int:
     _check_variant(args.method, args.variant)
     recording = _read(args)
     if args.method == "static":
-        fit = fit_static(recording, variant=args.variant, baseline_window=args.baseline_window,
+        fit = fit_static(recording, variant=args.variant, cov=args.cov, baseline_window=args.baseline_window,
                          hold_fraction=args.hold_fraction)
     elif args.method == "dynamic":
-        fit = fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay)
+        fit = fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
+                          instrument=args.instrument)
     elif args.tv_method == "kalman":
         fit = fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
     else:

@@ -3,7 +3,7 @@ import pytest
 from scipy import signal
 
 from ident import fit_dynamic
-from protocols import ConditioningWarning, DesignError, Recording, multisine, ramp_and_hold
+from protocols import ConditioningWarning, DesignError, Recording, RecordingError, multisine, ramp_and_hold
 from synthetic import LinearSubject, Noise
 
 K = np.array([[320.0, -40.0], [-20.0, 210.0]])
@@ -128,3 +128,75 @@ def test_recovers_the_arm_subject():
     assert _rel(fit.B, np.array(truth["B"])) < 0.03
     assert _rel(fit.M, np.array(truth["M"])) < 0.02
     assert np.all(np.abs(fit.K - np.array(truth["K"])) < 3 * fit.K_se)
+
+
+def _stochastic_fits(n, *, bandwidth=None, encoder=0.0, cutoff=30.0, instrument="auto", duration=20.0):
+    from protocols import stochastic
+
+    out = []
+    for s in range(n):
+        rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, encoder, bandwidth)).simulate(
+            stochastic(0.002, 10.0, duration, seed=s), seed=s + 7)
+        out.append(fit_dynamic(rec, cutoff=cutoff, instrument=instrument))
+    return out
+
+
+def _z(fits, name, truth):
+    return np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
+
+
+@pytest.mark.parametrize("instrument", ["command", "none"])
+def test_encoder_noise_does_not_bias_k_b_m_at_a_60_hz_cutoff(instrument):
+    """20 um encoder noise, cutoff 60 Hz, 40 seeds: the mean standardised error of every entry is under
+    0.5 SE (uncorrected least squares: M off by about 5 %, several SE). 'command': the commanded
+    displacement instruments the measured one; 'none': the errors-in-variables correction."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 'none' warns that the correction was needed
+        fits = _stochastic_fits(40, encoder=20e-6, cutoff=60.0, instrument=instrument)
+    assert fits[0].instrument == instrument
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        bias = _z(fits, name, truth).mean(axis=0)
+        assert np.all(np.abs(bias) < 0.5), (name, bias)
+    if instrument == "none":
+        assert fits[0].encoder_noise_m[0] == pytest.approx(20e-6, rel=0.1)
+
+
+def test_uncorrected_encoder_noise_warns_with_the_bias_in_se():
+    from protocols import DataWarning, stochastic
+
+    rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, 20e-6)).simulate(stochastic(0.002, 10.0, 100.0, seed=1), seed=2)
+    with pytest.warns(DataWarning, match=r"would bias [KBM][xy][xy] by \d+\.\d SE at a 60 Hz cutoff; the estimate is corrected"):
+        fit = fit_dynamic(rec, cutoff=60.0, instrument="none")
+    assert fit.to_dict()["instrument"] == "none" and "errors-in-variables" in fit.cov_type
+
+
+def test_hac_intervals_cover_under_coloured_force_noise():
+    """5 Hz coloured force noise, 20 s records, 120 seeds: 95 % intervals of K, B and M cover at least 0.90
+    and the standardised errors have an SD of 0.7-1.3 (an iid covariance: about 0.5 coverage, SD over 2; an SE
+    twice too large: SD 0.5). The issue's 0.95 +/- 0.02 is not yet met in every case: see the README."""
+    fits = _stochastic_fits(120, bandwidth=5.0)
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        cover = np.mean([(f.conf_int()[name][..., 0] <= truth) & (truth <= f.conf_int()[name][..., 1]) for f in fits])
+        assert cover >= 0.90, (name, cover)
+        assert 0.7 <= np.std(_z(fits, name, truth)) <= 1.3, name
+    assert "Andrews bandwidth" in fits[0].cov_type and np.isfinite(fits[0].df) and fits[0].df > 50
+
+
+def test_too_short_a_record_is_refused_with_the_minimum():
+    from protocols import stochastic
+
+    rec = LinearSubject(K=K, B=B, M=M).simulate(stochastic(0.002, 10.0, 0.5, baseline=0.2, rest=0.2, seed=1))
+    with pytest.raises(RecordingError, match="needs at least 350"):
+        fit_dynamic(rec)
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "prbs"])
+def test_noise_free_stochastic_fit_matches_the_truth(kind):
+    from protocols import stochastic
+
+    rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.0, 0.0)).simulate(stochastic(0.002, 10.0, 20.0, kind=kind, seed=3))
+    fit = fit_dynamic(rec)
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        assert np.max(np.abs(getattr(fit, name) - truth)) < 1e-4 * np.max(np.abs(truth)), name

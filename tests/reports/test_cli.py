@@ -8,7 +8,9 @@ from reports import main
 
 #: DESIGN.md's `fit --json` object: exactly these keys.
 FIT_KEYS = {"method", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
-            "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source"}
+            "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source",
+            "variant", "cov_type", "curl_df"}
+STATIC_KEYS = FIT_KEYS | {"K_df"}  # the static fit adds each entry's t df
 
 
 def _one_line_error(capsys, match):
@@ -28,7 +30,7 @@ def test_demo_writes_the_report_folder(tmp_path, capsys):
         assert (out / name).is_file()
         assert name in printed
     fit = json.loads((out / "fit.json").read_text())
-    assert set(fit) == FIT_KEYS
+    assert set(fit) == STATIC_KEYS
     truth = np.array(json.loads((out / "recording.json").read_text())["truth"]["K"])
     assert np.all(np.abs(np.array(fit["K"]) - truth) < 4 * np.array(fit["K_se"]))
     assert (out / "ellipse.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -55,7 +57,7 @@ def test_protocol_synth_fit_pipeline(tmp_path, capsys):
     assert main(["fit", str(rec), "--format", "json", "--json", str(out_json)]) == 0
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads(out_json.read_text())
-    assert printed == saved and set(saved) == FIT_KEYS
+    assert printed == saved and set(saved) == STATIC_KEYS
     assert saved["n_epochs"] == 24 and saved["method"] == "static"
     assert saved["heteronymous_feedback"] is True  # curl = 80 N/m, ratio 0.12
     assert saved["curl"] == pytest.approx(80.0, abs=4 * saved["curl_se"])
@@ -156,7 +158,7 @@ def test_synth_and_fit_every_format(tmp_path, capsys, name, extra):
     capsys.readouterr()
     assert main(["fit", str(rec), "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["n_epochs"] == 40 and set(out) == FIT_KEYS
+    assert out["n_epochs"] == 40 and set(out) == STATIC_KEYS
 
 
 def test_fit_detects_epochs_or_takes_a_schedule(tmp_path, capsys):

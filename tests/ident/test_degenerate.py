@@ -1,0 +1,53 @@
+"""Data that carry no response are refused by every method, in one line naming the file."""
+
+import numpy as np
+import pytest
+
+from ident import fit_dynamic, fit_ensemble, fit_kalman, fit_static
+from protocols import DesignError, Recording, ramp_and_hold, stochastic
+from reports import main
+from synthetic import LinearSubject, Noise
+
+K = np.array([[300.0, 10.0], [10.0, 200.0]])
+FITS = {"static": fit_static, "dynamic": fit_dynamic, "kalman": fit_kalman, "ensemble": fit_ensemble}
+
+
+def _rec(schedule, force=None, still=False):
+    rec = LinearSubject(K=K, B=np.eye(2) * 5, M=np.eye(2), noise=Noise(0.1, 20e-6)).simulate(schedule, seed=1)
+    position = rec.position
+    if still:
+        position = rec.position[0] + np.random.default_rng(2).normal(0, 20e-6, rec.position.shape)
+    return Recording(t=rec.t, position=position, force=rec.force if force is None else force(rec), epoch=rec.epoch,
+                     phase=rec.phase, metadata=rec.metadata)
+
+
+SCHED = {"static": ramp_and_hold(repetitions=1, seed=0), "dynamic": stochastic(0.002, 10.0, 10.0, seed=0),
+         "kalman": stochastic(0.002, 10.0, 10.0, seed=0), "ensemble": ramp_and_hold(repetitions=2, seed=0)}
+
+
+@pytest.mark.parametrize("method", FITS)
+@pytest.mark.parametrize("what, make, match", [
+    ("zero force", lambda r: np.zeros_like(r.force), "force is constant"),
+    ("constant force", lambda r: np.full_like(r.force, 3.0), "force is constant"),
+    ("noise-only force", lambda r: np.random.default_rng(3).normal(0, 0.1, r.force.shape), "never varies beyond its own noise"),
+])
+def test_no_force_response_is_an_error(method, what, make, match):
+    with pytest.raises(DesignError, match=match):
+        FITS[method](_rec(SCHED[method], force=make))
+
+
+@pytest.mark.parametrize("method", FITS)
+def test_a_position_that_never_moves_is_an_error(method):
+    with pytest.raises(DesignError, match="position never moves"):
+        FITS[method](_rec(SCHED[method], still=True))
+
+
+def test_command_line_gives_one_line_and_exit_2(tmp_path, capsys):
+    from protocols import write_recording
+
+    path = tmp_path / "zero.csv"
+    write_recording(_rec(SCHED["dynamic"], force=lambda r: np.zeros_like(r.force)), path)
+    for method in ("static", "dynamic", "timevarying"):
+        assert main(["fit", str(path), "--method", method]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "zero.csv" in err[0] and "force is constant" in err[0], err
