@@ -57,11 +57,7 @@ def newey_west(x: NDArray[np.float64], e: NDArray[np.float64], lags: int | None 
     k = e.shape[1]
     lags = default_lags(n) if lags is None else int(lags)
     gt = (e.T[:, None, :] * x.T[None, :, :]).reshape(k * p, n)  # scores as rows: cumsum runs along memory
-    c = np.zeros((k * p, n + 1))
-    np.cumsum(gt, axis=1, out=c[:, 1:])
-    w = min(lags, n - 1) + 1
-    moving = c[:, w:] - c[:, :-w]  # G_t = g_t + ... + g_{t+L}
-    s = moving @ moving.T / w
+    s = _bartlett_moving(gt, lags + 1)  # G_t = g_t + ... + g_{t+L}
     a = np.linalg.inv(x.T @ x)
     bread = np.kron(np.eye(k), a)
     return bread @ s @ bread, lags
