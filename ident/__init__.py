@@ -14,7 +14,8 @@ from .robust import bm_df, cr2_cov
 from .static import COV_TYPES, VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
 from .stiffness import Ellipse, Stiffness, orientation_deg
 from .summary import dynamic_summary, posture_text, static_summary
-from .timevarying import PROCESS_NOISE_GRID, TimeVaryingFit, fit_ensemble, fit_kalman
+from .kalman import PROCESS_NOISE_GROUPS, fit_kalman, kalman_loglik
+from .timevarying import TimeVaryingFit, fit_ensemble
 
 __all__ = [
     "Stiffness", "Ellipse", "orientation_deg",
@@ -23,7 +24,7 @@ __all__ = [
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
-    "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GRID",
+    "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GROUPS", "kalman_loglik",
     "joint_stiffness", "JointStiffness", "posture_from_metadata",
     "NoiseModel", "StaticDesign", "predict_static", "predict_dynamic", "power", "min_detectable_ratio",
     "repetitions_needed", "optimal_directions", "compare_protocols", "default_candidates",

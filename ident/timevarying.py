@@ -9,15 +9,10 @@ Two estimators:
   -K(t) (x_r - <x>) - B(t) (v_r - <v>) - M(t) (a_r - <a>), across trials r. It
   needs more trials than the 6 regressors of each force row; its bands take
   t quantiles with R - 7 degrees of freedom (R trials).
-- `fit_kalman`: one recording, parameters theta = (F0, K, B, M) as a random
-  walk, observed through F(t) = F0 - K d - B d' - M d'' (filterpy's
-  KalmanFilter, then its RTS smoother). Position and force are filtered and
-  differentiated as in `ident.dynamic`, then thinned to `rate` Hz. The
-  process noise is q^2 dt times the square of each block's scale from a
-  time-invariant fit (K, B and F0 drift; M is held constant); q (fractional
-  change per sqrt(s)) is chosen by maximum likelihood over a grid unless
-  given. The measurement noise is the residual variance of the time-invariant
-  fit. Bands are +/- 1.96 smoothed standard deviations.
+- `fit_kalman` (in `ident.kalman`): one recording, (F0, K, B, M) as a random
+  walk with per-group process noise and a 2x2 measurement covariance by
+  maximum likelihood, coloured noise pre-whitened; filterpy's KalmanFilter
+  and RTS smoother. Its result is a `TimeVaryingFit` too.
 """
 
 from __future__ import annotations
@@ -32,13 +27,10 @@ from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
 from .checks import check_excitation
-from .dynamic import filtered_kinematics, fit_dynamic
+from .dynamic import filtered_kinematics
 from .stiffness import Stiffness
 
-__all__ = ["TimeVaryingFit", "fit_ensemble", "fit_kalman", "PROCESS_NOISE_GRID"]
-
-#: Grid of q (fractional parameter change per sqrt(s)) searched by maximum likelihood.
-PROCESS_NOISE_GRID = (0.003, 0.01, 0.03, 0.1, 0.3, 1.0)
+__all__ = ["TimeVaryingFit", "fit_ensemble"]
 _Z95 = 1.959963984540054
 
 
@@ -58,6 +50,10 @@ class TimeVaryingFit:
     n_epochs: int = 0
     metadata: dict[str, Any] = field(default_factory=dict)
     df: float | None = None  # t degrees of freedom of the bands (ensemble: trials - 7); None: normal
+    process_noise_groups: dict[str, float] | None = None  # Kalman: q of each drifting group
+    measurement_cov: NDArray[np.float64] | None = None  # Kalman: 2x2 R of the whitened force noise, N^2
+    whitening_order: int | None = None  # Kalman: VAR order of the pre-whitening (0: white)
+    eiv_correction: float | None = None  # Kalman: encoder noise's share of the regressors' information
 
     method = "timevarying"
 
@@ -91,6 +87,9 @@ class TimeVaryingFit:
         return {
             **out,
             "tv_method": self.tv_method, "process_noise": self.process_noise, "band_df": self.df,
+            "process_noise_groups": self.process_noise_groups,
+            "measurement_cov": None if self.measurement_cov is None else np.asarray(self.measurement_cov).tolist(),
+            "whitening_order": self.whitening_order, "eiv_share": self.eiv_correction,
             "t": self.t.tolist(), "K_t": self.K_t.reshape(-1, 4).tolist(),
             "K_t_lo": lo.reshape(-1, 4).tolist(), "K_t_hi": hi.reshape(-1, 4).tolist(),
         }
@@ -172,82 +171,3 @@ def fit_ensemble(recordings: Recording | Sequence[Recording], *, cutoff: float =
     source = recs[0].source if len(recs) == 1 else f"{len(recs)} trials ({recs[0].source}, ...)"
     return TimeVaryingFit(t=t, K_t=K_t, K_t_se=K_se, B_t=B_t, B_t_se=B_se, tv_method="ensemble",
                           source=source, n_epochs=len(segs), metadata=dict(recs[0].metadata), df=float(df))
-
-
-def _kalman_pass(z, H, q_diag, r_var, x0, p0, dt, smooth):
-    from filterpy.kalman import KalmanFilter
-
-    n = x0.size
-    kf = KalmanFilter(dim_x=n, dim_z=2)
-    kf.x = x0.copy()
-    kf.P = p0.copy()
-    kf.F = np.eye(n)
-    kf.Q = np.diag(q_diag * dt)
-    kf.R = np.eye(2) * r_var
-    m = z.shape[0]
-    xs, ps, loglik = np.empty((m, n)), np.empty((m, n, n)), 0.0
-    for k in range(m):
-        kf.predict()
-        kf.update(z[k], H=H[k])
-        loglik += kf.log_likelihood
-        xs[k], ps[k] = kf.x, kf.P
-    if not smooth:
-        return None, None, loglik
-    xs_s, ps_s, _, _ = kf.rts_smoother(xs, ps, Fs=[kf.F] * m, Qs=[kf.Q] * m)
-    return xs_s, ps_s, loglik
-
-
-def fit_kalman(recording: Recording, *, process_noise: float | None = None, cutoff: float = 30.0,
-               rate: float = 100.0, grid: Sequence[float] = PROCESS_NOISE_GRID) -> TimeVaryingFit:
-    """K(t), B(t) of one recording by a random-walk Kalman filter and RTS smoother (filterpy).
-
-    Parameters
-    ----------
-    process_noise : float, optional
-        q, the fractional random-walk rate per sqrt(s) of K, B and F0. Default:
-        the maximum-likelihood value on `grid`.
-    cutoff : float
-        Low-pass on position and force, Hz.
-    rate : float
-        Rate of the filter's updates, Hz (default 100).
-    """
-    base = fit_dynamic(recording, cutoff=cutoff)
-    xf, v, a, ff = filtered_kinematics(recording.t, recording.position, recording.force, cutoff=cutoff)
-    step = max(1, int(round(recording.rate / rate)))
-    trim = int(np.ceil(3.0 / cutoff * recording.rate))
-    idx = np.arange(trim, recording.t.size - trim, step)
-    if idx.size < 20:
-        raise RecordingError(f"{recording.source}: too short for a time-varying fit")
-    d = xf[idx] - xf[idx].mean(axis=0)
-    z = ff[idx]
-    m = idx.size
-    H = np.zeros((m, 2, 14))
-    for row in range(2):
-        H[:, row, row] = 1.0
-        H[:, row, 2 + 2 * row : 4 + 2 * row] = -d
-        H[:, row, 6 + 2 * row : 8 + 2 * row] = -v[idx]
-        H[:, row, 10 + 2 * row : 12 + 2 * row] = -a[idx]
-    x0 = np.concatenate([base.F0, base.K.ravel(), base.B.ravel(), base.M.ravel()])
-    scale_k = max(np.linalg.norm(base.K) / 2, 1e-6)
-    scale_b = max(np.linalg.norm(base.B) / 2, 1e-6)
-    scale_f = max(float(np.std(z)), 1e-6)
-    block = np.concatenate([[scale_f] * 2, [scale_k] * 4, [scale_b] * 4, [0.0] * 4])
-    r_var = float(np.mean(base.residuals**2))
-    p0 = np.diag(np.concatenate([[scale_f**2] * 2, [scale_k**2] * 4, [scale_b**2] * 4,
-                                 np.maximum(np.diag(base.cov)[[5, 6, 12, 13]], 1e-12)]))
-    dt = step / recording.rate
-    logliks: dict[float, float] = {}
-    if process_noise is None:
-        for q in grid:
-            logliks[float(q)] = _kalman_pass(z, H, (q * block) ** 2 + 1e-18, r_var, x0, p0, dt, False)[2]
-        process_noise = max(logliks, key=logliks.get)
-    elif not process_noise > 0:
-        raise DesignError(f"invalid value for the 'process_noise' parameter: expected > 0, but got {process_noise!r}")
-    xs, ps, ll = _kalman_pass(z, H, (process_noise * block) ** 2 + 1e-18, r_var, x0, p0, dt, True)
-    logliks.setdefault(float(process_noise), ll)
-    sd = np.sqrt(np.clip(np.einsum("mii->mi", ps), 0, None))
-    return TimeVaryingFit(t=recording.t[idx], K_t=xs[:, 2:6].reshape(m, 2, 2), K_t_se=sd[:, 2:6].reshape(m, 2, 2),
-                          B_t=xs[:, 6:10].reshape(m, 2, 2), B_t_se=sd[:, 6:10].reshape(m, 2, 2), tv_method="kalman",
-                          source=recording.source, process_noise=float(process_noise), log_likelihoods=logliks,
-                          n_epochs=len(recording.epochs) if recording.phase is not None else 0,
-                          metadata=dict(recording.metadata))

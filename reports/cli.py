@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default="kalman",
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
-    p.add_argument("--process-noise", type=_positive, help="timevarying kalman: q per sqrt(s) (default: maximum likelihood)")
+    p.add_argument("--process-noise", type=_positive, help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
     p.add_argument("--joint-space", action="store_true",
                    help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
     p.add_argument("--json", dest="json_out", help="write the result object to this file")

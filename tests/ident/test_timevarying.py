@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from ident import fit_ensemble, fit_kalman
+from ident import fit_ensemble
 from protocols import DesignError, stochastic
 from synthetic import LinearSubject, Noise
 
@@ -12,41 +12,6 @@ M = np.eye(2) * 1.2
 def _truth_at(rec, t):
     kt = np.array(rec.metadata["truth"]["K_t"])
     return np.stack([np.interp(t, kt[:, 0], kt[:, 1 + k]) for k in range(4)], axis=1).reshape(-1, 2, 2)
-
-
-@pytest.fixture(scope="module")
-def rising():
-    """Stiffness rising linearly from 200 to 600 N/m over 20 s of stochastic perturbation."""
-    # the stiffness ramp spans the schedule: 20 s at full strength plus the 0.5 s fades
-    sched = stochastic(rms=0.003, bandwidth=8.0, duration=20.0, taper=0.5, baseline=0.001, rest=0.001, seed=1)
-    subject = LinearSubject(K=np.eye(2) * 200, K_final=np.eye(2) * 600, B=B, M=M, noise=Noise(0.2, 20e-6))
-    rec = subject.simulate(sched, seed=2)
-    return rec, fit_kalman(rec)
-
-
-def test_kalman_tracks_a_rising_stiffness(rising):
-    rec, fit = rising
-    start = rec.epochs[0].hold_start
-    after = (fit.t >= start + 1.0) & (fit.t <= rec.epochs[0].hold_end)
-    truth = _truth_at(rec, fit.t)
-    err = fit.K_t[after] - truth[after]
-    mean_k = np.mean(np.abs(truth[after][:, [0, 1], [0, 1]]))
-    rms = np.sqrt(np.mean(err**2, axis=0))
-    assert np.all(rms < 0.10 * mean_k), rms
-    lo, hi = fit.bands(0.05)
-    cover = np.mean((lo[after] <= truth[after]) & (truth[after] <= hi[after]), axis=0)
-    assert np.all(cover >= 0.85), cover  # about 95 %; neighbouring instants are strongly correlated
-    assert fit.process_noise in fit.log_likelihoods and fit.log_likelihoods[fit.process_noise] == max(fit.log_likelihoods.values())
-
-
-def test_kalman_with_a_fixed_process_noise_and_output(rising):
-    rec, _ = rising
-    fit = fit_kalman(rec, process_noise=0.03)
-    out = fit.to_dict()
-    assert out["method"] == "timevarying" and out["tv_method"] == "kalman" and out["process_noise"] == 0.03
-    assert len(out["t"]) == len(out["K_t"]) == len(out["K_t_lo"])
-    assert {"Kxx", "Kxx_lo", "Kyy_hi"} <= set(fit.to_frame().columns)
-    assert "95% band" in fit.summary()
 
 
 def test_ensemble_regression_across_trials():
