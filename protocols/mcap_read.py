@@ -238,7 +238,8 @@ def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str)
 def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
               joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
               start: float | None = None, end: float | None = None, force_sign: float | None = None,
-              columns: dict[str, str] | None = None, planar_tol: float = 1e-3) -> Recording:
+              columns: dict[str, str] | None = None, planar_tol: float = 1e-3,
+              validate_crcs: bool = True) -> Recording:
     """Read an MCAP recording (ROS 2 profile or JSON channels) into a Recording.
 
     Parameters
@@ -257,6 +258,8 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
         Field-name mapping for JSON channels.
     planar_tol : float
         Largest allowed range of the handle's z, m (default 1e-3).
+    validate_crcs : bool
+        Check each chunk's CRC-32 (default True; a flipped byte otherwise decodes into absurd numbers).
 
     Raises
     ------
@@ -273,7 +276,8 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
     try:
         return _read_mcap(path, force_topic=force_topic, pose_topic=pose_topic, joint_topic=joint_topic,
                           phase_topic=phase_topic, time_source=time_source, start=start, end=end,
-                          force_sign=force_sign, columns=columns, planar_tol=planar_tol)
+                          force_sign=force_sign, columns=columns, planar_tol=planar_tol,
+                          validate_crcs=validate_crcs)
     except RecordingError:
         raise
     except (McapError, struct.error, IndexError, KeyError, ValueError, UnicodeDecodeError, OverflowError,
@@ -284,7 +288,8 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
 def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
               joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
               start: float | None = None, end: float | None = None, force_sign: float | None = None,
-              columns: dict[str, str] | None = None, planar_tol: float = 1e-3) -> Recording:
+              columns: dict[str, str] | None = None, planar_tol: float = 1e-3,
+              validate_crcs: bool = True) -> Recording:
     """The reader behind `read_mcap` (same parameters)."""
     path = Path(path)
     if path.is_dir():
@@ -296,6 +301,7 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
         raise RecordingError(f"invalid value for the 'time_source' parameter: expected one of {', '.join(TIME_SOURCES)}, but got {time_source!r}")
     source = str(path)
     idx = open_index(path)
+    idx.validate_crcs = bool(validate_crcs)
     meta = _read_metadata(idx) if idx.indexed else {}
     t0 = meta.get("start_time_ns", idx.start_log_ns)
     log_range = None

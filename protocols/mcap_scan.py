@@ -24,6 +24,7 @@ from __future__ import annotations
 import io
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -63,6 +64,7 @@ class McapIndex:
     start_log_ns: int | None = None
     message_count: int | None = None
     truncated: str | None = None  # a description when the file ended early
+    validate_crcs: bool = True  # check each whole chunk's uncompressed CRC-32 (when the writer stored one)
 
 
 def _decompress(compression: str, data: bytes, size: int, *, partial: bool = False) -> bytes:
@@ -82,6 +84,17 @@ def _decompress(compression: str, data: bytes, size: int, *, partial: bool = Fal
             return d.decompress(data)
         return lz4.frame.decompress(data)
     raise RecordingError(f"unsupported MCAP chunk compression {compression!r}; expected zstd, lz4 or none")
+
+
+def _check_chunk(idx: McapIndex, body: bytes, buf: bytes, size: int, pos: int) -> None:
+    """A whole chunk's uncompressed size and CRC-32 (0: none stored), as mcap's validate_crcs does."""
+    if len(buf) != size:
+        raise RecordingError(f"{idx.path}: corrupt chunk at byte {pos} (uncompressed {len(buf)} bytes, "
+                             f"its header says {size})")
+    (crc,) = struct.unpack_from("<I", body, 24)
+    if idx.validate_crcs and crc and zlib.crc32(buf) != crc:
+        raise RecordingError(f"{idx.path}: corrupt chunk at byte {pos} (CRC mismatch; "
+                             "--no-crc-check reads it anyway)")
 
 
 def _chunk_header(body: bytes) -> tuple[str, int, int, int]:
@@ -184,6 +197,7 @@ def _iter_indexed(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator
                 raise
             except Exception as exc:  # zstd/lz4 raise their own error types
                 raise RecordingError(f"{idx.path}: corrupt chunk at byte {ci.chunk_start_offset} ({exc})") from None
+            _check_chunk(idx, body, buf, usize, ci.chunk_start_offset)
             offsets: dict[int, np.ndarray] = {}
             usable = bool(ci.message_index_offsets)
             for off in ci.message_index_offsets.values():
@@ -246,6 +260,8 @@ def _iter_scan(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator[Ch
                     buf = b""
                 if cut:
                     idx.truncated = f"cut inside the chunk at byte {pos}"
+                else:
+                    _check_chunk(idx, body, buf, usize, pos)
                 # Schemas and channels may be inside chunks too.
                 _collect_definitions(buf, idx)
                 offsets = _walk_records(buf)

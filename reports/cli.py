@@ -215,6 +215,8 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--joint-topic", help="MCAP: the JointState topic")
     g.add_argument("--phase-topic", help="MCAP: the String phase-marker topic")
     g.add_argument("--time-source", choices=TIME_SOURCES, help="MCAP: header stamps (default) or log time")
+    g.add_argument("--no-crc-check", dest="validate_crcs", action="store_const", const=False, default=None,
+                   help="MCAP: skip the chunks' CRC-32 check (a damaged chunk then decodes silently)")
     g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
 
 
@@ -222,7 +224,8 @@ def _read(args):
     """The recording named on the command line, with epochs from its labels, --schedule or detection."""
     options = dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
                    start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
-                   joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source)
+                   joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
+                   validate_crcs=args.validate_crcs)
     recording = read_recording(args.recording, **options)
     schedule = read_schedule(args.schedule) if args.schedule else None
     if schedule is not None and recording.commanded is None:

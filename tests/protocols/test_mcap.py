@@ -286,3 +286,34 @@ def test_out_of_order_stamps_are_sorted_with_a_warning(tmp_path):
     with pytest.warns(DataWarning, match="re-ordered 1 out-of-order"):
         rec = read_mcap(path)
     np.testing.assert_allclose(rec.position[:, 0], pose(1000)[1][:, 0])
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_a_flipped_byte_in_a_chunk_fails_its_crc(tmp_path, recording, indexed):
+    """One flipped byte in an uncompressed chunk's messages: mcap's validate_crcs rejects the file, and so
+    does the fast path (it used to decode 5e171 N and fit Kxy = 0.0 +/- 0.00 with exit 0)."""
+    from mcap.reader import make_reader
+
+    path = write_mcap(recording, tmp_path / "r.mcap", compression="none", chunk_size=1 << 17, indexed=indexed)
+    data = bytearray(path.read_bytes())
+    pos = data.find(bytes([scan.Opcode.CHUNK]), 8)
+    while scan.struct.unpack_from("<BQ", data, pos)[1] < 1000:  # the first sizeable chunk
+        pos = data.find(bytes([scan.Opcode.CHUNK]), pos + 1)
+    data[pos + 9 + 60 + 500] ^= 0x40  # inside its records
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    if indexed:  # mcap's seeking reader (its stream reader does not check chunk CRCs)
+        with open(bad, "rb") as f, pytest.raises(Exception, match="(?i)crc"):
+            for _ in make_reader(f, validate_crcs=True).iter_messages():
+                pass
+    with pytest.raises(RecordingError, match=r"bad\.mcap: corrupt chunk at byte \d+ \(CRC mismatch"):
+        read_mcap(bad)
+    # the same file, CRCs skipped: it is read (the damage is inside one message's payload)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            back = read_mcap(bad, validate_crcs=False)
+        except RecordingError as exc:  # the flipped byte may land in a header the decoder checks
+            assert "CRC" not in str(exc)
+        else:
+            assert back.n_samples > 0
