@@ -17,7 +17,12 @@ from numpy.typing import ArrayLike, NDArray
 from .epochs import Epoch, epochs_from_labels, label_epochs
 from .errors import RecordingError
 
-__all__ = ["Recording"]
+__all__ = ["Recording", "MAX_FORCE_N", "MAX_POSITION_M", "MIN_TIME_STEP_S"]
+
+#: Plausibility bounds: larger magnitudes (or finer time steps) are a damaged file or wrong units.
+MAX_FORCE_N = 1e4
+MAX_POSITION_M = 10.0
+MIN_TIME_STEP_S = 1e-6
 
 
 def _first_bad(mask: NDArray[np.bool_]) -> int:
@@ -38,6 +43,15 @@ def _array(name: str, value: ArrayLike, n: int | None, cols: int | None) -> NDAr
         raise RecordingError(f"'{name}' has a non-finite value at sample {_first_bad(bad)}")
     arr.setflags(write=False)
     return arr
+
+
+def _plausible(name: str, arr: NDArray[np.float64], limit: float, unit: str, hint: str) -> None:
+    big = np.abs(arr) > limit
+    if big.any():
+        i = _first_bad(big)
+        value = float(np.abs(arr[i]).max())
+        raise RecordingError(f"'{name}' is implausible at sample {i}: |{name}| = {value:.4g} {unit}, "
+                             f"expected at most {limit:g} {unit} ({hint})")
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,14 +102,21 @@ class Recording:
         if np.any(dt <= 0):
             i = int(np.flatnonzero(dt <= 0)[0]) + 1
             raise RecordingError(
-                f"time must be strictly increasing, but t[{i}] = {t[i]!r} s follows t[{i - 1}] = {t[i - 1]!r} s"
+                f"time must be strictly increasing, but t[{i}] = {float(t[i])!r} s follows t[{i - 1}] = {float(t[i - 1])!r} s"
             )
+        if np.any(dt < MIN_TIME_STEP_S):
+            i = int(np.flatnonzero(dt < MIN_TIME_STEP_S)[0]) + 1
+            raise RecordingError(f"implausible time step at sample {i}: {float(dt[i - 1]):.3g} s, expected at least "
+                                 f"{MIN_TIME_STEP_S:g} s (is the time in s?)")
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
         set_("t", t)
         set_("position", _array("position", self.position, n, 2))
         set_("force", _array("force", self.force, n, 2))
+        _plausible("position", self.position, MAX_POSITION_M, "m", "a damaged file, or not in m?")
+        _plausible("force", self.force, MAX_FORCE_N, "N", "a damaged file, or not in N?")
         if self.commanded is not None:
             set_("commanded", _array("commanded", self.commanded, n, 2))
+            _plausible("commanded", self.commanded, MAX_POSITION_M, "m", "a damaged file, or not in m?")
         if self.joint_angles is not None:
             q = np.asarray(self.joint_angles, dtype=float)
             set_("joint_angles", _array("joint_angles", q, n, q.shape[1] if q.ndim == 2 else -1))

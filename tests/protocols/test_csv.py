@@ -115,3 +115,23 @@ def test_recording_validation():
     with pytest.raises(RecordingError, match="r.csv: no 'phase' labels"):
         rec.epochs
     json.dumps(rec.metadata)
+
+
+@pytest.mark.parametrize("column, value, match", [
+    ("fx", 1e300, r"'force' is implausible at sample 2: \|force\| = 1e\+300 N, expected at most 10000 N"),
+    ("x", 350.0, r"'position' is implausible at sample 2: \|position\| = 350 m, .*not in m\?"),  # mm read as m
+])
+def test_implausible_values_name_the_file_and_sample(tmp_path, recording, column, value, match):
+    """One fx = 1e300 used to fit curl = 2.9e163 +/- nan with exit 0 (or a LinAlgError)."""
+    path = write_csv(recording, tmp_path / "trial.csv")
+    frame = pd.read_csv(path)
+    frame.loc[2, column] = value
+    frame.to_csv(path, index=False)
+    with pytest.raises(RecordingError, match=f"trial.csv: {match}"):
+        read_recording(path)
+
+
+def test_time_step_below_a_microsecond_is_refused(tmp_path):
+    frame = pd.DataFrame({"t": [0.0, 1e-300, 2e-300], "x": 0.0, "y": 0.0, "fx": 0.0, "fy": 0.0})
+    with pytest.raises(RecordingError, match=r"implausible time step at sample 1: 1e-300 s, expected at least 1e-06 s"):
+        read_csv(_write(tmp_path, frame))
