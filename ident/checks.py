@@ -7,6 +7,12 @@ force). The noise floor of a channel is its white-noise level estimated from
 first differences, 1.4826 MAD(diff x) / sqrt(2), which slow (perturbation-band)
 content barely touches at logging rates; a channel "varies" when its standard
 deviation exceeds `MIN_EXCESS` times that floor.
+
+The position must also move in two dimensions: along the minor axis of its
+covariance ellipse its SD must exceed `MIN_PLANAR_EXCESS` times the noise floor
+along that axis and `MIN_PLANAR_RATIO` times the SD along the major axis.
+Motion along one line identifies only one column of K; the other column's
+estimate is noise (Kyy = -758 +/- 607 against a truth of 246 from motion along x).
 """
 
 from __future__ import annotations
@@ -16,10 +22,14 @@ import numpy as np
 from protocols.errors import DesignError
 from protocols.recording import Recording
 
-__all__ = ["check_excitation", "MIN_EXCESS"]
+__all__ = ["check_excitation", "MIN_EXCESS", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO"]
 
 #: A channel varies when its SD exceeds this multiple of its first-difference noise floor.
 MIN_EXCESS = 1.05
+#: The position's minor-axis SD must exceed this multiple of the noise floor along that axis...
+MIN_PLANAR_EXCESS = MIN_EXCESS
+#: ... and this fraction of its major-axis SD.
+MIN_PLANAR_RATIO = 1e-3
 
 
 def _floor(z: np.ndarray) -> np.ndarray:
@@ -40,3 +50,12 @@ def check_excitation(recording: Recording) -> None:
             verb = "varies" if name == "force" else "moves"
             raise DesignError(f"{src}: the {name} never {verb} beyond its own noise (SD {float(sd.max()):.3g} {unit} "
                               f"against a noise floor of {float(floor.max()):.3g} {unit}); there is no response to fit")
+    d = recording.position - recording.position.mean(axis=0)
+    evals, evecs = np.linalg.eigh(d.T @ d / d.shape[0])
+    minor, major = np.sqrt(np.maximum(evals, 0.0))
+    floor = float(_floor((recording.position @ evecs[:, 0])[:, None])[0])
+    if minor <= MIN_PLANAR_EXCESS * floor or minor <= MIN_PLANAR_RATIO * major:
+        angle = int(round(float(np.degrees(np.arctan2(evecs[1, 1], evecs[0, 1]))))) % 180
+        raise DesignError(f"{src}: the position moves along one line only (direction {angle} deg; SD "
+                          f"{1e3 * major:.3g} mm along it, {1e3 * minor:.3g} mm across it against a noise floor of "
+                          f"{1e3 * floor:.3g} mm); K cannot be identified in 2-D: perturb in at least two non-collinear directions")

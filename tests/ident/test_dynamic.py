@@ -105,8 +105,28 @@ def test_one_axis_perturbation_is_rank_deficient():
     pos = np.column_stack([sched.displacement[:, 0], np.zeros(sched.t.size)])
     only_x = Recording(t=sched.t, position=pos,
                        force=-pos @ K.T + 0.1 * np.random.default_rng(0).standard_normal((sched.t.size, 2)))
-    with pytest.raises(DesignError, match="missing: y displacement, y velocity, y acceleration"):
+    with pytest.raises(DesignError, match="moves along one line only"):
         fit_dynamic(only_x)
+
+
+@pytest.mark.parametrize("method", ["static", "dynamic", "kalman"])
+def test_motion_along_one_line_with_encoder_noise_is_refused(method):
+    """Motion along x plus 20 um of encoder noise on both axes: the y column of K is not identified
+    (the dynamic fit returned Kyy = -758 +/- 607 against 246, exit 0); every method refuses it."""
+    from ident import fit_kalman, fit_static
+    from protocols import stochastic
+
+    rng = np.random.default_rng(3)
+    # static: 2 directions (0 and 180 deg) x 4; the others: a stochastic x, no y
+    sched = stochastic(rms=0.003, bandwidth=8.0, duration=10.0, seed=2) if method != "static" else \
+        ramp_and_hold(directions=2, repetitions=4, seed=0)
+    d = np.column_stack([sched.displacement[:, 0], np.zeros(sched.t.size)])
+    pos = d + rng.normal(0.0, 20e-6, d.shape)
+    force = -d @ K.T + 0.1 * rng.standard_normal(d.shape)
+    rec = Recording(t=sched.t, position=pos, force=force, epoch=sched.epoch, phase=sched.phase)
+    fit = {"static": fit_static, "dynamic": fit_dynamic, "kalman": fit_kalman}[method]
+    with pytest.raises(DesignError, match=r"moves along one line only \(direction 0 deg.*perturb in at least two"):
+        fit(rec)
 
 
 def test_to_frame_has_the_batch_columns(multisine_rec):
