@@ -137,10 +137,12 @@ class StaticDesign:
 
 def _epoch_design(schedule: Schedule, baseline_window: float, hold_fraction: float):
     d, windows = [], []
-    for e in schedule.epochs:
-        hold = (schedule.t >= e.hold_end - hold_fraction * e.hold_duration - 1e-9) & (schedule.t <= e.hold_end + 1e-9)
-        base = (schedule.t >= e.onset - baseline_window - 1e-9) & (schedule.t < e.onset - 1e-9)
-        if hold.sum() < 2 or base.sum() < 2:
+    t = schedule.t
+    for e in schedule.epochs:  # index ranges by bisection (t is sorted): boolean masks made this O(epochs x samples)
+        hold = slice(int(np.searchsorted(t, e.hold_end - hold_fraction * e.hold_duration - 1e-9, side="left")),
+                     int(np.searchsorted(t, e.hold_end + 1e-9, side="right")))
+        base = slice(*np.searchsorted(t, [e.onset - baseline_window - 1e-9, e.onset - 1e-9], side="left"))
+        if hold.stop - hold.start < 2 or base.stop - base.start < 2:
             raise DesignError(f"epoch {e.index} lacks a hold window or a {baseline_window:g} s baseline window")
         d.append(schedule.displacement[hold].mean(axis=0) - schedule.displacement[base].mean(axis=0))
         windows.append((schedule.t[hold], schedule.t[base]))
@@ -218,14 +220,28 @@ def min_detectable_ratio(design: StaticDesign, *, alpha: float = 0.05, target: f
 
 def repetitions_needed(make_schedule, K: ArrayLike, noise: NoiseModel, *, ratio: float, alpha: float = 0.05,
                        target: float = 0.9, max_repetitions: int = 200) -> int | None:
-    """Smallest number of repetitions r for which `make_schedule(r)` detects `ratio` with power `target`."""
-    for r in range(1, max_repetitions + 1):
+    """Smallest number of repetitions r <= `max_repetitions` for which `make_schedule(r)` detects `ratio`
+    with power `target` (None if none does).
+
+    Power grows with r, so r is found by doubling and then bisection: at most about 2 log2(max) predictions,
+    where a linear search made up to `max_repetitions` of them (over 10 minutes at ratio 1e-7).
+    """
+    def enough(r: int) -> bool:
         try:
-            if predict_static(make_schedule(r), K, noise).power(ratio, alpha) >= target:
-                return r
+            return predict_static(make_schedule(r), K, noise).power(ratio, alpha) >= target
         except DesignError:
-            continue
-    return None
+            return False
+
+    hi = 1
+    while not enough(hi):
+        if hi >= max_repetitions:
+            return None
+        hi = min(2 * hi, max_repetitions)
+    lo = hi // 2  # enough(lo) is False (or lo == 0)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if enough(mid) else (mid, hi)
+    return hi
 
 
 def _curl_var_and_logdet(angles: NDArray, sigma: NDArray) -> tuple[float, float]:

@@ -81,8 +81,11 @@ def bm_df(d: NDArray, contrast: NDArray, omega: NDArray, w: NDArray | None = Non
     if omega.ndim == 2:
         m = resid_maker * (a @ omega @ a.T)
     else:
-        oa = np.einsum("jrs,is->jir", omega, a)
-        m = np.einsum("ij,kj,jir,kr->ik", resid_maker, resid_maker, oa, a, optimize=True)
+        # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: four BLAS products, not an n^3 einsum
+        m = np.zeros((n, n))
+        for r in range(2):
+            for s_ in range(2):
+                m += np.outer(a[:, s_], a[:, r]) * ((resid_maker * omega[:, r, s_]) @ resid_maker.T)
     num = np.trace(m) ** 2
     den = float(np.sum(m * m.T))
     return float(num / den) if den > 0 else float(n - 2)

@@ -81,6 +81,26 @@ def _fraction(text: str) -> float:
     return value
 
 
+def _number(lo: float, hi: float, *, integer: bool = False, lo_open: bool = False, unit: str = ""):
+    """An argparse type: a finite number (an integer when `integer`) in [lo, hi] ((lo, hi] if `lo_open`)."""
+    left = "(" if lo_open else "["
+    want = f"{'an integer' if integer else 'a number'} in {left}{lo:g}, {hi:g}]{' ' + unit if unit else ''}"
+
+    def parse(text: str):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}") from None
+        ok = np.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
+        if integer:
+            ok = ok and float(value).is_integer()
+        if not ok:
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
+        return int(value) if integer else value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="springlike", description="Endpoint stiffness from perturbation experiments.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -93,16 +113,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("protocol", help="write a perturbation schedule a robot can replay")
     psub = p.add_subparsers(dest="protocol", required=True, parser_class=_Parser)
     rh = psub.add_parser("ramp-hold", help="ramp-and-hold steps in several directions")
-    rh.add_argument("--directions", type=int, default=8, help="number of directions, evenly spaced (default 8)")
-    rh.add_argument("--start-deg", type=float, default=0.0, help="angle of the first direction, deg")
-    rh.add_argument("--amplitude", type=_positive, default=0.008, help="step amplitude, m (default 0.008)")
-    rh.add_argument("--ramp", type=_positive, default=0.1, help="ramp duration, s")
-    rh.add_argument("--hold", type=_positive, default=0.5, help="hold duration, s")
-    rh.add_argument("--return-time", type=_positive, default=0.1, help="return duration, s")
-    rh.add_argument("--rest", type=_positive, default=0.5, help="rest between epochs, s")
-    rh.add_argument("--baseline", type=_positive, default=0.5, help="quiet time before the first epoch, s")
-    rh.add_argument("--repetitions", type=int, default=5)
-    rh.add_argument("--rate", type=_positive, default=1000.0, help="sampling rate, Hz")
+    rh.add_argument("--directions", type=_number(1, 360, integer=True), default=8, help="number of directions, evenly spaced (default 8)")
+    rh.add_argument("--start-deg", type=_number(-360, 360, unit="deg"), default=0.0, help="angle of the first direction, deg")
+    rh.add_argument("--amplitude", type=_number(0, 0.1, lo_open=True, unit="m"), default=0.008, help="step amplitude, m (default 0.008)")
+    rh.add_argument("--ramp", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="ramp duration, s")
+    rh.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="hold duration, s")
+    rh.add_argument("--return-time", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="return duration, s")
+    rh.add_argument("--rest", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="rest between epochs, s")
+    rh.add_argument("--baseline", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="quiet time before the first epoch, s")
+    rh.add_argument("--repetitions", type=_number(1, 1000, integer=True), default=5)
+    rh.add_argument("--rate", type=_number(1, 1e5, unit="Hz"), default=1000.0, help="sampling rate, Hz")
     rh.add_argument("--no-randomize", action="store_true", help="keep the directions in order")
     rh.add_argument("--seed", type=_seed, default=0)
     rh.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
@@ -110,20 +130,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = psub.add_parser("stochastic", help="band-limited Gaussian noise or PRBS, independent x and y")
     st.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian")
-    st.add_argument("--rms", type=_positive, default=0.002, help="RMS displacement per axis, m (default 0.002)")
-    st.add_argument("--bandwidth", type=_positive, default=10.0, help="low-pass corner, Hz (default 10)")
-    st.add_argument("--duration", type=_positive, default=30.0, help="full-strength duration, s (default 30)")
+    st.add_argument("--rms", type=_number(0, 0.05, lo_open=True, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    st.add_argument("--bandwidth", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=10.0, help="low-pass corner, Hz (default 10)")
+    st.add_argument("--duration", type=_number(0, 36000, lo_open=True, unit="s"), default=30.0, help="full-strength duration, s (default 30)")
     ms = psub.add_parser("multisine", help="random-phase multisine, x on odd and y on even harmonics")
-    ms.add_argument("--rms", type=_positive, default=0.002, help="RMS displacement per axis, m (default 0.002)")
-    ms.add_argument("--f-min", type=_positive, default=0.5, help="lowest frequency, Hz (default 0.5)")
-    ms.add_argument("--f-max", type=_positive, default=10.0, help="highest frequency, Hz (default 10)")
-    ms.add_argument("--period", type=_positive, default=10.0, help="period, s (default 10)")
-    ms.add_argument("--periods", type=int, default=3, help="periods at full strength (default 3)")
+    ms.add_argument("--rms", type=_number(0, 0.05, lo_open=True, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    ms.add_argument("--f-min", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=0.5, help="lowest frequency, Hz (default 0.5)")
+    ms.add_argument("--f-max", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=10.0, help="highest frequency, Hz (default 10)")
+    ms.add_argument("--period", type=_number(0, 3600, lo_open=True, unit="s"), default=10.0, help="period, s (default 10)")
+    ms.add_argument("--periods", type=_number(1, 1000, integer=True), default=3, help="periods at full strength (default 3)")
     for q in (st, ms):
-        q.add_argument("--taper", type=_positive, default=0.5, help="fade-in and fade-out, s")
-        q.add_argument("--baseline", type=_positive, default=1.0, help="quiet time before, s")
-        q.add_argument("--rest", type=_positive, default=1.0, help="quiet time after, s")
-        q.add_argument("--rate", type=_positive, default=1000.0, help="sampling rate, Hz")
+        q.add_argument("--taper", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="fade-in and fade-out, s")
+        q.add_argument("--baseline", type=_number(0, 600, lo_open=True, unit="s"), default=1.0, help="quiet time before, s")
+        q.add_argument("--rest", type=_number(0, 600, lo_open=True, unit="s"), default=1.0, help="quiet time after, s")
+        q.add_argument("--rate", type=_number(1, 1e5, unit="Hz"), default=1000.0, help="sampling rate, Hz")
         q.add_argument("--seed", type=_seed, default=0)
         q.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
         q.add_argument("--force", action="store_true")
@@ -133,11 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", help="subject JSON, type linear or arm (default: the linearised default arm)")
     p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
     p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap (population: a folder)")
-    p.add_argument("--n", type=int, default=10, help="population: number of subjects (default 10)")
+    p.add_argument("--n", type=_number(1, 100_000, integer=True), default=10, help="population: number of subjects (default 10)")
     p.add_argument("--spread", help="population: spread JSON (see synthetic.population)")
     p.add_argument("--format", dest="fmt", choices=["csv", "parquet", "mcap"], default="csv",
                    help="population: file format of each recording (default csv)")
-    p.add_argument("--batch", type=int, default=50, help="population: subjects simulated together (default 50)")
+    p.add_argument("--batch", type=_number(1, 10_000, integer=True), default=50, help="population: subjects simulated together (default 50)")
     p.add_argument("--profile", choices=PROFILES, help="MCAP profile (default ros2)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true")
@@ -148,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
-    p.add_argument("--delay", type=float, default=0.0, help="dynamic: force lags position by this much, s")
+    p.add_argument("--delay", type=_number(-1, 1, unit="s"), default=0.0, help="dynamic: force lags position by this much, s")
     p.add_argument("--cov", choices=["robust", "classical"], default="robust",
                    help="static: CR2 sandwich over epochs with Bell-McCaffrey df (default) or Sigma (x) (D^T D)^-1")
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
@@ -162,9 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", dest="json_out", help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
     p.add_argument("--alpha", type=_fraction, default=0.05, help="level of the curl test (default 0.05)")
-    p.add_argument("--min-ratio", type=float, default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
+    p.add_argument("--min-ratio", type=_number(0, 10), default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
     p.add_argument("--baseline-window", type=_positive, default=0.2, help="s before each onset (default 0.2)")
-    p.add_argument("--hold-fraction", type=float, default=0.5, help="trailing fraction of the hold (default 0.5)")
+    p.add_argument("--hold-fraction", type=_number(0, 1, lo_open=True), default=0.5, help="trailing fraction of the hold (default 0.5)")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
     p.add_argument("--report", metavar="DIR", help="also write DIR/report.html with the figures and the summary")
     _reader_options(p)
@@ -175,29 +195,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["static", "dynamic", "timevarying"], default="static")
     p.add_argument("--variant", default="unconstrained", help="the method's variant (as for fit)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    g.add_argument("--workers", type=_number(1, 256, integer=True), help="local worker processes (default: the number of cores)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (the dask extra)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted batch in the same folder")
     p.add_argument("--holm", action="store_true", help="Holm-correct the curl p-values across the batch")
     p.add_argument("--alpha", type=_fraction, default=0.05)
-    p.add_argument("--min-ratio", type=float, default=0.05)
+    p.add_argument("--min-ratio", type=_number(0, 10), default=0.05)
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
 
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
     p.add_argument("--protocol", help="a ramp-and-hold schedule file (default: compare candidate protocols)")
-    p.add_argument("--directions", type=int, help="build the protocol: number of directions")
-    p.add_argument("--amplitude", type=_positive, help="build the protocol: amplitude, m (default 0.008)")
-    p.add_argument("--repetitions", type=int, help="build the protocol: repetitions (default 5)")
-    p.add_argument("--hold", type=_positive, help="build the protocol: hold duration, s (default 0.5)")
+    p.add_argument("--directions", type=_number(2, 360, integer=True), help="build the protocol: number of directions")
+    p.add_argument("--amplitude", type=_number(0, 0.1, lo_open=True, unit="m"), help="build the protocol: amplitude, m (default 0.008)")
+    p.add_argument("--repetitions", type=_number(1, 1000, integer=True), help="build the protocol: repetitions (default 5)")
+    p.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), help="build the protocol: hold duration, s (default 0.5)")
     p.add_argument("--stiffness", help="JSON with K (N/m), or a subject file (its true K); default the demo arm's K")
-    p.add_argument("--force-noise", type=float, default=0.1, help="force noise RMS, N (default 0.1)")
-    p.add_argument("--force-bandwidth", type=_positive, help="force noise corner, Hz (default: white)")
-    p.add_argument("--position-noise", type=float, default=20e-6, help="encoder noise RMS, m (default 2e-5)")
-    p.add_argument("--stiffness-cv", type=float, default=0.0, help="trial-to-trial stiffness variability (CV)")
-    p.add_argument("--curl-ratio", type=float, default=0.1, help="the antisym_ratio to detect (default 0.1)")
+    p.add_argument("--force-noise", type=_number(0, 100, lo_open=True, unit="N"), default=0.1, help="force noise RMS, N (default 0.1)")
+    p.add_argument("--force-bandwidth", type=_number(0, 1e4, lo_open=True, unit="Hz"), help="force noise corner, Hz (default: white)")
+    p.add_argument("--position-noise", type=_number(0, 0.01, unit="m"), default=20e-6, help="encoder noise RMS, m (default 2e-5)")
+    p.add_argument("--stiffness-cv", type=_number(0, 1), default=0.0, help="trial-to-trial stiffness variability (CV)")
+    p.add_argument("--curl-ratio", type=_number(1e-3, 10), default=0.1, help="the antisym_ratio to detect (default 0.1)")
     p.add_argument("--power", type=_fraction, default=0.9, help="the wanted power (default 0.9)")
     p.add_argument("--alpha", type=_fraction, default=0.05)
-    p.add_argument("--optimal", type=int, metavar="N", help="also print D- and curl-optimal directions for N epochs")
+    p.add_argument("--optimal", type=_number(2, 200, integer=True), metavar="N", help="also print D- and curl-optimal directions for N epochs")
     p.add_argument("--json", dest="json_out", help="write the table as JSON")
     p.add_argument("--plot", help="draw power against curl ratio for the protocols (PNG)")
     p.add_argument("--force", action="store_true")

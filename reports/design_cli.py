@@ -40,6 +40,9 @@ def load_stiffness(path: str | None) -> np.ndarray:
 
 def run_design(args) -> int:
     K = load_stiffness(args.stiffness)
+    if not np.linalg.norm((K + K.T) / 2) > 0:
+        raise SpringlikeError(f"{args.stiffness or 'the stiffness'}: K's symmetric part is zero; the curl ratio to "
+                              "detect is relative to ||Ks||, so give a K with a non-zero spring-like part")
     noise = NoiseModel(force_rms=args.force_noise, force_bandwidth=args.force_bandwidth,
                        position_rms=args.position_noise, stiffness_cv=args.stiffness_cv)
     built = any(v is not None for v in (args.directions, args.amplitude, args.repetitions, args.hold))
@@ -49,8 +52,9 @@ def run_design(args) -> int:
         schedules = {Path(args.protocol).name: read_schedule(args.protocol)}
         makers = {}
     elif built:
-        opts = dict(directions=args.directions or 8, amplitude=args.amplitude or 0.008, hold=args.hold or 0.5)
-        reps = args.repetitions or 5
+        given = lambda value, default: default if value is None else value  # noqa: E731  (0 is refused by the parser)
+        opts = dict(directions=given(args.directions, 8), amplitude=given(args.amplitude, 0.008), hold=given(args.hold, 0.5))
+        reps = given(args.repetitions, 5)
         name = f"{opts['directions']} directions x {reps} reps, {1e3 * opts['amplitude']:g} mm"
         schedules = {name: ramp_and_hold(opts["directions"], opts["amplitude"], repetitions=reps, hold=opts["hold"], seed=0)}
         makers = {name: lambda r, o=opts: ramp_and_hold(o["directions"], o["amplitude"], repetitions=r, hold=o["hold"], seed=0)}

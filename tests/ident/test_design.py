@@ -99,3 +99,16 @@ def test_design_command(tmp_path, capsys):
     assert main(["design", "--protocol", str(sched), "--directions", "4"]) == 2
     assert "not both" in capsys.readouterr().err
     assert main(["design", "--stiffness", str(tmp_path / "nope.json")]) == 2
+
+
+@pytest.mark.parametrize("ratio, cv", [(0.01, 0.0), (0.005, 0.0), (0.02, 0.03)])
+def test_repetitions_needed_by_bisection_equals_the_linear_search(ratio, cv):
+    from ident.design import NoiseModel, predict_static, repetitions_needed
+    from protocols import ramp_and_hold
+
+    K = np.array([[300.0, -40.0], [-40.0, 200.0]])
+    noise = NoiseModel(force_rms=0.3, stiffness_cv=cv)
+    make = lambda r: ramp_and_hold(8, 0.008, repetitions=r, seed=0)  # noqa: E731
+    linear = next((r for r in range(1, 41) if predict_static(make(r), K, noise).power(ratio) >= 0.9), None)
+    assert linear is not None and linear > 1, linear  # a search with something to find
+    assert repetitions_needed(make, K, noise, ratio=ratio, max_repetitions=40) == linear
