@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from protocols.version import SPRINGLIKE_VERSION
+
 __all__ = ["satterthwaite_df", "t_test", "heteronymous_flag", "format_p", "fit_json"]
 
 
@@ -66,5 +68,5 @@ def fit_json(*, method: str, n_epochs: int, stiffness, K_se, curl_se, curl_p, cu
         "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio, "ellipse": k.ellipse.to_dict(),
         "B": None if B is None else np.asarray(B).tolist(), "M": None if M is None else np.asarray(M).tolist(),
         "heteronymous_feedback": heteronymous_flag(curl_p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
-        "alpha": alpha, "min_ratio": min_ratio, "source": source,
+        "alpha": alpha, "min_ratio": min_ratio, "source": source, "springlike_version": SPRINGLIKE_VERSION,
     }

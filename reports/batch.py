@@ -26,7 +26,7 @@ __all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult"]
 
 COLUMNS = ["file", "subject", "posture", "method", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
            "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
-           "error"]
+           "error", "springlike_version"]
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -65,7 +65,9 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
     from .pages import run_fit
 
     row: dict[str, Any] = {c: None for c in COLUMNS}
-    row.update(file=str(path), method=method, flag=False)
+    from protocols import SPRINGLIKE_VERSION
+
+    row.update(file=str(path), method=method, flag=False, springlike_version=SPRINGLIKE_VERSION)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -89,7 +91,10 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
             plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
             row["thumbnail"] = figure_data_uri(fig, dpi=60)
     except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
-        row["error"] = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        message = str(exc).splitlines()[0] if str(exc) else ""
+        for prefix in (f"{path}: ", f"{Path(path).name}: "):  # the file column names the file already
+            message = message[len(prefix):] if message.startswith(prefix) else message
+        row["error"] = f"{type(exc).__name__}: {message}"
     except Exception as exc:  # an internal error still must not stop the batch
         row["error"] = f"internal error: {type(exc).__name__}: {exc}"
     return row

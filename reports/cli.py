@@ -19,6 +19,7 @@ import numpy as np
 from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_kalman, fit_static, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
+    SPRINGLIKE_VERSION,
     PROFILES,
     STOCHASTIC_KINDS,
     TIME_SOURCES,
@@ -103,6 +104,7 @@ def _number(lo: float, hi: float, *, integer: bool = False, lo_open: bool = Fals
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="springlike", description="Endpoint stiffness from perturbation experiments.")
+    parser.add_argument("--version", action="version", version=f"springlike {SPRINGLIKE_VERSION}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("demo", help="synthesise a subject, fit its stiffness and write a report folder")
@@ -174,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
                    help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
                         "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
-    p.add_argument("--tv-method", choices=["kalman", "ensemble"], default="kalman",
+    p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=_positive, help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
     p.add_argument("--joint-space", action="store_true",
@@ -338,8 +340,29 @@ def _check_variant(method: str, variant: str) -> None:
         raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
 
 
+def _fit_options(args) -> dict:
+    """The options a fit used, for its JSON (provenance)."""
+    names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
+             "dynamic": ("variant", "cutoff", "delay", "instrument"),
+             "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
+    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs")
+    return {"method": args.method, **{n: getattr(args, n) for n in names},
+            **{n: getattr(args, n) for n in reader if getattr(args, n, None) is not None},
+            "alpha": args.alpha, "min_ratio": args.min_ratio}
+
+
 def _cmd_fit(args) -> int:
     _check_variant(args.method, args.variant)
+    if args.tv_method is not None and args.method != "timevarying":
+        raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
+    args.tv_method = args.tv_method or "kalman"
+    if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
+        raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
+    # every output is checked before any work, so a refused command leaves nothing behind
+    if args.json_out:
+        check_writable(args.json_out, force=args.force)
+    if args.report:
+        check_writable(Path(args.report) / "report.html", force=args.force)
     recording = _read(args)
     if args.method == "static":
         fit = fit_static(recording, variant=args.variant, cov=args.cov, baseline_window=args.baseline_window,
@@ -352,6 +375,7 @@ def _cmd_fit(args) -> int:
     else:
         fit = fit_ensemble(recording, cutoff=args.cutoff)
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
+    obj["options"] = _fit_options(args)
     joint = None
     if args.joint_space:
         found = posture_from_metadata(recording.metadata)
@@ -419,6 +443,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     except (SpringlikeError, OSError) as exc:
         print(f"springlike: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("springlike: error: out of memory: the input or the options ask for more than this machine holds",
+              file=sys.stderr)
+        return 2
+    except RecursionError:
+        print("springlike: error: an input is nested too deeply to read", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("springlike: interrupted", file=sys.stderr)

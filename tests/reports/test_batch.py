@@ -42,6 +42,11 @@ def test_batch_table_and_page(tmp_path, recordings):
     assert list(table.columns) == COLUMNS
     assert len(table) == 5 and res.n_failed == 1
     assert table["error"].notna().sum() == 1 and "broken.mcap" in table.loc[table["error"].notna(), "file"].item()
+    # the error names the file once: in the file column, not again in the message
+    assert "broken.mcap" not in table.loc[table["error"].notna(), "error"].item()
+    from protocols import SPRINGLIKE_VERSION
+
+    assert set(table["springlike_version"]) == {SPRINGLIKE_VERSION}
     assert table.loc[3, "flag"] and not table.loc[1, "flag"]
     pq = pd.read_parquet(out / "results.parquet")
     assert list(pq.columns) == COLUMNS and len(pq) == 5

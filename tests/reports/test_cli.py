@@ -9,8 +9,9 @@ from reports import main
 #: DESIGN.md's `fit --json` object: exactly these keys.
 FIT_KEYS = {"method", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
             "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source",
-            "variant", "cov_type", "curl_df"}
+            "variant", "cov_type", "curl_df", "springlike_version"}
 STATIC_KEYS = FIT_KEYS | {"K_df"}  # the static fit adds each entry's t df
+CLI_STATIC_KEYS = STATIC_KEYS | {"options"}  # `fit` records the options it used
 
 
 def _one_line_error(capsys, match):
@@ -57,7 +58,7 @@ def test_protocol_synth_fit_pipeline(tmp_path, capsys):
     assert main(["fit", str(rec), "--format", "json", "--json", str(out_json)]) == 0
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads(out_json.read_text())
-    assert printed == saved and set(saved) == STATIC_KEYS
+    assert printed == saved and set(saved) == CLI_STATIC_KEYS
     assert saved["n_epochs"] == 24 and saved["method"] == "static"
     assert saved["heteronymous_feedback"] is True  # curl = 80 N/m, ratio 0.12
     assert saved["curl"] == pytest.approx(80.0, abs=4 * saved["curl_se"])
@@ -158,7 +159,7 @@ def test_synth_and_fit_every_format(tmp_path, capsys, name, extra):
     capsys.readouterr()
     assert main(["fit", str(rec), "--format", "json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["n_epochs"] == 40 and set(out) == STATIC_KEYS
+    assert out["n_epochs"] == 40 and set(out) == CLI_STATIC_KEYS
 
 
 def test_fit_detects_epochs_or_takes_a_schedule(tmp_path, capsys):
@@ -261,3 +262,40 @@ def test_fit_joint_space(tmp_path, capsys):
     capsys.readouterr()
     assert main(["fit", str(plain), "--joint-space"]) == 0
     assert "Joint stiffness R" in capsys.readouterr().out
+
+
+def test_version_and_provenance(tmp_path, capsys):
+    from protocols import SPRINGLIKE_VERSION
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"springlike {SPRINGLIKE_VERSION}"
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "-o", str(rec), "--seed", "1"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--format", "json", "--cov", "classical", "--hold-fraction", "0.4"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["springlike_version"] == SPRINGLIKE_VERSION
+    assert out["options"] == {"method": "static", "variant": "unconstrained", "cov": "classical",
+                              "baseline_window": 0.2, "hold_fraction": 0.4, "alpha": 0.05, "min_ratio": 0.05}
+
+
+def test_a_refused_output_leaves_nothing_behind(tmp_path, capsys):
+    """`fit rec --json new.json --report existing_dir` exited 2 after writing new.json."""
+    rec = tmp_path / "rec.csv"
+    assert main(["synth", "-o", str(rec), "--seed", "1"]) == 0
+    (tmp_path / "rep").mkdir()
+    (tmp_path / "rep" / "report.html").write_text("earlier")
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--json", str(tmp_path / "new.json"), "--report", str(tmp_path / "rep")]) == 2
+    _one_line_error(capsys, "report.html: exists")
+    assert not (tmp_path / "new.json").exists()
+    assert (tmp_path / "rep" / "report.html").read_text() == "earlier"
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--tv-method", "ensemble"], "--tv-method applies to --method timevarying only"),
+    (["--process-noise", "0.1"], "--process-noise applies to --method timevarying --tv-method kalman only"),
+])
+def test_options_that_would_be_ignored_are_refused(tmp_path, capsys, argv, match):
+    assert main(["fit", str(tmp_path / "rec.csv")] + argv) == 2
+    _one_line_error(capsys, match)
