@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic import atomic_path, check_writable
-from .epochs import drop_leading_partial
+from .epochs import drop_leading_partial, drop_trailing_partial
 from .errors import RecordingError
 from .jsonutil import read_sidecar, sidecar_path, to_jsonable
 from .recording import Recording
@@ -99,6 +99,8 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
     phase = frame["phase"].fillna("rest").astype(str).to_numpy() if "phase" in frame.columns else None
     if ranged and phase is not None:
         phase, epoch = drop_leading_partial(phase, epoch)
+    if phase is not None:
+        phase, epoch = drop_trailing_partial(phase, epoch, source=source, t=frame["t"].to_numpy(float))
     try:
         return Recording(
             t=frame["t"].to_numpy(float),

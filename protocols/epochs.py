@@ -13,9 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import RecordingError
+import warnings
 
-__all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs", "drop_leading_partial"]
+from .errors import DataWarning, RecordingError
+
+__all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs", "drop_leading_partial",
+           "drop_trailing_partial"]
 
 PHASES = ("baseline", "ramp", "hold", "return", "rest")
 EPOCH_PHASES = ("ramp", "hold", "return")
@@ -160,4 +163,27 @@ def drop_leading_partial(phase: ArrayLike, epoch: ArrayLike | None = None) -> tu
         phase[:stop] = "rest"
         if epoch is not None:
             epoch[:stop] = -1
+    return phase, epoch
+
+
+def drop_trailing_partial(phase: ArrayLike, epoch: ArrayLike | None = None, *, source: str = "<memory>",
+                          t: ArrayLike | None = None) -> tuple[NDArray[np.str_], NDArray[np.int64] | None]:
+    """Relabel as ``rest``, with a DataWarning, an epoch that the end of the recording cut during its
+    ramp or hold (a file cut short): its hold is incomplete, so it is dropped and the others are fitted.
+
+    An epoch cut during its return keeps its whole hold and is left as it is.
+    """
+    phase = np.asarray(phase).astype(str).copy()
+    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64).copy()
+    if not phase.size or phase[-1] not in ("ramp", "hold"):
+        return phase, epoch
+    inside = np.isin(phase, EPOCH_PHASES)
+    start = phase.size - int(np.argmin(inside[::-1])) if not inside.all() else 0
+    which = f"epoch {int(epoch[-1])}" if epoch is not None and epoch[-1] >= 0 else "the last epoch"
+    when = f" at t = {float(np.asarray(t)[-1]):.3f} s" if t is not None else ""
+    warnings.warn(f"{source}: the recording ends during the {phase[-1]} of {which}{when}; dropped that epoch "
+                  "and fitted the others", DataWarning, stacklevel=2)
+    phase[start:] = "rest"
+    if epoch is not None:
+        epoch[start:] = -1
     return phase, epoch

@@ -35,7 +35,7 @@ import numpy as np
 from mcap.exceptions import McapError
 
 from .errors import DataWarning, RecordingError, TruncatedFileWarning
-from .epochs import PHASES, drop_leading_partial
+from .epochs import PHASES, drop_leading_partial, drop_trailing_partial
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from .recording import Recording
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
@@ -381,6 +381,8 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
     phase = _phase_labels(stamps_f, markers, source) if markers else None
     if phase is not None and start is not None:
         phase, _ = drop_leading_partial(phase)
+    if phase is not None:
+        phase, _ = drop_trailing_partial(phase, source=source, t=rel_f / 1e9)
     meta = dict(meta)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):

@@ -135,3 +135,26 @@ def test_time_step_below_a_microsecond_is_refused(tmp_path):
     frame = pd.DataFrame({"t": [0.0, 1e-300, 2e-300], "x": 0.0, "y": 0.0, "fx": 0.0, "fy": 0.0})
     with pytest.raises(RecordingError, match=r"implausible time step at sample 1: 1e-300 s, expected at least 1e-06 s"):
         read_csv(_write(tmp_path, frame))
+
+
+def test_a_recording_cut_during_a_ramp_drops_its_last_epoch_and_fits_the_rest(tmp_path, recording):
+    """It used to be refused whole: "epoch 7 has no 'hold' samples"."""
+    import warnings
+
+    from ident import fit_static
+    from protocols import DataWarning
+
+    path = write_csv(recording, tmp_path / "trial.csv")
+    frame = pd.read_csv(path)
+    last = recording.epochs[-1]
+    cut = frame[frame["t"] < last.onset + 0.05]  # inside the last epoch's ramp
+    cut.to_csv(path, index=False)
+    with pytest.warns(DataWarning, match=r"trial.csv: the recording ends during the ramp of epoch 7 .*dropped"):
+        back = read_recording(path)
+    assert len(back.epochs) == len(recording.epochs) - 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert fit_static(back).n_epochs == len(recording.epochs) - 1
+    # cut during the return: the hold is whole, the epoch stays
+    frame[frame["t"] < last.end - 0.02].to_csv(path, index=False)
+    assert len(read_recording(path).epochs) == len(recording.epochs)

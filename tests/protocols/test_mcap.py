@@ -146,8 +146,11 @@ def test_truncated_uncompressed_file_recovers_every_message_before_the_cut(tmp_p
 def test_truncated_compressed_file_recovers_a_prefix(tmp_path, recording, compression):
     path = write_mcap(recording, tmp_path / "r.mcap", compression=compression, chunk_size=1 << 17)
     cut = _cut(path, 0.55)
-    with pytest.warns(TruncatedFileWarning, match="recovered"):
+    with warnings.catch_warnings(record=True) as caught:  # (and a DataWarning when the cut falls in a ramp or hold)
+        warnings.simplefilter("always")
         back = read_mcap(cut)
+    assert any(issubclass(w.category, TruncatedFileWarning) and "recovered" in str(w.message) for w in caught)
+    assert all(issubclass(w.category, (TruncatedFileWarning, DataWarning)) for w in caught)
     assert 0.3 * recording.n_samples < back.n_samples < recording.n_samples
     np.testing.assert_array_equal(back.force, recording.force[: back.n_samples])
     assert back.metadata["truth"] == recording.metadata["truth"]

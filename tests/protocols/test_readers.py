@@ -44,7 +44,10 @@ def test_reader_conformance(tmp_path, recording, suffix, options):
 @pytest.mark.parametrize("suffix", ["csv", "parquet", "mcap"])
 def test_time_range(tmp_path, recording, suffix):
     path = write_recording(recording, tmp_path / f"r.{suffix}")
-    part = read_recording(path, start=2.0, end=4.5)
+    from protocols import DataWarning
+
+    with pytest.warns(DataWarning, match="ends during the hold of .*dropped that epoch"):  # 4.5 s is inside a hold
+        part = read_recording(path, start=2.0, end=4.5)
     keep = (recording.t >= 2.0 - 1e-9) & (recording.t <= 4.5 + 1e-9)
     np.testing.assert_allclose(part.t, recording.t[keep], atol=1e-9)
     np.testing.assert_allclose(part.force, recording.force[keep], rtol=1e-9)
