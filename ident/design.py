@@ -50,7 +50,7 @@ Omega_ts = s_F^2 rho(t - s) (exact for the thinned series).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

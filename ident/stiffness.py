@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from protocols.errors import SpringlikeError
+from protocols.errors import SpringlikeError, plain
 
 __all__ = ["Stiffness", "Ellipse", "orientation_deg"]
 
@@ -64,9 +64,9 @@ class Stiffness:
         try:
             k = np.array(self.K, dtype=float)
         except (TypeError, ValueError):
-            raise SpringlikeError(f"K must be a 2x2 matrix of numbers, but got {self.K!r}") from None
+            raise SpringlikeError(f"K must be a 2x2 matrix of numbers, but got {plain(self.K)}") from None
         if k.shape != (2, 2) or not np.all(np.isfinite(k)):
-            raise SpringlikeError(f"K must be a finite 2x2 matrix (N/m), but got {self.K!r}")
+            raise SpringlikeError(f"K must be a finite 2x2 matrix (N/m), but got {plain(self.K)}")
         k.setflags(write=False)
         object.__setattr__(self, "K", k)
 

@@ -20,7 +20,7 @@ import pandas as pd
 
 from .atomic import atomic_path, check_writable
 from .epochs import drop_leading_partial, drop_trailing_partial
-from .errors import RecordingError
+from .errors import RecordingError, plain
 from .jsonutil import read_sidecar, sidecar_path, to_jsonable
 from .recording import Recording
 
@@ -77,12 +77,12 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
             bad = values.isna() & frame[c].notna()
             if bad.any():
                 i = int(np.flatnonzero(bad.to_numpy())[0])
-                raise RecordingError(f"{source}: column '{c}' is not numeric: row {i} is {frame[c].iloc[i]!r}")
+                raise RecordingError(f"{source}: column '{c}' is not numeric: row {i} is {plain(frame[c].iloc[i])}")
             frame[c] = values
     meta = dict(meta)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
-        raise RecordingError(f"{source}: invalid force_sign {sign!r}; expected 1 or -1")
+        raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
     meta["force_sign"] = float(sign)
     meta.setdefault("units", dict(SI_UNITS))
     meta["source"] = source
@@ -94,7 +94,7 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
         bad = ep.isna() & frame["epoch"].notna()
         if bad.any():
             i = int(np.flatnonzero(bad.to_numpy())[0])
-            raise RecordingError(f"{source}: column 'epoch' must be integers, but row {i} is {frame['epoch'].iloc[i]!r}")
+            raise RecordingError(f"{source}: column 'epoch' must be integers, but row {i} is {plain(frame['epoch'].iloc[i])}")
         epoch = ep.fillna(-1).to_numpy(np.int64)
     phase = frame["phase"].fillna("rest").astype(str).to_numpy() if "phase" in frame.columns else None
     if ranged and phase is not None:

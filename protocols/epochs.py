@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 import warnings
 
-from .errors import DataWarning, RecordingError
+from .errors import DataWarning, RecordingError, plain
 
 __all__ = ["PHASES", "EPOCH_PHASES", "Epoch", "epochs_from_labels", "label_epochs", "drop_leading_partial",
            "drop_trailing_partial"]
@@ -64,7 +64,7 @@ def _check_phases(phase: NDArray) -> None:
         i = int(np.flatnonzero(bad)[0])
         raise RecordingError(
             f"invalid value for 'phase' at sample {i}: expected one of {', '.join(PHASES)}, "
-            f"but got {phase[i]!r}"
+            f"but got {plain(phase[i])}"
         )
 
 
@@ -83,7 +83,7 @@ def label_epochs(phase: ArrayLike) -> NDArray[np.int64]:
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise RecordingError(
-            f"phase labels: the epoch at sample {i} begins with {phase[i]!r}, "
+            f"phase labels: the epoch at sample {i} begins with {plain(phase[i])}, "
             "expected every epoch to begin with 'ramp'"
         )
     starts = (phase == "ramp") & (prev != "ramp")

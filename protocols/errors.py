@@ -18,7 +18,19 @@ __all__ = [
     "ConditioningWarning",
     "TruncatedFileWarning",
     "DataWarning",
+    "plain",
 ]
+
+
+def plain(value) -> str:
+    """repr of `value` for a message, with numpy scalars and arrays as Python values: 3.0, not np.float64(3.0)."""
+    if hasattr(value, "tolist") and callable(value.tolist):
+        try:
+            value = value.tolist()
+        except Exception:  # noqa: BLE001 - an odd object: its own repr
+            pass
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 class SpringlikeError(Exception):

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 
-from .errors import DataWarning, RecordingError, TruncatedFileWarning
+from .errors import DataWarning, RecordingError, TruncatedFileWarning, plain
 from .epochs import PHASES, drop_leading_partial, drop_trailing_partial
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from .recording import Recording
@@ -229,7 +229,7 @@ def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str)
     labels = [m[1] for m in markers]
     bad = [x for x in labels if x not in PHASES]
     if bad:
-        raise RecordingError(f"{source}: phase marker {bad[0]!r} is not one of {', '.join(PHASES)}")
+        raise RecordingError(f"{source}: phase marker {plain(bad[0])} is not one of {', '.join(PHASES)}")
     times = np.array([m[0] for m in markers], dtype=np.int64)
     idx = np.searchsorted(times, t_ns, side="right") - 1
     return np.where(idx >= 0, np.array(labels + ["baseline"])[idx], "baseline")
@@ -386,7 +386,7 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
     meta = dict(meta)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
-        raise RecordingError(f"{source}: invalid force_sign {sign!r}; expected 1 or -1")
+        raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
     meta.update(source=source, force_sign=1.0 if force_sign is None else float(sign), start_time_ns=int(t0),
                 time_source=time_source if not is_json else "json", units={"t": "s", "position": "m", "force": "N"})
     try:

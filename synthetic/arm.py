@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocols.errors import SubjectError
+from protocols.errors import SubjectError, plain
 
 from .chain import PlanarChain
 from .joint_space import joint_to_endpoint_stiffness
@@ -58,9 +58,9 @@ def _matrix(name: str, value, shape: tuple[int, ...]) -> NDArray[np.float64]:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise SubjectError(f"'{name}' must be numbers, but got {value!r}") from None
+        raise SubjectError(f"'{name}' must be numbers, but got {plain(value)}") from None
     if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise SubjectError(f"'{name}' must be finite with shape {shape}, but got {value!r}")
+        raise SubjectError(f"'{name}' must be finite with shape {shape}, but got {plain(value)}")
     arr.setflags(write=False)
     return arr
 
@@ -80,7 +80,7 @@ def _from(cls, obj: Any, where: str):
 def _nonneg(where: str, **values: float) -> None:
     for name, v in values.items():
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise SubjectError(f"invalid value for '{where}.{name}': expected a number >= 0, but got {v!r}")
+            raise SubjectError(f"invalid value for '{where}.{name}': expected a number >= 0, but got {plain(v)}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +95,7 @@ class Muscles:
     def __post_init__(self) -> None:
         a = np.array(self.moment_arms, dtype=float)
         if a.ndim != 2 or not np.all(np.isfinite(a)):
-            raise SubjectError(f"'muscles.moment_arms' must be a matrix (muscles x joints), but got {self.moment_arms!r}")
+            raise SubjectError(f"'muscles.moment_arms' must be a matrix (muscles x joints), but got {plain(self.moment_arms)}")
         object.__setattr__(self, "moment_arms", a)
         for name in ("stiffness", "viscosity"):
             v = _matrix(f"muscles.{name}", getattr(self, name), (a.shape[0],))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from protocols.errors import SubjectError
+from protocols.errors import SubjectError, plain
 
 __all__ = ["PlanarChain", "TWO_LINK_ARM"]
 
@@ -76,7 +76,7 @@ class PlanarChain:
     def _q(self, q: ArrayLike) -> NDArray[np.float64]:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n_links,) or not np.all(np.isfinite(q)):
-            raise SubjectError(f"joint angles must be {self.n_links} finite values (rad), but got {q!r}")
+            raise SubjectError(f"joint angles must be {self.n_links} finite values (rad), but got {plain(q)}")
         return q
 
     def link_angles(self, q: ArrayLike) -> NDArray[np.float64]:

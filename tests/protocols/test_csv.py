@@ -158,3 +158,13 @@ def test_a_recording_cut_during_a_ramp_drops_its_last_epoch_and_fits_the_rest(tm
     # cut during the return: the hold is whole, the epoch stays
     frame[frame["t"] < last.end - 0.02].to_csv(path, index=False)
     assert len(read_recording(path).epochs) == len(recording.epochs)
+
+
+def test_messages_carry_no_numpy_reprs(tmp_path, recording):
+    path = write_csv(recording, tmp_path / "trial.csv")
+    frame = pd.read_csv(path)
+    frame.loc[5, "phase"] = "HOLD!"
+    frame.to_csv(path, index=False)
+    with pytest.raises(RecordingError) as info:
+        read_recording(path)
+    assert "'HOLD!'" in str(info.value) and "np." not in str(info.value)
