@@ -152,14 +152,67 @@ def _iter_rows(paths, method, options, alpha, min_ratio, workers, scheduler):
         for p in paths:
             yield fit_one(p, **args)
         return
+    yield from _pool_rows(paths, args, workers)
+
+
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: exit when the batch's process dies, even by SIGKILL (workers and the resource
+    tracker used to run on for over 13 minutes, holding the terminal's stdout)."""
+    import signal
+    import threading
+
+    try:  # Linux: the kernel signals us when the parent exits
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:  # everywhere else (and a parent that died before prctl): poll it
+        import time
+
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _pool_rows(paths, args, workers, fit=None):
+    """Rows from a process pool. A worker that dies costs only its recording an error row: the pool is
+    rebuilt and the unfinished recordings are retried one per process, so the culprit is found."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed as done
+    from concurrent.futures.process import BrokenProcessPool
 
-    with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers,
-                                                      mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(fit_one, p, **args) for p in paths]
-        for fut in done(futures):
-            yield fut.result()
+    fit = fit or fit_one
+    context = multiprocessing.get_context("spawn")
+
+    def pool(n):
+        return ProcessPoolExecutor(max_workers=n, mp_context=context, initializer=_die_with_parent,
+                                   initargs=(os.getpid(),))
+
+    remaining = list(paths)
+    with _single_threaded_blas():
+        with pool(workers) as ex:
+            futures = {ex.submit(fit, p, **args): p for p in remaining}
+            for fut in done(futures):
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    continue
+                remaining.remove(futures[fut])
+                yield row
+        for p in list(remaining):  # only after a worker died: isolate each unfinished recording
+            with pool(1) as ex:
+                try:
+                    row = ex.submit(fit, p, **args).result()
+                except BrokenProcessPool:
+                    row = {c: None for c in COLUMNS}
+                    row.update(file=str(p), method=args["method"], flag=False,
+                               error="the worker process died while fitting this recording")
+            remaining.remove(p)
+            yield row
 
 
 def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, method: str = "static",

@@ -136,3 +136,81 @@ def test_report_renders_in_headless_chromium(tmp_path, recordings):
     n_img = (out / "report.html").read_text().count("<img")
     assert f'data-figures="{n_img}/{n_img}"' in dom  # every embedded figure decoded
     assert "<script>alert" not in dom
+
+
+def _fit_or_die(path, **kwargs):
+    """A worker function that kills its own process on one recording (as a crash in a C extension would)."""
+    import os
+
+    if str(path).endswith("r2.csv"):
+        os._exit(3)
+    from reports.batch import fit_one
+
+    return fit_one(path, thumbnail=False, **kwargs)
+
+
+def test_a_dead_worker_costs_only_its_recording(tmp_path, recordings):
+    """One dead worker used to end the whole batch (BrokenProcessPool, no results.csv)."""
+    from reports.batch import _pool_rows
+
+    args = dict(method="static", options={}, alpha=0.05, min_ratio=0.05)
+    rows = list(_pool_rows([str(p) for p in recordings], args, 2, fit=_fit_or_die))
+    assert sorted(r["file"] for r in rows) == sorted(str(p) for p in recordings)
+    died = [r for r in rows if r["error"] == "the worker process died while fitting this recording"]
+    assert [Path(r["file"]).name for r in died] == ["r2.csv"]
+    assert sum(1 for r in rows if r["error"] is None) == len(recordings) - 2  # r2 and the broken file
+
+
+def _sleepy(path, **kwargs):
+    import time
+
+    time.sleep(60)
+
+
+def _state(pid):
+    """(parent pid, state letter) of a process from /proc, or None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return int(fields[1]), fields[0]
+
+
+def _children(pid):
+    return [int(e) for e in os.listdir("/proc") if e.isdigit() and (_state(e) or (None,))[0] == pid]
+
+
+def _alive(pid):
+    st = _state(pid)
+    return st is not None and st[1] != "Z"
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the worker processes")
+def test_workers_die_with_a_killed_batch(tmp_path):
+    """SIGKILL of the batch used to leave its workers running for over 13 minutes."""
+    import signal
+    import sys
+    import time
+
+    code = ("from reports.batch import _pool_rows; from tests.reports.test_batch import _sleepy; "
+            "list(_pool_rows(['a', 'b', 'c'], dict(method='static'), 2, fit=_sleepy))")
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and len(_children(proc.pid)) < 3:  # two workers and the resource tracker
+            time.sleep(0.2)
+        kids = _children(proc.pid)
+        assert len(kids) >= 2, kids
+        time.sleep(3.0)  # let the workers finish starting up
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.time() + 10
+        while time.time() < deadline and any(_alive(k) for k in kids):
+            time.sleep(0.2)
+        assert not [k for k in kids if _alive(k)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
