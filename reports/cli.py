@@ -155,11 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", help="subject JSON, type linear or arm (default: the linearised default arm)")
     p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
     p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap (population: a folder)")
-    p.add_argument("--n", type=_number(1, 100_000, integer=True), default=10, help="population: number of subjects (default 10)")
+    p.add_argument("--n", type=_number(1, 100_000, integer=True), default=None, help="population: number of subjects (default 10)")
     p.add_argument("--spread", help="population: spread JSON (see synthetic.population)")
-    p.add_argument("--format", dest="fmt", choices=["csv", "parquet", "mcap"], default="csv",
+    p.add_argument("--format", dest="fmt", choices=["csv", "parquet", "mcap"], default=None,
                    help="population: file format of each recording (default csv)")
-    p.add_argument("--batch", type=_number(1, 10_000, integer=True), default=50, help="population: subjects simulated together (default 50)")
+    p.add_argument("--batch", type=_number(1, 10_000, integer=True), default=None, help="population: subjects simulated together (default 50)")
     p.add_argument("--profile", choices=PROFILES, help="MCAP profile (default ros2)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true")
@@ -323,8 +323,17 @@ def _cmd_population(args) -> int:
 
 
 def _cmd_synth(args) -> int:
+    population_only = [name for name, given in (("--n", args.n is not None), ("--spread", args.spread is not None),
+                                                 ("--batch", args.batch is not None), ("--format", args.fmt is not None))
+                       if given]
     if args.what == "population":
+        if args.subject:
+            raise UsageError("synth population draws its subjects from --spread; --subject does not apply to it")
+        args.n, args.batch, args.fmt = args.n or 10, args.batch or 50, args.fmt or "csv"
         return _cmd_population(args)
+    if population_only:
+        raise UsageError(f"{', '.join(population_only)} appl{'ies' if len(population_only) == 1 else 'y'} to "
+                         "'synth population' only")
     subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
     recording = subject.simulate(schedule, seed=args.seed)
@@ -400,12 +409,21 @@ def _cmd_fit(args) -> int:
     return 0
 
 
+def _looks_like_address(text: str) -> bool:
+    """host:port, with an optional scheme (tcp://, tls://, ws://, inproc://...)."""
+    import re
+
+    return bool(re.fullmatch(r"([a-z]+://)?[\w.\-\[\]:]+:\d{1,5}/?", text)) or text.startswith("inproc://")
+
+
 def _cmd_report(args) -> int:
     from .batch import run_batch
 
     _check_variant(args.method, args.variant)
-    if args.workers is not None and args.workers < 1:
-        raise UsageError("--workers must be a positive integer")
+    if args.resume and args.force:
+        raise UsageError("give --resume (continue the batch in --out) or --force (start it over), not both")
+    if args.scheduler is not None and not _looks_like_address(args.scheduler):
+        raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
     options = {"variant": args.variant} if args.method != "timevarying" else {}
     result = run_batch(args.recordings, args.out, method=args.method, options=options, workers=args.workers,
                        scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,

@@ -56,3 +56,16 @@ def test_design_of_a_zero_stiffness_is_a_clear_error(tmp_path, capsys):
 def test_fit_options_are_validated(tmp_path, capsys, argv, match):
     assert main(["fit", str(tmp_path / "missing.csv")] + argv) == 2
     _one_line_error(capsys, match)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["synth", "--n", "5"], "--n applies to 'synth population' only"),
+    (["synth", "population", "--subject", "/nonexistent.json"], "--subject does not apply to it"),
+    (["report", "a.csv", "--resume", "--force"], "not both"),
+    (["report", "a.csv", "--scheduler", "notanaddress"], "--scheduler: expected a Dask scheduler address"),
+])
+def test_conflicting_or_ignored_options_are_refused(tmp_path, capsys, argv, match):
+    out = tmp_path / "out"
+    assert main(argv + (["-o", str(out)] if argv[0] == "synth" else ["--out", str(out)])) == 2
+    _one_line_error(capsys, match)
+    assert not out.exists()  # nothing left behind
