@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_kalman, fit_static, joint_stiffness, posture_from_metadata
+from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     SPRINGLIKE_VERSION,
@@ -102,6 +102,17 @@ def _number(lo: float, hi: float, *, integer: bool = False, lo_open: bool = Fals
     return parse
 
 
+def _band(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        lo, hi = (float(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI in Hz (0 <= LO < HI), got {text!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi <= 1e4):
+        raise argparse.ArgumentTypeError(f"expected LO,HI in Hz (0 <= LO < HI <= 10000), got {text!r}")
+    return lo, hi
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="springlike", description="Endpoint stiffness from perturbation experiments.")
     parser.add_argument("--version", action="version", version=f"springlike {SPRINGLIKE_VERSION}")
@@ -166,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
     p.add_argument("recording")
-    p.add_argument("--method", choices=["static", "dynamic", "timevarying"], default="static")
+    p.add_argument("--method", choices=["static", "dynamic", "frf", "timevarying"], default="static")
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
@@ -176,6 +187,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
                    help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
                         "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
+    p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
+                   help="frf: frequencies over which K, B, M are fitted, Hz (default 0.5,10)")
+    p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
+                   help="frf: Welch segment length, s (default 4)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=_positive, help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
@@ -344,7 +359,8 @@ def _cmd_synth(args) -> int:
 
 
 def _check_variant(method: str, variant: str) -> None:
-    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "timevarying": ("unconstrained",)}[method]
+    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "frf": ("unconstrained",),
+               "timevarying": ("unconstrained",)}[method]
     if variant not in allowed:
         raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
 
@@ -353,6 +369,7 @@ def _fit_options(args) -> dict:
     """The options a fit used, for its JSON (provenance)."""
     names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
              "dynamic": ("variant", "cutoff", "delay", "instrument"),
+             "frf": ("band", "segment", "instrument"),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
     reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs")
     return {"method": args.method, **{n: getattr(args, n) for n in names},
@@ -365,6 +382,8 @@ def _cmd_fit(args) -> int:
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
+    if args.report and args.method == "frf":
+        raise UsageError("--report does not draw frequency responses yet; use --json and plot frequencies_hz, impedance")
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
         raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
     # every output is checked before any work, so a refused command leaves nothing behind
@@ -379,6 +398,9 @@ def _cmd_fit(args) -> int:
     elif args.method == "dynamic":
         fit = fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
                           instrument=args.instrument)
+    elif args.method == "frf":
+        fit = fit_frf(recording, band=args.band, segment=args.segment,
+                      instrument="auto" if args.instrument == "auto" else args.instrument)
     elif args.tv_method == "kalman":
         fit = fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
     else:

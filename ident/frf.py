@@ -1,0 +1,289 @@
+"""Nonparametric 2x2 endpoint impedance: frequency response with coherence, then K, B, M fitted to it.
+
+Sign: Z(jw) = -F(jw) D(jw)^-1, so Z = K + jwB - w^2 M for a linear subject
+(F the force the hand exerts, D the displacement).
+
+Spectra (Welch, scipy.signal.csd; Hann window, 50 % overlap, `segment` s
+segments, linear detrending of each segment): with G_ab[j, i] = csd(a_j, b_i)
+(= E[conj(A_j) B_i]), the direct estimate is Z^T = -G_dd^-1 G_df and, with an
+instrument r (the commanded displacement, `instrument="command"`), Z^T =
+-G_rd^-1 G_rf: the command is independent of the force noise that a compliant
+servo feeds back into the position, so the instrumented estimate is not
+biased by that feedback (the direct one is pulled towards minus the servo's
+impedance wherever the noise moves the handle).
+
+Coherence: the multiple coherence of force row i with both displacements,
+gamma_i^2 = c^H G_dd^-1 c / G_ff,ii with c = G_df[:, i].
+
+Bands (Bendat & Piersol, Random Data, multiple-input/single-output random
+errors; equivalently complex least squares over the segments' DFTs): with
+n_d the equivalent number of independent averages (Welch 1967, from the
+window's overlap correlation) and q = 2 inputs,
+
+    Var(Z_ik) = (1 - gamma_i^2) G_ff,ii [G_dd^-1]_kk / (n_d - q),
+
+estimated with 2 (n_d - q) real df, so |Z^_ik - Z_ik|^2 / Var^ ~ F(2, 2 (n_d - q))
+and the (1 - alpha) region is the disc of radius
+r = sqrt(Var^ F_(1 - alpha)(2, 2 (n_d - q))); `impedance_lo` / `_hi` are
+|Z^| -/+ r. With the instrument the same formula is used with the coherence
+between force and command (an approximation; the instrument's efficiency
+enters through it).
+
+Parametric fit: each element Z_ik = K_ik + jw B_ik - w^2 M_ik over the band
+(`band`, Hz) by weighted least squares on the real and imaginary parts (each of
+variance Var/2), on every third frequency of the band, where Hann-windowed
+bins are practically uncorrelated (correlation 2/3 at one bin, 1/6 at two, 0
+at three), so the standard errors of (XT W X)^-1 hold. `vaf`: variance of the
+force (low-passed at 1.5 x the band's top) accounted for by F0 - K d - B d' - M d''.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal, stats
+
+from protocols.errors import DesignError, RecordingError
+from protocols.recording import Recording
+
+from .checks import check_excitation
+from .dynamic import filtered_kinematics
+from .inference import fit_json, t_test
+from .stiffness import Stiffness
+
+__all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS"]
+
+FRF_INSTRUMENTS = ("auto", "command", "none")
+_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # Kyx - Kxy on vec(K) row-major
+
+
+def window_moment(window: NDArray, fs: float) -> float:
+    """Second moment (Hz^2) of the spectral window |W(f)|^2 of a segment window: int f^2 |W|^2 / int |W|^2."""
+    pad = 64 * window.size
+    spec = np.abs(np.fft.fft(window, pad)) ** 2
+    f = np.fft.fftfreq(pad, 1.0 / fs)
+    return float(np.sum(f**2 * spec) / np.sum(spec))
+
+
+def welch_dof(window: NDArray, step: int, n_segments: int) -> float:
+    """Equivalent number of independent averages of a Welch estimate (Welch 1967)."""
+    energy = float(np.sum(window**2))
+    total = 1.0
+    for j in range(1, n_segments):
+        shift = j * step
+        if shift >= window.size:
+            break
+        c = float(np.sum(window[: window.size - shift] * window[shift:]) / energy)  # overlap correlation
+        total += 2.0 * (1.0 - j / n_segments) * c**2
+    return n_segments / total
+
+
+@dataclass(frozen=True, eq=False)
+class FrfFit:
+    """Z(jw) with coherence and bands, and K, B, M fitted to it over `band_hz`."""
+
+    frequencies_hz: NDArray[np.float64]
+    impedance: NDArray[np.complex128]  # (n_f, 2, 2)
+    impedance_var: NDArray[np.float64]  # (n_f, 2, 2): E|Z^ - Z|^2
+    coherence: NDArray[np.float64]  # (n_f, 2)
+    dof: float  # 2 (n_d - q): the real df of the variance estimate
+    band_hz: tuple[float, float]
+    K: NDArray[np.float64]
+    K_se: NDArray[np.float64]
+    B: NDArray[np.float64]
+    B_se: NDArray[np.float64]
+    M: NDArray[np.float64]
+    M_se: NDArray[np.float64]
+    curl_se: float
+    param_df: float
+    instrument: str
+    vaf: float
+    source: str
+    n_averages: float
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    method = "frf"
+
+    @property
+    def stiffness(self) -> Stiffness:
+        return Stiffness(self.K)
+
+    def bands(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
+        """|Z| -/+ the radius of the (1 - alpha) confidence disc of each element, (n_f, 2, 2) each."""
+        r = np.sqrt(self.impedance_var * stats.f.ppf(1 - alpha, 2, self.dof))
+        mag = np.abs(self.impedance)
+        return np.maximum(mag - r, 0.0), mag + r
+
+    def curl_test(self, alpha: float = 0.05):
+        return t_test(self.stiffness.curl, self.curl_se, self.param_df, alpha=alpha)
+
+    def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
+        p, ci = self.curl_test(alpha)
+        out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se, curl_se=self.curl_se,
+                       curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B, M=self.M)
+        lo, hi = self.bands(alpha)
+        return {
+            **out, "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(),
+            "cov_type": f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin",
+            "curl_df": self.param_df, "instrument": self.instrument, "variant": "frf",
+            "frequencies_hz": self.frequencies_hz.tolist(),
+            "impedance": {"re": self.impedance.real.tolist(), "im": self.impedance.imag.tolist()},
+            "impedance_lo": lo.tolist(), "impedance_hi": hi.tolist(), "coherence": self.coherence.tolist(),
+            "band_hz": list(self.band_hz), "vaf": self.vaf,
+        }
+
+    def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+        from .inference import format_p
+
+        k = self.stiffness
+        p, (lo, hi) = self.curl_test(alpha)
+        sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
+        lines = [f"springlike frequency-response fit: {self.source}",
+                 f"Welch, {self.n_averages:.1f} equivalent averages; instrument: {self.instrument}; "
+                 f"K, B, M fitted over {self.band_hz[0]:g}-{self.band_hz[1]:g} Hz; VAF {self.vaf:.1f} %",
+                 f"coherence in the band: x {self.coherence[sel, 0].min():.2f}-{self.coherence[sel, 0].max():.2f}, "
+                 f"y {self.coherence[sel, 1].min():.2f}-{self.coherence[sel, 1].max():.2f}", ""]
+        for name, unit in (("K", "N/m"), ("B", "N s/m"), ("M", "kg")):
+            est, se = getattr(self, name), getattr(self, f"{name}_se")
+            lines.append(f"{name} ({unit}):  " + "   ".join(
+                f"{name}{a}{b} {est[i, j]:9.3f} +/- {se[i, j]:.3f}" for i, a in enumerate("xy") for j, b in enumerate("xy")))
+        lines.append("")
+        lines.append(f"curl = {k.curl:.2f} +/- {self.curl_se:.2f} N/m, {format_p(p)}, CI [{lo:.2f}, {hi:.2f}]; "
+                     f"||Ka||/||Ks|| = {k.antisym_ratio:.3g}")
+        return "\n".join(lines)
+
+
+def _spectra(a: NDArray, b: NDArray, fs: float, nperseg: int, noverlap: int, window: str):
+    """G[f, j, i] = csd(a_j, b_i) for the columns of a (n, p) and b (n, q)."""
+    f, _ = signal.csd(a[:, 0], b[:, 0], fs=fs, nperseg=nperseg, noverlap=noverlap, window=window, detrend="linear")
+    out = np.empty((f.size, a.shape[1], b.shape[1]), dtype=complex)
+    for j in range(a.shape[1]):
+        for i in range(b.shape[1]):
+            out[:, j, i] = signal.csd(a[:, j], b[:, i], fs=fs, nperseg=nperseg, noverlap=noverlap, window=window,
+                                      detrend="linear")[1]
+    return f, out
+
+
+def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5, window: str = "hann",
+            band: tuple[float, float] = (0.5, 10.0), instrument: str = "auto") -> FrfFit:
+    """2x2 impedance of a recording by Welch cross-spectra, and K, B, M fitted to it (module docstring).
+
+    Parameters
+    ----------
+    segment : float
+        Welch segment length, s (default 4: 0.25 Hz resolution).
+    overlap : float
+        Fraction of a segment shared with the next (default 0.5).
+    band : (float, float)
+        Frequencies (Hz) over which K, B, M are fitted (default 0.5-10).
+    instrument : {'auto', 'command', 'none'}
+        The commanded displacement as instrument (auto: when the recording has one).
+    """
+    if instrument not in FRF_INSTRUMENTS:
+        raise DesignError(f"invalid value for the 'instrument' parameter: expected one of "
+                          f"{', '.join(FRF_INSTRUMENTS)}, but got {instrument!r}")
+    lo_hz, hi_hz = (float(band[0]), float(band[1]))
+    if not (np.isfinite(lo_hz) and np.isfinite(hi_hz) and 0 <= lo_hz < hi_hz):
+        raise DesignError(f"invalid value for the 'band' parameter: expected 0 <= low < high Hz, but got {band!r}")
+    if not 0 <= overlap < 1:
+        raise DesignError(f"invalid value for the 'overlap' parameter: expected in [0, 1), but got {overlap!r}")
+    check_excitation(recording)
+    src = recording.source
+    if instrument == "command" and recording.commanded is None:
+        raise RecordingError(f"{src}: --instrument command needs the commanded position (x_cmd, y_cmd or --schedule)")
+    use = "command" if instrument == "command" or (instrument == "auto" and recording.commanded is not None) else "none"
+    fs = recording.rate
+    nperseg = int(round(segment * fs))
+    n = recording.t.size
+    if nperseg < 16 or n < 4 * nperseg:
+        raise RecordingError(f"{src}: {n / fs:.1f} s is too short for {segment:g} s segments (at least 4 segments); "
+                             "use a shorter --segment")
+    if hi_hz > fs / 2 or hi_hz * segment < 4:
+        raise DesignError(f"invalid value for the 'band' parameter: the band must lie below {fs / 2:g} Hz and hold at "
+                          f"least 4 bins of {1 / segment:g} Hz")
+    noverlap = int(round(overlap * nperseg))
+    d = recording.position - recording.position.mean(axis=0)
+    f_force = recording.force
+    freqs, G_dd = _spectra(d, d, fs, nperseg, noverlap, window)
+    _, G_df = _spectra(d, f_force, fs, nperseg, noverlap, window)
+    _, G_ff = _spectra(f_force, f_force, fs, nperseg, noverlap, window)
+    keep = freqs > 0
+    freqs, G_dd, G_df, G_ff = freqs[keep], G_dd[keep], G_df[keep], G_ff[keep]
+    step = nperseg - noverlap
+    n_seg = 1 + (n - nperseg) // step
+    n_d = welch_dof(signal.get_window(window, nperseg), step, n_seg)
+    if use == "command":
+        r = recording.commanded - recording.commanded.mean(axis=0)
+        _, G_rd = _spectra(r, d, fs, nperseg, noverlap, window)
+        _, G_rf = _spectra(r, f_force, fs, nperseg, noverlap, window)
+        _, G_rr = _spectra(r, r, fs, nperseg, noverlap, window)
+        G_rd, G_rf, G_rr = G_rd[keep], G_rf[keep], G_rr[keep]
+        Zt = -np.linalg.solve(G_rd, G_rf)
+        ref, cross = G_rr, G_rf
+        # Var of the IV estimate: residual force power times [G_rd^-1 G_rr G_rd^-H]_kk / (n_d - q)
+        Ginv = np.linalg.inv(G_rd)
+        gain = np.einsum("fkj,fjl,fml->fkm", Ginv, G_rr, Ginv.conj()).real
+    else:
+        Zt = -np.linalg.solve(G_dd, G_df)
+        ref, cross = G_dd, G_df
+        gain = np.linalg.inv(G_dd).real
+    Z = np.transpose(Zt, (0, 2, 1))  # Z[f, i, k]
+    # coherence of each force row with the reference inputs (the displacement, or the command)
+    refinv = np.linalg.inv(ref)
+    explained = np.einsum("fji,fjk,fki->fi", cross.conj(), refinv, cross).real
+    power = np.einsum("fii->fi", G_ff).real
+    coh = np.clip(explained / power, 0.0, 1.0)
+    # residual force power per row, E|F_i + sum_k Z_ik D_k|^2, from the spectra and the estimate
+    resid = np.maximum(power + 2 * np.einsum("fik,fki->fi", Z, G_df.conj()).real
+                       + np.einsum("fik,fkl,fil->fi", Z.conj(), G_dd, Z).real, 0.0)
+    q = 2
+    if n_d <= q + 1:
+        raise RecordingError(f"{src}: {n_d:.1f} equivalent averages; at least 4 are needed (a longer record)")
+    var = resid[:, :, None] * np.einsum("fkk->fk", gain)[:, None, :] / (n_d - q)
+    dof = 2.0 * (n_d - q)
+    # parametric fit over the band, every third bin
+    in_band = np.flatnonzero((freqs >= lo_hz) & (freqs <= hi_hz))[::3]
+    if in_band.size < 3:
+        raise DesignError(f"the band {lo_hz:g}-{hi_hz:g} Hz holds {in_band.size} independent bins; at least 3 are needed")
+    # the spectral window (second moment m2, Hz^2) smooths Z: to first order the estimate at f is
+    # Z + m2 (Z''/2 + Z' rho), rho = d ln G_in / df the input spectrum's log-slope; for Z = K + jwB - w^2 M
+    # that is still linear in K, B, M, so the smoothed model is fitted (unmodelled, the -(2 pi)^2 m2 M and
+    # the roll-off terms biased K by -2 SE and M by -1 SE at 60 s with 4 s Hann segments)
+    m2 = window_moment(signal.get_window(window, nperseg), fs)
+    g_in = np.log(np.maximum(np.einsum("fkk->f", ref).real, 1e-300))
+    rho = np.convolve(np.gradient(g_in, freqs), np.ones(5) / 5, mode="same")[in_band]
+    f_b = freqs[in_band]
+    two_pi = 2 * np.pi
+    X = np.zeros((2 * f_b.size, 3))
+    X[: f_b.size, 0] = 1.0
+    X[f_b.size :, 1] = two_pi * f_b + two_pi * m2 * rho
+    X[: f_b.size, 2] = -(two_pi**2) * (f_b**2 + m2 + 2 * m2 * f_b * rho)
+    est = np.zeros((3, 2, 2))
+    cov = np.zeros((3, 3, 2, 2))
+    for i in range(2):
+        for k in range(2):
+            y = np.concatenate([Z[in_band, i, k].real, Z[in_band, i, k].imag])
+            wt = np.tile(2.0 / np.maximum(var[in_band, i, k], 1e-300), 2)
+            xtw = X.T * wt
+            c = np.linalg.inv(xtw @ X)
+            est[:, i, k] = c @ (xtw @ y)
+            cov[:, :, i, k] = c
+    K, B, M = est
+    se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
+    curl_se = float(np.sqrt(cov[0, 0, 1, 0] + cov[0, 0, 0, 1]))  # the rows' estimates are independent here
+    vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * hi_hz, 0.45 * fs))
+    return FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
+                  band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_se=curl_se,
+                  param_df=dof, instrument=use, vaf=vaf, source=src, n_averages=float(n_d),
+                  metadata=dict(recording.metadata))
+
+
+def _vaf(recording: Recording, K, B, M, *, cutoff: float) -> float:
+    x, v, a, f = filtered_kinematics(recording.t, recording.position, recording.force, cutoff=cutoff)
+    d = x - x.mean(axis=0)
+    pred = -(d @ K.T + v @ B.T + a @ M.T)
+    resid = (f - f.mean(axis=0)) - (pred - pred.mean(axis=0))
+    return float(100.0 * (1.0 - np.sum(resid**2) / np.sum((f - f.mean(axis=0)) ** 2)))

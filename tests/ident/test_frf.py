@@ -1,0 +1,107 @@
+"""Frequency response: recovery, calibration of the parametric SEs and of the bands over seeded
+repeats, and the closed-loop bias that the command as instrument removes (tests/ident/closed_loop.py)."""
+
+import numpy as np
+import pytest
+from scipy import signal, stats
+
+from ident import fit_frf
+from ident.frf import welch_dof, window_moment
+from protocols import DesignError, RecordingError, stochastic
+from synthetic import LinearSubject, Noise
+
+from . import closed_loop
+
+K, B, M = closed_loop.K, closed_loop.B, closed_loop.M
+
+
+def _open_loop(seed, noise=Noise(0.2, 20e-6), duration=60.0):
+    sched = stochastic(rms=0.002, bandwidth=10.0, duration=duration, seed=seed)
+    return LinearSubject(K=K, B=B, M=M, noise=noise).simulate(sched, seed=100 + seed)
+
+
+def _true_z(f):
+    w = 2 * np.pi * f
+    return K[None] + 1j * w[:, None, None] * B[None] - (w**2)[:, None, None] * M[None]
+
+
+def test_window_constants():
+    """Hann: second moment of |W|^2 is 1/(3 T^2) (T the segment); 50 % overlap keeps ~95 % of the averages."""
+    w = signal.get_window("hann", 4000)
+    assert window_moment(w, 1000.0) == pytest.approx(1 / (3 * 4.0**2), rel=1e-6)
+    # Hann's 50 % overlap correlation is 1/6 (Harris 1978); Welch's variance factor adds 2 (1 - 1/K) (1/6)^2
+    assert welch_dof(w, 2000, 29) == pytest.approx(29 / (1 + 2 * (28 / 29) / 36), rel=1e-3)
+
+
+def test_noise_free_recovery_and_the_sign_convention():
+    """Z = K + jwB - w^2 M: without noise the fitted K, B, M are within 1 % (the first-order smoothing
+    correction leaves 0.1-0.9 %), and the raw Z within 2 % of its largest value at 1-8 Hz (it carries the
+    window's smoothing bias, 1.5 % at most here, which the parametric fit models)."""
+    fit = fit_frf(_open_loop(0, noise=Noise(0.0, 0.0)))
+    assert np.max(np.abs(fit.K - K)) < 0.01 * np.abs(K).max()
+    assert np.max(np.abs(fit.B - B)) < 0.015 * np.abs(B).max()
+    assert np.max(np.abs(fit.M - M)) < 0.005 * np.abs(M).max()
+    sel = (fit.frequencies_hz >= 1.0) & (fit.frequencies_hz <= 8.0)
+    rel = np.abs(fit.impedance[sel] - _true_z(fit.frequencies_hz[sel])) / np.abs(_true_z(fit.frequencies_hz[sel])).max()
+    assert rel.max() < 0.02
+    # not 1 without noise: near 2 Hz, where Kxx - w^2 Mxx crosses zero, leakage from the neighbouring bins
+    # lowers it to 0.91
+    assert np.all(fit.coherence[sel] > 0.9)
+    assert np.median(fit.coherence[sel]) > 0.99
+
+
+@pytest.fixture(scope="module")
+def open_loop_fits():
+    return [fit_frf(_open_loop(seed)) for seed in range(30)]
+
+
+def test_parametric_standard_errors_are_calibrated(open_loop_fits):
+    """30 records: the standardised errors of K and M have RMS 1 (0.85-1.2 over 120 entry-records)
+    and no bias; fitting every bin instead of every third (correlated bins) fails this."""
+    for name, truth in (("K", K), ("M", M)):
+        z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in open_loop_fits])
+        rms = np.sqrt(np.mean(z**2))
+        assert 0.85 <= rms <= 1.2, (name, rms)
+        assert abs(z.mean()) < 0.25, (name, z.mean())
+
+
+def test_impedance_discs_cover_95_percent(open_loop_fits):
+    """The (1 - alpha) disc of each element (radius from F(2, 2(n_d - 2))) holds the true Z at the
+    band's bins about 95 % of the time (0.93-0.98); without the coherence (the whole force power as
+    noise) it covers 1.00."""
+    inside = []
+    for f in open_loop_fits:
+        sel = (f.frequencies_hz >= 0.5) & (f.frequencies_hz <= 10.0)
+        r = np.sqrt(f.impedance_var * stats.f.ppf(0.95, 2, f.dof))
+        inside.append(np.abs(f.impedance - _true_z(f.frequencies_hz))[sel] <= r[sel])
+    cover = np.concatenate(inside).mean()
+    assert 0.93 <= cover <= 0.98, cover
+    lo, hi = open_loop_fits[0].bands()
+    assert np.all(lo <= np.abs(open_loop_fits[0].impedance)) and np.all(np.abs(open_loop_fits[0].impedance) <= hi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_command_as_instrument_removes_the_closed_loop_bias(seed):
+    """Behind a 3 kN/m servo, 2 N of the hand's own force noise moves the handle: the direct estimate
+    of Kxx and Kyy is more than 4 SE low; with the command as instrument every K and M entry is within 3 SE."""
+    rec = closed_loop.recording(seed)
+    direct = fit_frf(rec, instrument="none")
+    iv = fit_frf(rec, instrument="command")
+    assert direct.instrument == "none" and iv.instrument == "command"
+    z_direct = (direct.K - K) / direct.K_se
+    assert z_direct[0, 0] < -4 and z_direct[1, 1] < -4, z_direct
+    for name, truth in (("K", K), ("M", M)):
+        z = (getattr(iv, name) - truth) / getattr(iv, f"{name}_se")
+        assert np.all(np.abs(z) < 3), (name, z)
+
+
+def test_bad_options_and_short_records():
+    rec = _open_loop(0, duration=60.0)
+    with pytest.raises(DesignError, match="'band'"):
+        fit_frf(rec, band=(5.0, 1.0))
+    with pytest.raises(RecordingError, match="too short for 30 s segments"):
+        fit_frf(rec, segment=30.0)
+    bare = type(rec)(t=rec.t, position=rec.position, force=rec.force)
+    with pytest.raises(RecordingError, match="needs the commanded position"):
+        fit_frf(bare, instrument="command")
+    assert fit_frf(bare).instrument == "none"
