@@ -299,3 +299,22 @@ def test_a_refused_output_leaves_nothing_behind(tmp_path, capsys):
 def test_options_that_would_be_ignored_are_refused(tmp_path, capsys, argv, match):
     assert main(["fit", str(tmp_path / "rec.csv")] + argv) == 2
     _one_line_error(capsys, match)
+
+
+def test_fit_frf_json(tmp_path, capsys):
+    sched, rec = tmp_path / "s.csv", tmp_path / "r.csv"
+    assert main(["protocol", "stochastic", "--duration", "40", "-o", str(sched)]) == 0
+    assert main(["synth", "--protocol", str(sched), "-o", str(rec), "--seed", "2"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--method", "frf", "--band", "0.5,8", "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert FIT_KEYS <= set(out)
+    assert {"frequencies_hz", "impedance", "impedance_lo", "impedance_hi", "coherence", "band_hz", "instrument",
+            "vaf", "B_se", "M_se"} <= set(out)
+    n_f = len(out["frequencies_hz"])
+    assert np.array(out["impedance"]["re"]).shape == (n_f, 2, 2) == np.array(out["impedance"]["im"]).shape
+    assert np.array(out["coherence"]).shape == (n_f, 2) and out["band_hz"] == [0.5, 8.0]
+    assert out["instrument"] == "command" and out["vaf"] > 90
+    assert out["options"]["band"] == [0.5, 8.0]
+    truth = np.array(json.loads(rec.with_suffix(".json").read_text())["truth"]["K"])
+    assert np.all(np.abs(np.array(out["K"]) - truth) < 5 * np.array(out["K_se"]) + 0.01 * np.abs(truth).max())
