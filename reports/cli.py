@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, joint_stiffness, posture_from_metadata
+from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, remove_handle_mass, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     SPRINGLIKE_VERSION,
@@ -187,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
                    help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
                         "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
+    p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
+                   help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf)")
     p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
                    help="frf: frequencies over which K, B, M are fitted, Hz (default 0.5,10)")
     p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
@@ -382,6 +384,8 @@ def _cmd_fit(args) -> int:
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
+    if args.handle_mass is not None and args.method not in ("dynamic", "frf"):
+        raise UsageError(f"--handle-mass applies to the dynamic and frf methods (the {args.method} fit has no M)")
     if args.report and args.method == "frf":
         raise UsageError("--report does not draw frequency responses yet; use --json and plot frequencies_hz, impedance")
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
@@ -405,8 +409,12 @@ def _cmd_fit(args) -> int:
         fit = fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
     else:
         fit = fit_ensemble(recording, cutoff=args.cutoff)
+    if args.handle_mass is not None:
+        fit = remove_handle_mass(fit, args.handle_mass)
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
     obj["options"] = _fit_options(args)
+    if args.handle_mass is not None:
+        obj["handle_mass_kg"] = args.handle_mass
     joint = None
     if args.joint_space:
         found = posture_from_metadata(recording.metadata)

@@ -105,3 +105,22 @@ def test_bad_options_and_short_records():
     with pytest.raises(RecordingError, match="needs the commanded position"):
         fit_frf(bare, instrument="command")
     assert fit_frf(bare).instrument == "none"
+
+
+def test_handle_mass_is_removed_from_m_and_z():
+    """A 0.4 kg handle beyond the sensor: the dynamic and frf fits see M + 0.4 I; --handle-mass 0.4 gives
+    the hand's M back (within its SEs) and leaves K, B and their SEs as they were."""
+    from ident import fit_dynamic, remove_handle_mass
+
+    sched = stochastic(rms=0.002, bandwidth=10.0, duration=60.0, seed=4)
+    rec = LinearSubject(K=K, B=B, M=M + 0.4 * np.eye(2), noise=Noise(0.2, 20e-6)).simulate(sched, seed=5)
+    for fit in (fit_dynamic(rec), fit_frf(rec)):
+        assert np.all(np.abs(fit.M - M - 0.4 * np.eye(2)) < 4 * fit.M_se)
+        hand = remove_handle_mass(fit, 0.4)
+        assert np.all(np.abs(hand.M - M) < 4 * hand.M_se), hand.M
+        np.testing.assert_array_equal(hand.K, fit.K)
+        np.testing.assert_array_equal(hand.K_se, fit.K_se)
+        np.testing.assert_array_equal(hand.M_se, fit.M_se)
+        assert hand.metadata["handle_mass_kg"] == 0.4
+    w2 = (2 * np.pi * fit.frequencies_hz) ** 2
+    np.testing.assert_allclose(hand.impedance - fit.impedance, w2[:, None, None] * 0.4 * np.eye(2))

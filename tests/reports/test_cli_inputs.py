@@ -52,6 +52,8 @@ def test_design_of_a_zero_stiffness_is_a_clear_error(tmp_path, capsys):
     (["--min-ratio", "-1"], "--min-ratio: expected a number in [0, 10]"),
     (["--min-ratio", "inf"], "--min-ratio: expected a number in [0, 10]"),
     (["--method", "dynamic", "--delay", "nan"], "--delay: expected a number in [-1, 1] s"),
+    (["--handle-mass", "0.3"], "--handle-mass applies to the dynamic and frf methods"),
+    (["--method", "frf", "--band", "5,1"], "--band: expected LO,HI in Hz"),
 ])
 def test_fit_options_are_validated(tmp_path, capsys, argv, match):
     assert main(["fit", str(tmp_path / "missing.csv")] + argv) == 2
