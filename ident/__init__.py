@@ -10,7 +10,7 @@ from .checks import check_excitation
 from .hac import default_lags, hac_auto, newey_west, newey_west_direct
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
 from .joint import JointStiffness, joint_stiffness, posture_from_metadata
-from .robot import remove_handle_mass
+from .robot import remove_handle_mass, subtract_calibration
 from .robust import bm_df, cr2_cov
 from .static import COV_TYPES, VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
 from .stiffness import Ellipse, Stiffness, orientation_deg
@@ -26,7 +26,7 @@ __all__ = [
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
-    "fit_frf", "FrfFit", "remove_handle_mass",
+    "fit_frf", "FrfFit", "remove_handle_mass", "subtract_calibration",
     "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GROUPS", "kalman_loglik",
     "joint_stiffness", "JointStiffness", "posture_from_metadata",
     "NoiseModel", "StaticDesign", "predict_static", "predict_dynamic", "power", "min_detectable_ratio",

@@ -1,4 +1,5 @@
-"""The robot's own dynamics removed from a fit: the handle's mass beyond the force sensor.
+"""The robot's own dynamics removed from a fit: the handle's mass beyond the force sensor, and an
+empty-handle calibration recording.
 
 The sensor reads the force through the handle, so a handle of mass m between the sensor and the hand
 adds m to every apparent mass: F_sensor = F_hand - m a. The hand's own M is the fitted one minus m I, and,
@@ -15,7 +16,58 @@ import numpy as np
 
 from protocols.errors import DesignError
 
-__all__ = ["remove_handle_mass"]
+__all__ = ["remove_handle_mass", "subtract_calibration", "satterthwaite_sum_df"]
+
+
+def satterthwaite_sum_df(v1, df1, v2, df2):
+    """Welch-Satterthwaite df of a difference of two independent estimates with variances v1, v2."""
+    v1, df1, v2, df2 = (np.asarray(x, dtype=float) for x in (v1, df1, v2, df2))
+    den = v1**2 / df1 + v2**2 / df2
+    return np.where(den > 0, (v1 + v2) ** 2 / np.where(den > 0, den, 1.0), np.minimum(df1, df2))
+
+
+def subtract_calibration(fit, empty):
+    """The subject's fit: `fit` minus `empty`, the same method's fit of an empty-handle recording made
+    with the same protocol (the robot's own stiffness, viscosity, mass and sensor offset).
+
+    The two recordings are independent, so the covariances add; each test's df is the
+    Welch-Satterthwaite df of the sum of the two variances. For the dynamic fit (one t df for all
+    entries) the curl's variances weight it; for the frequency response, the median of the bins'.
+    """
+    from .dynamic import DynamicFit
+    from .frf import FrfFit
+    from .static import StaticFit
+
+    if type(fit) is not type(empty):
+        raise DesignError(f"the calibration was fitted as {type(empty).__name__}, the subject as {type(fit).__name__}; "
+                          "fit both with the same method")
+    meta = {**fit.metadata, "calibration": empty.source}
+    if isinstance(fit, StaticFit):
+        k_df = None
+        if fit.K_df is not None and empty.K_df is not None:
+            k_df = satterthwaite_sum_df(fit.K_se**2, fit.K_df, empty.K_se**2, empty.K_df)
+        return dataclasses.replace(
+            fit, params=fit.params - empty.params, cov=fit.cov + empty.cov, metadata=meta, K_df=k_df,
+            curl_se=float(np.hypot(fit.curl_se, empty.curl_se)),
+            curl_df=float(satterthwaite_sum_df(fit.curl_se**2, fit.curl_df, empty.curl_se**2, empty.curl_df)))
+    if isinstance(fit, DynamicFit):
+        df = float(satterthwaite_sum_df(fit.curl_se**2, fit.df, empty.curl_se**2, empty.df))
+        return dataclasses.replace(fit, params=fit.params - empty.params, cov=fit.cov + empty.cov, df=df,
+                                   metadata=meta)
+    if isinstance(fit, FrfFit):
+        if fit.frequencies_hz.shape != empty.frequencies_hz.shape or not np.allclose(fit.frequencies_hz,
+                                                                                      empty.frequencies_hz):
+            raise DesignError("the calibration's frequencies differ from the subject's; use the same --segment "
+                              "and sampling rate")
+        dof = float(satterthwaite_sum_df(np.median(fit.impedance_var), fit.dof, np.median(empty.impedance_var),
+                                         empty.dof))
+        pdf = float(satterthwaite_sum_df(fit.curl_se**2, fit.param_df, empty.curl_se**2, empty.param_df))
+        return dataclasses.replace(
+            fit, impedance=fit.impedance - empty.impedance, impedance_var=fit.impedance_var + empty.impedance_var,
+            dof=dof, K=fit.K - empty.K, K_se=np.hypot(fit.K_se, empty.K_se), B=fit.B - empty.B,
+            B_se=np.hypot(fit.B_se, empty.B_se), M=fit.M - empty.M, M_se=np.hypot(fit.M_se, empty.M_se),
+            curl_se=float(np.hypot(fit.curl_se, empty.curl_se)), param_df=pdf, metadata=meta)
+    raise DesignError(f"a calibration cannot be subtracted from a {getattr(fit, 'method', type(fit).__name__)} fit")
 
 
 def remove_handle_mass(fit, mass: float):

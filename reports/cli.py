@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, remove_handle_mass, joint_stiffness, posture_from_metadata
+from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     SPRINGLIKE_VERSION,
@@ -187,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
                    help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
                         "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="an empty-handle recording with the same protocol: its fit is subtracted, covariances added")
     p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
                    help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf)")
     p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
@@ -259,13 +261,13 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
 
 
-def _read(args):
-    """The recording named on the command line, with epochs from its labels, --schedule or detection."""
+def _read(args, path=None):
+    """The recording named on the command line (or `path`), with epochs from its labels, --schedule or detection."""
     options = dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
                    start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
                    joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
                    validate_crcs=args.validate_crcs)
-    recording = read_recording(args.recording, **options)
+    recording = read_recording(args.recording if path is None else path, **options)
     schedule = read_schedule(args.schedule) if args.schedule else None
     if schedule is not None and recording.commanded is None:
         recording = with_command(recording, schedule)
@@ -379,11 +381,28 @@ def _fit_options(args) -> dict:
             "alpha": args.alpha, "min_ratio": args.min_ratio}
 
 
+def _fit_with(args, recording):
+    """The fit the command line asks for, of `recording`."""
+    if args.method == "static":
+        return fit_static(recording, variant=args.variant, cov=args.cov, baseline_window=args.baseline_window,
+                          hold_fraction=args.hold_fraction)
+    if args.method == "dynamic":
+        return fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
+                           instrument=args.instrument)
+    if args.method == "frf":
+        return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument)
+    if args.tv_method == "kalman":
+        return fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
+    return fit_ensemble(recording, cutoff=args.cutoff)
+
+
 def _cmd_fit(args) -> int:
     _check_variant(args.method, args.variant)
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
+    if args.calibration and args.method == "timevarying":
+        raise UsageError("--calibration applies to the static, dynamic and frf methods")
     if args.handle_mass is not None and args.method not in ("dynamic", "frf"):
         raise UsageError(f"--handle-mass applies to the dynamic and frf methods (the {args.method} fit has no M)")
     if args.report and args.method == "frf":
@@ -396,25 +415,18 @@ def _cmd_fit(args) -> int:
     if args.report:
         check_writable(Path(args.report) / "report.html", force=args.force)
     recording = _read(args)
-    if args.method == "static":
-        fit = fit_static(recording, variant=args.variant, cov=args.cov, baseline_window=args.baseline_window,
-                         hold_fraction=args.hold_fraction)
-    elif args.method == "dynamic":
-        fit = fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
-                          instrument=args.instrument)
-    elif args.method == "frf":
-        fit = fit_frf(recording, band=args.band, segment=args.segment,
-                      instrument="auto" if args.instrument == "auto" else args.instrument)
-    elif args.tv_method == "kalman":
-        fit = fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
-    else:
-        fit = fit_ensemble(recording, cutoff=args.cutoff)
+    fit = _fit_with(args, recording)
+    if args.calibration:
+        empty = _fit_with(args, _read(args, args.calibration))
+        fit = subtract_calibration(fit, empty)
     if args.handle_mass is not None:
         fit = remove_handle_mass(fit, args.handle_mass)
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
     obj["options"] = _fit_options(args)
     if args.handle_mass is not None:
         obj["handle_mass_kg"] = args.handle_mass
+    if args.calibration:
+        obj["calibration"] = str(args.calibration)
     joint = None
     if args.joint_space:
         found = posture_from_metadata(recording.metadata)

@@ -318,3 +318,19 @@ def test_fit_frf_json(tmp_path, capsys):
     assert out["options"]["band"] == [0.5, 8.0]
     truth = np.array(json.loads(rec.with_suffix(".json").read_text())["truth"]["K"])
     assert np.all(np.abs(np.array(out["K"]) - truth) < 5 * np.array(out["K_se"]) + 0.01 * np.abs(truth).max())
+
+
+def test_fit_with_an_empty_handle_calibration(tmp_path, capsys):
+    hand = {"type": "linear", "K": [[340, -25], [15, 235]], "noise": {"force_rms": 0.1, "position_rms": 2e-5}}
+    robot = {"type": "linear", "K": [[40, 5], [5, 25]], "noise": {"force_rms": 0.1, "position_rms": 2e-5}}
+    for name, subject in (("total", hand), ("empty", robot)):
+        (tmp_path / f"{name}.json").write_text(json.dumps(subject))
+        assert main(["synth", "--subject", str(tmp_path / f"{name}.json"), "-o", str(tmp_path / f"{name}_rec.csv"),
+                     "--seed", "4" if name == "total" else "5"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(tmp_path / "total_rec.csv"), "--calibration", str(tmp_path / "empty_rec.csv"),
+                 "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["calibration"] == str(tmp_path / "empty_rec.csv")
+    K_hand = np.array(hand["K"]) - np.array(robot["K"])
+    assert np.all(np.abs(np.array(out["K"]) - K_hand) < 4 * np.array(out["K_se"]))
