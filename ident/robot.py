@@ -86,4 +86,6 @@ def remove_handle_mass(fit, mass: float):
         w2 = (2 * np.pi * fit.frequencies_hz) ** 2
         return dataclasses.replace(fit, M=fit.M - mass * np.eye(2), metadata=meta,
                                    impedance=fit.impedance + w2[:, None, None] * mass * np.eye(2))
-    return dataclasses.replace(fit, metadata=meta) if dataclasses.is_dataclass(fit) else fit
+    if getattr(fit, "method", None) in ("static", "timevarying"):  # no acceleration term: nothing to remove
+        return dataclasses.replace(fit, metadata=meta)
+    raise DesignError(f"the handle's mass cannot be removed from a {getattr(fit, 'method', type(fit).__name__)} fit")

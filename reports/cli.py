@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
+from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     SPRINGLIKE_VERSION,
@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
     p.add_argument("recording")
-    p.add_argument("--method", choices=["static", "dynamic", "frf", "timevarying"], default="static")
+    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "timevarying"], default="static")
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
@@ -193,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf)")
     p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
                    help="frf: frequencies over which K, B, M are fitted, Hz (default 0.5,10)")
+    p.add_argument("--max-lag", type=_number(0.001, 1.0, unit="s"), default=0.05,
+                   help="irf: the two-sided IRF's lags, -L to +L, s (default 0.05)")
     p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
                    help="frf: Welch segment length, s (default 4)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
@@ -363,7 +365,7 @@ def _cmd_synth(args) -> int:
 
 
 def _check_variant(method: str, variant: str) -> None:
-    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "frf": ("unconstrained",),
+    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "frf": ("unconstrained",), "irf": ("unconstrained",),
                "timevarying": ("unconstrained",)}[method]
     if variant not in allowed:
         raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
@@ -374,6 +376,7 @@ def _fit_options(args) -> dict:
     names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
              "dynamic": ("variant", "cutoff", "delay", "instrument"),
              "frf": ("band", "segment", "instrument"),
+             "irf": ("max_lag",),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
     reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs")
     return {"method": args.method, **{n: getattr(args, n) for n in names},
@@ -391,6 +394,8 @@ def _fit_with(args, recording):
                            instrument=args.instrument)
     if args.method == "frf":
         return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument)
+    if args.method == "irf":
+        return fit_irf(recording, max_lag=args.max_lag)
     if args.tv_method == "kalman":
         return fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
     return fit_ensemble(recording, cutoff=args.cutoff)
@@ -401,11 +406,11 @@ def _cmd_fit(args) -> int:
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
-    if args.calibration and args.method == "timevarying":
+    if args.calibration and args.method in ("timevarying", "irf"):
         raise UsageError("--calibration applies to the static, dynamic and frf methods")
     if args.handle_mass is not None and args.method not in ("dynamic", "frf"):
         raise UsageError(f"--handle-mass applies to the dynamic and frf methods (the {args.method} fit has no M)")
-    if args.report and args.method == "frf":
+    if args.report and args.method in ("frf", "irf"):
         raise UsageError("--report does not draw frequency responses yet; use --json and plot frequencies_hz, impedance")
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
         raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")

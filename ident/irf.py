@@ -1,0 +1,173 @@
+"""Two-sided 2x2 impulse response of the endpoint impedance, and K, B, M from its moments.
+
+Model (Kearney & Hunter; REKLAB's ``irf``): F_i(t) = F0_i - sum_k sum_tau h_ik(tau) d_k(t - tau) dt over
+lags tau = -L..L, so that Z(jw) = sum_tau h(tau) e^(-jw tau) dt is the impedance (Z = K + jwB - w^2 M for
+a linear subject). Position and force pass through one zero-phase low-pass (at 0.4 x `rate`) and are
+decimated to `rate` Hz, which leaves the linear model exact.
+
+Solution: least squares on the lagged displacements with a pseudo-inverse of reduced rank: the
+singular values of the (centred, scaled) design are taken in decreasing order and the rank r minimises
+Rissanen's MDL, n log(RSS_r / n) + r log n, summed over both force rows (the rows share the design).
+Directions of the design that the perturbation does not excite (frequencies above its band) are left
+out, which is what keeps the estimate from amplifying noise there.
+
+Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2. Standard
+errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
+(`ident.hac.hac_auto`), as in the dynamic fit; bounds on h are +/- t quantiles at its df. `vaf`: the
+variance of the (filtered) force accounted for by the IRF, %.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal, stats
+
+from protocols.errors import DesignError, RecordingError
+from protocols.recording import Recording
+
+from .checks import check_excitation
+from .hac import hac_auto
+from .inference import fit_json, t_test
+from .stiffness import Stiffness
+
+__all__ = ["IrfFit", "fit_irf", "mdl_rank"]
+
+
+def mdl_rank(rss: NDArray[np.float64], n: int) -> int:
+    """Rank (1-based) minimising n log(RSS_r / n) + r log n, for RSS_r of ranks 1..len(rss)."""
+    r = np.arange(1, rss.size + 1)
+    return int(r[np.argmin(n * np.log(np.maximum(rss, 1e-300) / n) + r * np.log(n))])
+
+
+@dataclass(frozen=True, eq=False)
+class IrfFit:
+    lags_s: NDArray[np.float64]  # (n_lag,)
+    h: NDArray[np.float64]  # (n_lag, 2, 2): h[:, i, k], N/m/s
+    h_se: NDArray[np.float64]
+    K: NDArray[np.float64]
+    K_se: NDArray[np.float64]
+    B: NDArray[np.float64]
+    B_se: NDArray[np.float64]
+    M: NDArray[np.float64]
+    M_se: NDArray[np.float64]
+    curl_se: float
+    df: float
+    rank: int
+    vaf: float
+    rate: float
+    source: str
+    n_samples: int
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    method = "irf"
+
+    @property
+    def stiffness(self) -> Stiffness:
+        return Stiffness(self.K)
+
+    def curl_test(self, alpha: float = 0.05):
+        return t_test(self.stiffness.curl, self.curl_se, self.df, alpha=alpha)
+
+    def bounds(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
+        half = stats.t.ppf(1 - alpha / 2, self.df) * self.h_se
+        return self.h - half, self.h + half
+
+    def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
+        p, ci = self.curl_test(alpha)
+        out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se, curl_se=self.curl_se,
+                       curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B, M=self.M)
+        lo, hi = self.bounds(alpha)
+        return {**out, "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "variant": "irf",
+                "cov_type": f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC", "curl_df": self.df,
+                "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
+                "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
+
+    def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+        from .inference import format_p
+
+        k = self.stiffness
+        p, (lo, hi) = self.curl_test(alpha)
+        lines = [f"springlike impulse-response fit: {self.source}",
+                 f"lags {1e3 * self.lags_s[0]:g} to {1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
+                 f"{self.rank} (MDL); VAF {self.vaf:.1f} %; K, B, M from the IRF's moments", ""]
+        for name, unit in (("K", "N/m"), ("B", "N s/m"), ("M", "kg")):
+            est, se = getattr(self, name), getattr(self, f"{name}_se")
+            lines.append(f"{name} ({unit}):  " + "   ".join(
+                f"{name}{a}{b} {est[i, j]:9.3f} +/- {se[i, j]:.3f}" for i, a in enumerate("xy") for j, b in enumerate("xy")))
+        lines.append("")
+        lines.append(f"curl = {k.curl:.2f} +/- {self.curl_se:.2f} N/m, {format_p(p)}, CI [{lo:.2f}, {hi:.2f}]")
+        return "\n".join(lines)
+
+
+def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0) -> IrfFit:
+    """Two-sided 2x2 IRF of the impedance, lags -`max_lag`..`max_lag` s at `rate` Hz (module docstring)."""
+    check_excitation(recording)
+    src = recording.source
+    if not (np.isfinite(max_lag) and 0 < max_lag <= 1.0):
+        raise DesignError(f"invalid value for the 'max_lag' parameter: expected (0, 1] s, but got {max_lag!r}")
+    step = int(round(recording.rate / rate))
+    if step < 1:
+        raise DesignError(f"invalid value for the 'rate' parameter: expected at most the recording's {recording.rate:g} Hz")
+    fs = recording.rate / step
+    sos = signal.butter(4, 0.4 * fs, fs=recording.rate, output="sos")
+    both = signal.sosfiltfilt(sos, np.hstack([recording.position, recording.force]), axis=0)[::step]
+    trim = int(np.ceil(0.1 * fs))
+    both = both[trim:-trim]
+    d, f = both[:, :2] - both[:, :2].mean(axis=0), both[:, 2:]
+    n_lag = int(round(max_lag * fs))
+    lags = np.arange(-n_lag, n_lag + 1)
+    m = d.shape[0] - 2 * n_lag
+    p = 2 * lags.size
+    if m < 10 * (p + 1):
+        raise RecordingError(f"{src}: {m} samples at {fs:g} Hz are too few for a +/- {1e3 * max_lag:g} ms IRF "
+                             f"({p} lags; at least {10 * (p + 1)} samples)")
+    # X[t, (k, j)] = d_k(t - lag_j), t over the samples with every lag inside the record
+    cols = [d[n_lag - lag : n_lag - lag + m, k] for k in range(2) for lag in lags]
+    X = np.column_stack(cols)
+    y = f[n_lag : n_lag + m]
+    X = X - X.mean(axis=0)
+    y_c = y - y.mean(axis=0)
+    scale = np.sqrt(np.mean(X**2, axis=0))
+    Xs = X / scale
+    U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
+    proj = U.T @ y_c  # (p, 2)
+    rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
+    r = mdl_rank(rss, 2 * m)
+    V_r, s_r = Vt[:r].T, s[:r]
+    coef_s = V_r @ (proj[:r] / s_r[:, None])  # (p, 2) on the scaled design
+    resid = y_c - Xs @ coef_s
+    # sandwich: coef = A y with A = V_r S^-1 U_r^T; scores g_t = (U_r[t] / s) for each row's residual
+    pinv_rows = V_r / s_r  # (p, r): coef = pinv_rows @ (U_r^T y)
+    scores = np.hstack([U[:, :r] * resid[:, [0]], U[:, :r] * resid[:, [1]]])  # (m, 2r)
+    hac = hac_auto(scores)
+    A = np.kron(np.eye(2), pinv_rows)  # (2p, 2r) acting on [row x; row y]
+    cov_s = A @ hac.meat @ A.T * m / (m - r)  # covariance of vec(coef_s) (row x's p, then row y's)
+    unscale = np.tile(1.0 / scale, 2)
+    cov = cov_s * np.outer(unscale, unscale)
+    coef = coef_s / scale[:, None]  # F_i = -sum h d dt: h = -coef / dt
+    dt = 1.0 / fs
+    h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k)
+    h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(2, 2, lags.size).transpose(2, 0, 1)
+    tau = lags * dt
+    # moments: linear in coef; rows of L map vec(coef) (per force row: k-major, lags) to (K, B, M)_ik
+    mom = {"K": -np.ones_like(tau), "B": tau, "M": -(tau**2) / 2}  # times coef (note h dt = -coef)
+    est, se = {}, {}
+    for name, wts in mom.items():
+        L = np.zeros((4, 2 * p))
+        for i in range(2):
+            for k in range(2):
+                L[2 * i + k, i * p + k * lags.size : i * p + (k + 1) * lags.size] = wts
+        vals = L @ coef.T.reshape(-1)
+        cv = L @ cov @ L.T
+        est[name], se[name] = vals.reshape(2, 2), np.sqrt(np.clip(np.diag(cv), 0.0, None)).reshape(2, 2)
+        if name == "K":
+            c = np.array([0.0, -1.0, 1.0, 0.0])
+            curl_se = float(np.sqrt(max(float(c @ cv @ c), 0.0)))
+    vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
+    return IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
+                  M=est["M"], M_se=se["M"], curl_se=curl_se, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
+                  n_samples=m, metadata=dict(recording.metadata))

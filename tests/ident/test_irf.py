@@ -1,0 +1,53 @@
+"""Two-sided impulse response of the impedance: rank by MDL, and K, B, M from its moments."""
+
+import numpy as np
+import pytest
+
+from ident import fit_irf, remove_handle_mass
+from ident.irf import mdl_rank
+from protocols import DesignError, RecordingError, stochastic
+from synthetic import LinearSubject, Noise
+
+from .closed_loop import B, K, M
+
+
+def _rec(seed, noise, duration=60.0):
+    sched = stochastic(rms=0.002, bandwidth=10.0, duration=duration, seed=seed)
+    return LinearSubject(K=K, B=B, M=M, noise=noise).simulate(sched, seed=100 + seed)
+
+
+def test_mdl_rank_stops_where_the_residual_stops_falling():
+    rss = np.array([100.0, 10.0, 1.0, 0.999, 0.998, 0.997])
+    assert mdl_rank(rss, 1000) == 3
+
+
+def test_noise_free_moments_give_k_b_m():
+    fit = fit_irf(_rec(0, Noise(0.0, 0.0)))
+    assert np.max(np.abs(fit.K - K)) < 0.01 * np.abs(K).max()
+    assert np.max(np.abs(fit.B - B)) < 0.02 * np.abs(B).max()
+    assert np.max(np.abs(fit.M - M)) < 0.01 * np.abs(M).max()
+    assert fit.vaf > 99.9 and fit.lags_s[0] == pytest.approx(-0.05) and fit.lags_s[-1] == pytest.approx(0.05)
+    # K is the IRF's area
+    np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-10)
+
+
+def test_noisy_recovery_within_its_bounds():
+    """0.2 N and 20 um: every K, B, M entry within 4 SE (the SEs' calibration is not established: over 20
+    records K's diagonal sits 0.8-0.9 SE low, the rank truncation's bias)."""
+    fit = fit_irf(_rec(1, Noise(0.2, 20e-6)))
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        assert np.all(np.abs(getattr(fit, name) - truth) < 4 * getattr(fit, f"{name}_se")), name
+    lo, hi = fit.bounds()
+    assert np.all(lo <= fit.h) and np.all(fit.h <= hi)
+    out = fit.to_dict()
+    assert np.array(out["irf"]).shape == (fit.lags_s.size, 2, 2) and out["method"] == "irf"
+
+
+def test_bad_options():
+    rec = _rec(0, Noise(0.2, 20e-6), duration=20.0)
+    with pytest.raises(DesignError, match="'max_lag'"):
+        fit_irf(rec, max_lag=0.0)
+    with pytest.raises(RecordingError, match="too few"):
+        fit_irf(rec, max_lag=0.9)
+    with pytest.raises(DesignError, match="cannot be removed from a irf fit"):
+        remove_handle_mass(fit_irf(rec), 0.2)
