@@ -114,6 +114,19 @@ def _as_angles(directions: int | ArrayLike, start_deg: float) -> NDArray[np.floa
     return angles
 
 
+#: Largest schedule (samples) built: 10 h at 1 kHz. Larger asks are refused before any allocation.
+MAX_SCHEDULE_SAMPLES = 36_000_000
+#: Largest ramp-and-hold amplitude, m: stiffness perturbations are a few millimetres.
+MAX_AMPLITUDE_M = 0.1
+
+
+def check_samples(n: float, what: str) -> None:
+    """Refuse a schedule of more than `MAX_SCHEDULE_SAMPLES` samples, naming what made it so large."""
+    if not n <= MAX_SCHEDULE_SAMPLES:
+        raise ScheduleError(f"{what} would make {n:.3g} samples, more than the limit of {MAX_SCHEDULE_SAMPLES:,} "
+                            "(10 h at 1 kHz); shorten it or lower the rate")
+
+
 def _n_samples(name: str, seconds: float, rate: float, minimum: int) -> int:
     n = int(round(seconds * rate))
     if not np.isfinite(seconds) or n < minimum:
@@ -177,16 +190,21 @@ def ramp_and_hold(
     """
     if not (np.isfinite(rate) and rate > 0):
         raise ScheduleError(f"invalid value for the 'rate' parameter: expected > 0 Hz, but got {rate!r}")
+    if not np.isfinite(start_deg):
+        raise ScheduleError(f"invalid value for the 'start_deg' parameter: expected a finite angle, but got {start_deg!r}")
     angles = _as_angles(directions, start_deg)
     amps = np.atleast_1d(np.asarray(amplitude, dtype=float)).ravel()
-    if amps.size == 0 or not np.all(np.isfinite(amps)) or np.any(amps <= 0):
+    if amps.size == 0 or not np.all(np.isfinite(amps)) or np.any(amps <= 0) or np.any(amps > MAX_AMPLITUDE_M):
         raise ScheduleError(
-            f"invalid value for the 'amplitude' parameter: expected positive metres, but got {amplitude!r}"
+            f"invalid value for the 'amplitude' parameter: expected positive metres up to {MAX_AMPLITUDE_M:g}, "
+            f"but got {amplitude!r}"
         )
     if int(repetitions) != repetitions or repetitions < 1:
         raise ScheduleError(
             f"invalid value for the 'repetitions' parameter: expected a positive integer, but got {repetitions!r}"
         )
+    check_samples(rate * (baseline + float(repetitions) * angles.size * amps.size * (ramp + hold + return_time + rest)),
+                  "this ramp-and-hold protocol")
     n_ramp = _n_samples("ramp", ramp, rate, 2)
     n_hold = _n_samples("hold", hold, rate, 2)
     n_ret = _n_samples("return_time", return_time, rate, 2)

@@ -32,7 +32,7 @@ from scipy import signal
 
 from .epochs import epochs_from_labels
 from .errors import ScheduleError
-from .schedule import Schedule, min_jerk
+from .schedule import Schedule, check_samples, min_jerk
 
 __all__ = ["stochastic", "multisine", "STOCHASTIC_KINDS"]
 
@@ -46,6 +46,7 @@ def _check_positive(name: str, value: float) -> float:
 
 
 def _layout(duration: float, taper: float, baseline: float, rest: float, rate: float):
+    check_samples(rate * (baseline + 2 * taper + duration + rest), "this stochastic schedule")
     n_base, n_taper = int(round(baseline * rate)), int(round(taper * rate))
     n_full, n_rest = int(round(duration * rate)), int(round(rest * rate))
     if n_taper < 2 or n_full < 2:

@@ -60,3 +60,25 @@ def test_write_read_round_trip(tmp_path, suffix):
 def test_bad_options(kwargs, match):
     with pytest.raises(ScheduleError, match=match):
         ramp_and_hold(**kwargs)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: ramp_and_hold(start_deg=float("nan")), "'start_deg'"),
+    (lambda: ramp_and_hold(amplitude=1e300), "'amplitude'.*up to 0.1"),
+    (lambda: ramp_and_hold(repetitions=10**8), r"ramp-and-hold protocol would make .* samples, more than the limit"),
+    (lambda: ramp_and_hold(rate=1e9), "more than the limit"),
+])
+def test_the_python_api_refuses_what_a_robot_must_not_replay(make, match):
+    """`--start-deg nan` wrote blank commands and NaN tokens, `--amplitude 1e300` 1e300 m commands, and
+    1e8 repetitions or 1e9 Hz a MemoryError or a hang: refused before any allocation."""
+    from protocols import ScheduleError
+
+    with pytest.raises(ScheduleError, match=match):
+        make()
+
+
+def test_stochastic_schedules_have_the_same_budget():
+    from protocols import ScheduleError, stochastic
+
+    with pytest.raises(ScheduleError, match="stochastic schedule would make"):
+        stochastic(duration=1e9)
