@@ -4,6 +4,7 @@ Depends on nothing else of springlike.
 """
 
 from .atomic import atomic_path, check_writable, write_text
+from .metadata import validate_metadata
 from .version import SPRINGLIKE_VERSION
 from .csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
 from .detect import detect_phases, labels_from_schedule, with_command, with_epochs
@@ -37,7 +38,7 @@ __all__ = [
     "read_recording", "write_recording", "READERS", "WRITERS",
     "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
     "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",
-    "SPRINGLIKE_VERSION", "atomic_path", "check_writable", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
+    "SPRINGLIKE_VERSION", "validate_metadata", "atomic_path", "check_writable", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
     "SpringlikeError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",
     "OutputExistsError", "SpringlikeWarning", "ConditioningWarning", "TruncatedFileWarning", "DataWarning",
 ]

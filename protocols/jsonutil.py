@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .errors import RecordingError
+from .metadata import validate_metadata
 
 __all__ = ["to_jsonable", "read_sidecar", "sidecar_path"]
 
@@ -50,9 +51,17 @@ def read_sidecar(path: str | os.PathLike) -> dict[str, Any]:
     if not side.exists():
         return {}
     try:
-        meta = json.loads(side.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        text = side.read_text(encoding="utf-8")
+    except PermissionError:
+        raise RecordingError(f"{side}: sidecar metadata cannot be read (permission denied)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{side}: sidecar metadata cannot be read ({exc})") from None
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise RecordingError(f"{side}: sidecar metadata is not valid JSON ({exc})") from None
+    except RecursionError:
+        raise RecordingError(f"{side}: sidecar metadata is nested too deeply to read") from None
     if not isinstance(meta, dict):
         raise RecordingError(f"{side}: sidecar metadata must be a JSON object, but got {type(meta).__name__}")
-    return meta
+    return validate_metadata(meta, str(side))

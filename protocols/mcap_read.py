@@ -36,6 +36,7 @@ from mcap.exceptions import McapError
 
 from .errors import DataWarning, RecordingError, TruncatedFileWarning, plain
 from .epochs import PHASES, drop_leading_partial, drop_trailing_partial
+from .metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from .recording import Recording
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
@@ -219,8 +220,10 @@ def _read_metadata(idx: McapIndex) -> dict[str, Any]:
                 meta = json.loads(m.metadata["json"])
             except json.JSONDecodeError:
                 raise RecordingError(f"{idx.path}: springlike metadata record is not valid JSON") from None
+            except RecursionError:
+                raise RecordingError(f"{idx.path}: springlike metadata record is nested too deeply to read") from None
             if isinstance(meta, dict):
-                return meta
+                return validate_metadata(meta, f"{idx.path} (springlike metadata record)")
     return {}
 
 

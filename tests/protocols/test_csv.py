@@ -168,3 +168,34 @@ def test_messages_carry_no_numpy_reprs(tmp_path, recording):
     with pytest.raises(RecordingError) as info:
         read_recording(path)
     assert "'HOLD!'" in str(info.value) and "np." not in str(info.value)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("posture", {"x": 0.0, "y": 0.4, "q_deg": [1e308, "NaN"]}, r"'posture.q_deg' must be a list of finite joint angles"),
+    ("posture", {"q_deg": [45, "ninety"]}, r"'posture.q_deg' must be .*got \[45, 'ninety'\]"),
+    ("truth", {"K": [[1, 2, 3], [4, 5, 6]]}, r"'truth.K' must be a finite 2x2 matrix"),
+    ("force_sign", "minus", r"'force_sign' must be 1 or -1, but got 'minus'"),
+    ("link_lengths_m", [0.3, -0.33], r"'link_lengths_m' must be a list of link lengths"),
+    ("sampling_rate_hz", 0, r"'sampling_rate_hz' must be a positive number"),
+    ("subject", 17, r"'subject' must be a string, but got 17"),
+])
+def test_sidecar_fields_are_validated(tmp_path, recording, field, value, match):
+    """Wrong-type sidecar fields used to be ignored (13 kinds), or to fail later as an internal error."""
+    path = write_csv(recording, tmp_path / "trial.csv")
+    side = path.with_suffix(".json")
+    meta = json.loads(side.read_text())
+    meta[field] = value
+    side.write_text(json.dumps(meta))
+    with pytest.raises(RecordingError, match=f"trial.json: metadata field {match}"):
+        read_recording(path)
+
+
+def test_a_deeply_nested_sidecar_is_one_line(tmp_path, recording):
+    """100,000 levels of nesting were a RecursionError (exit 1)."""
+    path = write_csv(recording, tmp_path / "trial.csv")
+    path.with_suffix(".json").write_text('{"a": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    with pytest.raises(RecordingError, match="nested too deeply"):
+        read_recording(path)
+    path.with_suffix(".json").write_text('{"a": ' + "[" * 40 + "]" * 40 + "}")
+    with pytest.raises(RecordingError, match="nested more than 32 levels"):
+        read_recording(path)

@@ -320,3 +320,13 @@ def test_a_flipped_byte_in_a_chunk_fails_its_crc(tmp_path, recording, indexed):
             assert "CRC" not in str(exc)
         else:
             assert back.n_samples > 0
+
+
+def test_the_metadata_record_is_validated(tmp_path, recording):
+    from protocols import Recording
+
+    bad = Recording(t=recording.t, position=recording.position, force=recording.force, epoch=recording.epoch,
+                    phase=recording.phase, metadata={**recording.metadata, "posture": {"q_deg": [1e308, 90.0]}})
+    path = write_mcap(bad, tmp_path / "r.mcap")
+    with pytest.raises(RecordingError, match=r"r.mcap \(springlike metadata record\): metadata field 'posture.q_deg'"):
+        read_mcap(path)
