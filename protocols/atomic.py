@@ -1,7 +1,9 @@
 """Atomic file output: write to a temporary file beside the target, then rename.
 
 A reader never sees half a file, and an existing file is only replaced when the
-caller says so (``force=True``).
+caller says so (``force=True``). Temporary files are named ``.NAME.PID.XXXX.tmp``;
+a write to NAME first removes the ones left by processes that no longer run (a
+killed ``synth -o x.mcap`` left 23-39 MB behind).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 
 from .errors import OutputExistsError
 
-__all__ = ["atomic_path", "check_writable", "write_text"]
+__all__ = ["atomic_path", "check_writable", "write_text", "remove_stale_temps"]
 
 
 def check_writable(path: str | os.PathLike, *, force: bool = False) -> Path:
@@ -35,7 +37,8 @@ def atomic_path(path: str | os.PathLike, *, force: bool = False) -> Iterator[Pat
     """
     path = check_writable(path, force=force)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    remove_stale_temps(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     umask = os.umask(0)
@@ -47,6 +50,35 @@ def atomic_path(path: str | os.PathLike, *, force: bool = False) -> Iterator[Pat
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of `path` whose writing process is gone; return them."""
+    path = Path(path)
+    gone = []
+    for tmp in path.parent.glob(f".{glob_escape(path.name)}.*.tmp"):
+        parts = tmp.name[len(path.name) + 2 :].split(".")
+        if len(parts) >= 3 and parts[0].isdigit() and not _running(int(parts[0])):
+            try:
+                tmp.unlink()
+                gone.append(tmp)
+            except OSError:
+                pass
+    return gone
+
+
+def glob_escape(name: str) -> str:
+    return "".join(f"[{c}]" if c in "*?[" else c for c in name)
 
 
 def write_text(path: str | os.PathLike, text: str, *, force: bool = False) -> Path:

@@ -199,3 +199,24 @@ def test_a_deeply_nested_sidecar_is_one_line(tmp_path, recording):
     path.with_suffix(".json").write_text('{"a": ' + "[" * 40 + "]" * 40 + "}")
     with pytest.raises(RecordingError, match="nested more than 32 levels"):
         read_recording(path)
+
+
+def test_temp_files_of_killed_writers_are_removed_by_the_next_write(tmp_path):
+    """A killed `synth -o x.mcap` left its 23-39 MB temporary file behind for good."""
+    import os
+    import subprocess
+    import sys
+
+    from protocols import write_text
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".x.mcap.{dead.pid}.abcd1234.tmp"
+    live = tmp_path / f".x.mcap.{os.getpid()}.efgh5678.tmp"  # a writer still running: left alone
+    other = tmp_path / f".y.mcap.{dead.pid}.ijkl.tmp"  # another file's: not this write's business
+    for p in (stale, live, other):
+        p.write_bytes(b"partial")
+    write_text(tmp_path / "x.mcap", "done")
+    assert not stale.exists() and live.exists() and other.exists()
+    assert (tmp_path / "x.mcap").read_text() == "done"
+    assert [p.name for p in tmp_path.glob(".x.mcap.*.tmp")] == [live.name]
