@@ -51,8 +51,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .dynamic import filtered_kinematics
-from .inference import fit_json, t_test
-from .stiffness import Stiffness
+from .kbm import KbmFitMixin
 
 __all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS"]
 
@@ -82,7 +81,7 @@ def welch_dof(window: NDArray, step: int, n_segments: int) -> float:
 
 
 @dataclass(frozen=True, eq=False)
-class FrfFit:
+class FrfFit(KbmFitMixin):
     """Z(jw) with coherence and bands, and K, B, M fitted to it over `band_hz`."""
 
     frequencies_hz: NDArray[np.float64]
@@ -108,8 +107,8 @@ class FrfFit:
     method = "frf"
 
     @property
-    def stiffness(self) -> Stiffness:
-        return Stiffness(self.K)
+    def test_df(self) -> float:
+        return self.param_df
 
     def bands(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
         """|Z| -/+ the radius of the (1 - alpha) confidence disc of each element, (n_f, 2, 2) each."""
@@ -117,18 +116,12 @@ class FrfFit:
         mag = np.abs(self.impedance)
         return np.maximum(mag - r, 0.0), mag + r
 
-    def curl_test(self, alpha: float = 0.05):
-        return t_test(self.stiffness.curl, self.curl_se, self.param_df, alpha=alpha)
-
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
-        p, ci = self.curl_test(alpha)
-        out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se, curl_se=self.curl_se,
-                       curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B, M=self.M)
         lo, hi = self.bands(alpha)
         return {
-            **out, "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(),
+            **self._kbm_dict(alpha, min_ratio),
             "cov_type": f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin",
-            "curl_df": self.param_df, "instrument": self.instrument, "variant": "frf",
+            "instrument": self.instrument,
             "frequencies_hz": self.frequencies_hz.tolist(),
             "impedance": {"re": self.impedance.real.tolist(), "im": self.impedance.imag.tolist()},
             "impedance_lo": lo.tolist(), "impedance_hi": hi.tolist(), "coherence": self.coherence.tolist(),
@@ -136,24 +129,13 @@ class FrfFit:
         }
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
-        from .inference import format_p
-
-        k = self.stiffness
-        p, (lo, hi) = self.curl_test(alpha)
         sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
         lines = [f"springlike frequency-response fit: {self.source}",
                  f"Welch, {self.n_averages:.1f} equivalent averages; instrument: {self.instrument}; "
                  f"K, B, M fitted over {self.band_hz[0]:g}-{self.band_hz[1]:g} Hz; VAF {self.vaf:.1f} %",
                  f"coherence in the band: x {self.coherence[sel, 0].min():.2f}-{self.coherence[sel, 0].max():.2f}, "
                  f"y {self.coherence[sel, 1].min():.2f}-{self.coherence[sel, 1].max():.2f}", ""]
-        for name, unit in (("K", "N/m"), ("B", "N s/m"), ("M", "kg")):
-            est, se = getattr(self, name), getattr(self, f"{name}_se")
-            lines.append(f"{name} ({unit}):  " + "   ".join(
-                f"{name}{a}{b} {est[i, j]:9.3f} +/- {se[i, j]:.3f}" for i, a in enumerate("xy") for j, b in enumerate("xy")))
-        lines.append("")
-        lines.append(f"curl = {k.curl:.2f} +/- {self.curl_se:.2f} N/m, {format_p(p)}, CI [{lo:.2f}, {hi:.2f}]; "
-                     f"||Ka||/||Ks|| = {k.antisym_ratio:.3g}")
-        return "\n".join(lines)
+        return "\n".join(lines + self._kbm_lines(alpha))
 
 
 def _spectra(a: NDArray, b: NDArray, fs: float, nperseg: int, noverlap: int, window: str):

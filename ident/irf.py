@@ -31,8 +31,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .hac import hac_auto
-from .inference import fit_json, t_test
-from .stiffness import Stiffness
+from .kbm import KbmFitMixin
 
 __all__ = ["IrfFit", "fit_irf", "mdl_rank"]
 
@@ -44,7 +43,7 @@ def mdl_rank(rss: NDArray[np.float64], n: int) -> int:
 
 
 @dataclass(frozen=True, eq=False)
-class IrfFit:
+class IrfFit(KbmFitMixin):
     lags_s: NDArray[np.float64]  # (n_lag,)
     h: NDArray[np.float64]  # (n_lag, 2, 2): h[:, i, k], N/m/s
     h_se: NDArray[np.float64]
@@ -66,41 +65,25 @@ class IrfFit:
     method = "irf"
 
     @property
-    def stiffness(self) -> Stiffness:
-        return Stiffness(self.K)
-
-    def curl_test(self, alpha: float = 0.05):
-        return t_test(self.stiffness.curl, self.curl_se, self.df, alpha=alpha)
+    def test_df(self) -> float:
+        return self.df
 
     def bounds(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
         half = stats.t.ppf(1 - alpha / 2, self.df) * self.h_se
         return self.h - half, self.h + half
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
-        p, ci = self.curl_test(alpha)
-        out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se, curl_se=self.curl_se,
-                       curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio, source=self.source, B=self.B, M=self.M)
         lo, hi = self.bounds(alpha)
-        return {**out, "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "variant": "irf",
-                "cov_type": f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC", "curl_df": self.df,
+        return {**self._kbm_dict(alpha, min_ratio),
+                "cov_type": f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC",
                 "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
                 "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
-        from .inference import format_p
-
-        k = self.stiffness
-        p, (lo, hi) = self.curl_test(alpha)
         lines = [f"springlike impulse-response fit: {self.source}",
                  f"lags {1e3 * self.lags_s[0]:g} to {1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
                  f"{self.rank} (MDL); VAF {self.vaf:.1f} %; K, B, M from the IRF's moments", ""]
-        for name, unit in (("K", "N/m"), ("B", "N s/m"), ("M", "kg")):
-            est, se = getattr(self, name), getattr(self, f"{name}_se")
-            lines.append(f"{name} ({unit}):  " + "   ".join(
-                f"{name}{a}{b} {est[i, j]:9.3f} +/- {se[i, j]:.3f}" for i, a in enumerate("xy") for j, b in enumerate("xy")))
-        lines.append("")
-        lines.append(f"curl = {k.curl:.2f} +/- {self.curl_se:.2f} N/m, {format_p(p)}, CI [{lo:.2f}, {hi:.2f}]")
-        return "\n".join(lines)
+        return "\n".join(lines + self._kbm_lines(alpha))
 
 
 def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0) -> IrfFit:
