@@ -72,7 +72,9 @@ def test_impedance_discs_cover_95_percent(open_loop_fits):
     inside = []
     for f in open_loop_fits:
         sel = (f.frequencies_hz >= 0.5) & (f.frequencies_hz <= 10.0)
-        r = np.sqrt(f.impedance_var * stats.f.ppf(0.95, 2, f.dof))
+        _, hi = f.bands(0.05)
+        r = hi - np.abs(f.impedance)  # the radius the reported bands carry
+        np.testing.assert_allclose(r, np.sqrt(f.impedance_var * stats.f.ppf(0.95, 2, f.dof)))
         inside.append(np.abs(f.impedance - _true_z(f.frequencies_hz))[sel] <= r[sel])
     cover = np.concatenate(inside).mean()
     assert 0.93 <= cover <= 0.98, cover
