@@ -6,9 +6,9 @@ Depends on nothing else of springlike.
 from .atomic import atomic_path, check_writable, write_text
 from .metadata import validate_metadata
 from .version import SPRINGLIKE_VERSION
-from .csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
+from .formats.csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
 from .detect import detect_phases, labels_from_schedule, with_command, with_epochs
-from .dispatch import READERS, WRITERS, read_recording, write_recording
+from .formats.dispatch import READERS, WRITERS, read_recording, write_recording
 from .epochs import EPOCH_PHASES, PHASES, Epoch, epochs_from_labels, label_epochs
 from .errors import (
     ConditioningWarning,
@@ -23,9 +23,9 @@ from .errors import (
     TruncatedFileWarning,
 )
 from .jsonutil import read_sidecar, sidecar_path, to_jsonable
-from .mcap_read import TIME_SOURCES, read_mcap
-from .mcap_write import PROFILES, write_mcap
-from .parquetfile import read_parquet, write_parquet
+from .formats.mcap_read import TIME_SOURCES, read_mcap
+from .formats.mcap_write import PROFILES, write_mcap
+from .formats.parquetfile import read_parquet, write_parquet
 from .recording import Recording
 from .schedule import Schedule, min_jerk, ramp_and_hold, read_schedule, write_schedule
 from .stochastic import STOCHASTIC_KINDS, multisine, stochastic

@@ -3,7 +3,7 @@
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from protocols.ros2_cdr import MSGDEFS, encode_stamped, encode_string
+from protocols.formats.ros2_cdr import MSGDEFS, encode_stamped, encode_string
 
 BASE_NS = 1_650_000_000 * 1_000_000_000
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from mcap.writer import CompressionType
 
-import protocols.mcap_read as mcap_read
-import protocols.mcap_scan as scan
+import protocols.formats.mcap_read as mcap_read
+import protocols.formats.mcap_scan as scan
 from protocols import (DataWarning, RecordingError, SpringlikeWarning, TruncatedFileWarning, ramp_and_hold, read_mcap,
                        write_mcap)
 from synthetic import LinearSubject
@@ -126,7 +126,7 @@ def test_truncated_uncompressed_file_recovers_every_message_before_the_cut(tmp_p
     with pytest.warns(TruncatedFileWarning, match="truncated"):
         back = read_mcap(cut)
     # every force message whose bytes lie wholly before the cut must be back
-    from protocols.ros2_cdr import encode_stamped
+    from protocols.formats.ros2_cdr import encode_stamped
 
     stamps = 1_700_000_000 * 10**9 + np.round(recording.t * 1e9).astype(np.int64)
     blob, n = encode_stamped(stamps, np.column_stack([recording.force, np.zeros((len(stamps), 4))]), "handle")

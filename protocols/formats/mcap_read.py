@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 
-from .errors import DataWarning, RecordingError, TruncatedFileWarning, plain
-from .epochs import PHASES, drop_leading_partial, drop_trailing_partial
-from .metadata import validate_metadata
+from ..errors import DataWarning, RecordingError, TruncatedFileWarning, plain
+from ..epochs import PHASES, drop_leading_partial, drop_trailing_partial
+from ..metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
-from .recording import Recording
+from ..recording import Recording
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
 
 __all__ = ["read_mcap", "TIME_SOURCES", "METADATA_NAME"]

@@ -12,9 +12,9 @@ from pathlib import Path
 import pandas as pd
 
 from .csvfile import frame_to_recording, write_table
-from .errors import RecordingError
-from .jsonutil import read_sidecar
-from .recording import Recording
+from ..errors import RecordingError
+from ..jsonutil import read_sidecar
+from ..recording import Recording
 
 __all__ = ["read_parquet", "write_parquet"]
 

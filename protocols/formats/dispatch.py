@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from .csvfile import read_csv, write_csv
-from .errors import RecordingError
+from ..errors import RecordingError
 from .mcap_read import read_mcap
 from .mcap_write import write_mcap
 from .parquetfile import read_parquet, write_parquet
-from .recording import Recording
+from ..recording import Recording
 
 __all__ = ["read_recording", "write_recording", "READERS", "WRITERS"]
 

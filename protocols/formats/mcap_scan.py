@@ -35,7 +35,7 @@ from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Channel, Metadata, Schema
 
-from .errors import RecordingError
+from ..errors import RecordingError
 
 __all__ = ["MAGIC", "McapIndex", "ChunkData", "open_index", "iter_chunks", "message_fields"]
 

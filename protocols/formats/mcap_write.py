@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
 
-from .atomic import atomic_path
-from .errors import RecordingError
-from .jsonutil import to_jsonable
+from ..atomic import atomic_path
+from ..errors import RecordingError
+from ..jsonutil import to_jsonable
 from .mcap_read import METADATA_NAME
-from .recording import Recording
+from ..recording import Recording
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, MSGDEFS, STRING_TYPE, encode_joint_state, encode_stamped, encode_string
 
 __all__ = ["write_mcap", "PROFILES", "DEFAULT_START_NS"]

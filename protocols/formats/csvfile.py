@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path, check_writable
-from .epochs import drop_leading_partial, drop_trailing_partial
-from .errors import RecordingError, plain
-from .jsonutil import read_sidecar, sidecar_path, to_jsonable
-from .recording import Recording
+from ..atomic import atomic_path, check_writable
+from ..epochs import drop_leading_partial, drop_trailing_partial
+from ..errors import RecordingError, plain
+from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
+from ..recording import Recording
 
 __all__ = ["read_csv", "write_csv", "parse_columns", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
 
