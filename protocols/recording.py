@@ -112,7 +112,8 @@ class Recording:
         set_("t", t)
         set_("position", _array("position", self.position, n, 2))
         set_("force", _array("force", self.force, n, 2))
-        _plausible("position", self.position, MAX_POSITION_M, "m", "a damaged file, or not in m?")
+        _plausible("position", self.position, MAX_POSITION_M, "m",
+                   "a damaged file, or not in m? --units position=mm reads mm")
         _plausible("force", self.force, MAX_FORCE_N, "N", "a damaged file, or not in N?")
         if self.commanded is not None:
             set_("commanded", _array("commanded", self.commanded, n, 2))

@@ -261,6 +261,9 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-crc-check", dest="validate_crcs", action="store_const", const=False, default=None,
                    help="MCAP: skip the chunks' CRC-32 check (a damaged chunk then decodes silently)")
     g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
+    g.add_argument("--units", help="the file's units, e.g. position=mm,force=N,angle=deg (wins over what the file declares)")
+    g.add_argument("--pose-frame", metavar="PARENT:CHILD",
+                   help="bags and MCAP: the handle position as CHILD's origin in PARENT, from /tf and /tf_static")
 
 
 def _read(args, path=None):
@@ -268,7 +271,7 @@ def _read(args, path=None):
     options = dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
                    start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
                    joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
-                   validate_crcs=args.validate_crcs)
+                   validate_crcs=args.validate_crcs, units=args.units, pose_frame=args.pose_frame)
     recording = read_recording(args.recording if path is None else path, **options)
     schedule = read_schedule(args.schedule) if args.schedule else None
     if schedule is not None and recording.commanded is None:
@@ -378,7 +381,7 @@ def _fit_options(args) -> dict:
              "frf": ("band", "segment", "instrument"),
              "irf": ("max_lag",),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
-    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs")
+    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame")
     return {"method": args.method, **{n: getattr(args, n) for n in names},
             **{n: getattr(args, n) for n in reader if getattr(args, n, None) is not None},
             "alpha": args.alpha, "min_ratio": args.min_ratio}

@@ -23,12 +23,12 @@ from ..epochs import drop_leading_partial, drop_trailing_partial
 from ..errors import RecordingError, plain
 from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
+from . import units as _units
 
 __all__ = ["read_csv", "write_csv", "parse_columns", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
 
 REQUIRED_COLUMNS = ("t", "x", "y", "fx", "fy")
 OPTIONAL_COLUMNS = ("x_cmd", "y_cmd", "epoch", "phase")
-SI_UNITS = {"t": "s", "position": "m", "force": "N", "joint_angles": "rad"}
 
 
 def parse_columns(spec: str | None) -> dict[str, str]:
@@ -50,10 +50,13 @@ def parse_columns(spec: str | None) -> dict[str, str]:
 
 def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *,
                        columns: dict[str, str] | None = None, force_sign: float | None = None,
-                       ranged: bool = False) -> Recording:
+                       ranged: bool = False, units: dict[str, str] | None = None,
+                       declared_units: dict[str, str] | None = None) -> Recording:
     """Build a Recording from a per-sample table (shared by the tabular readers).
 
-    With `ranged` (a time range was read), an epoch cut into at the start is relabelled rest.
+    `units` (the user's) and `declared_units` (the format's; default: the sidecar's ``units``) give the
+    table's units, which are converted to SI (see `protocols.formats.units`). With `ranged` (a time range
+    was read), an epoch cut into at the start is relabelled rest.
     """
     columns = dict(columns or {})
     unknown = set(columns) - set(REQUIRED_COLUMNS) - set(OPTIONAL_COLUMNS) - {c for c in columns if re.fullmatch(r"q\d+", c)}
@@ -80,11 +83,22 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
                 raise RecordingError(f"{source}: column '{c}' is not numeric: row {i} is {plain(frame[c].iloc[i])}")
             frame[c] = values
     meta = dict(meta)
+    if declared_units is None:
+        declared_units = _units.declared_units(meta.get("units"), source)
+    resolved = _units.resolve_units(units, declared_units, source)
+    for quantity, cols in (("time", ["t"]), ("position", ["x", "y", "x_cmd", "y_cmd"]), ("force", ["fx", "fy"]),
+                           ("angle", [c for c in frame.columns if re.fullmatch(r"q\d+", str(c))])):
+        factor = _units.scale(resolved, quantity)
+        for c in cols:
+            if c in frame.columns and factor != 1.0:
+                frame[c] = frame[c].astype(float) * factor
+    _units.warn_if_mm(frame[["x", "y"]].to_numpy(float), resolved, source)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
         raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
     meta["force_sign"] = float(sign)
-    meta.setdefault("units", dict(SI_UNITS))
+    meta["units"] = _units.si_units()
+    meta["units_in_file"] = _units.in_file(resolved)
     meta["source"] = source
     qcols = sorted((c for c in frame.columns if re.fullmatch(r"q\d+", str(c))), key=lambda c: int(str(c)[1:]))
     commanded = frame[["x_cmd", "y_cmd"]].to_numpy(float) if {"x_cmd", "y_cmd"} <= set(frame.columns) else None
@@ -117,7 +131,8 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
 
 
 def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
-             force_sign: float | None = None, start: float | None = None, end: float | None = None) -> Recording:
+             force_sign: float | None = None, start: float | None = None, end: float | None = None,
+             units: dict[str, str] | None = None) -> Recording:
     """Read a CSV recording and its sidecar JSON.
 
     Parameters
@@ -132,6 +147,9 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
     start, end : float, optional
         Keep only samples with start <= t <= end, s. The file is read in blocks,
         so memory holds the kept rows, not the whole file.
+    units : dict, optional
+        The file's units, e.g. ``{"position": "mm"}`` (see `protocols.formats.units`); default: the
+        sidecar's ``units``, else SI.
 
     Raises
     ------
@@ -157,7 +175,7 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
     return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,
-                              ranged=start is not None)
+                              ranged=start is not None, units=units)
 
 
 def recording_to_frame(recording: Recording) -> pd.DataFrame:

@@ -7,41 +7,65 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .csvfile import read_csv, write_csv
 from ..errors import RecordingError
+from ..recording import Recording
+from .csvfile import read_csv, write_csv
 from .mcap_read import read_mcap
 from .mcap_write import write_mcap
 from .parquetfile import read_parquet, write_parquet
-from ..recording import Recording
+from .rosbag import read_bag
+from .tf import parse_pose_frame
+from .units import parse_units
 
-__all__ = ["read_recording", "write_recording", "READERS", "WRITERS"]
+__all__ = ["read_recording", "write_recording", "READERS", "WRITERS", "LFS_POINTER"]
 
-READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap}
+READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap, ".db3": read_bag, ".bag": read_bag,
+           "rosbag2 folder": read_bag}
 WRITERS = {".csv": write_csv, ".parquet": write_parquet, ".mcap": write_mcap}
+#: The first bytes of a Git LFS pointer file, which stands in for a file not yet pulled.
+LFS_POINTER = b"version https://git-lfs"
 
 
 def _suffix(path: Path) -> str:
-    if path.is_dir() and any(path.glob("*.mcap")):
-        return ".mcap"  # a rosbag2 folder with MCAP storage
+    if path.is_dir():
+        return "rosbag2 folder"
     return path.suffix.lower()
 
 
-def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
-    """Read a recording with the reader its suffix names (.csv, .parquet, .mcap or a rosbag2 folder).
+def _check_lfs(path: Path) -> None:
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(LFS_POINTER))
+    except OSError:
+        return  # the reader says what is wrong with it
+    if head == LFS_POINTER:
+        raise RecordingError(f"{path}: a Git LFS pointer, not the recording itself; run `git lfs pull` to fetch it")
 
-    Options that are None are ignored; an option the reader does not take is an error.
+
+def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
+    """Read a recording with the reader its suffix names (see `READERS`; a folder is a rosbag2 bag).
+
+    Options that are None are ignored; an option the reader does not take is an error. ``units`` and
+    ``pose_frame`` may be given as their command-line strings (``"position=mm"``, ``"base_link:tool0"``).
     """
     path = Path(path)
     suffix = _suffix(path)
     if suffix not in READERS:
         raise RecordingError(f"{path}: unsupported recording format {suffix or '(no suffix)'!r}; "
                              f"expected one of {', '.join(READERS)}")
+    if path.is_file():
+        _check_lfs(path)
     reader = READERS[suffix]
     given = {k: v for k, v in options.items() if v is not None}
+    if isinstance(given.get("units"), str):
+        given["units"] = parse_units(given["units"])
+    if "pose_frame" in given:
+        given["pose_frame"] = parse_pose_frame(given["pose_frame"])
     accepted = inspect.signature(reader).parameters
     extra = sorted(k for k in given if k not in accepted)
     if extra:
-        raise RecordingError(f"{path}: option(s) {', '.join(extra)} do not apply to {suffix} files")
+        what = "folders" if suffix == "rosbag2 folder" else f"{suffix} files"
+        raise RecordingError(f"{path}: option(s) {', '.join(extra)} do not apply to {what}")
     return reader(path, **given)
 
 

@@ -34,11 +34,12 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 
-from ..errors import DataWarning, RecordingError, TruncatedFileWarning, plain
-from ..epochs import PHASES, drop_leading_partial, drop_trailing_partial
+from ..errors import RecordingError, TruncatedFileWarning
 from ..metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from ..recording import Recording
+from .tf import TF_TYPE, TransformBuffer
+from .streams import Streams, assemble, select_topic, topics_text
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
 
 __all__ = ["read_mcap", "TIME_SOURCES", "METADATA_NAME"]
@@ -49,49 +50,32 @@ _ROLES = {"force": (FORCE_TYPE,), "pose": POSE_TYPES, "joint": (JOINT_TYPE,), "p
 _RANGE_MARGIN_NS = 1_000_000_000  # header stamps may lead or lag log time; 1 s is ample
 
 
+def _table(idx: McapIndex) -> dict[int, tuple[str, str]]:
+    """Each channel's (topic, message type); a channel without a schema shows its encoding."""
+    return {c.id: (c.topic, idx.schemas[c.schema_id].name if c.schema_id in idx.schemas else c.message_encoding)
+            for c in idx.channels.values()}
+
+
 def _topics_text(idx: McapIndex) -> str:
-    items = sorted((c.topic, idx.schemas[c.schema_id].name if c.schema_id in idx.schemas else c.message_encoding)
-                   for c in idx.channels.values())
-    return ", ".join(f"{t} ({n})" for t, n in items) or "none"
+    return topics_text(_table(idx))
 
 
-def _select(idx: McapIndex, role: str, types: tuple[str, ...], topic: str | None, required: bool) -> list[int]:
-    """Channel ids carrying the topic of `role`: the named one, else the one topic of its types."""
-    def type_of(c):
-        s = idx.schemas.get(c.schema_id)
-        return s.name if s is not None else ""
-
-    if topic is not None:
-        ids = [c.id for c in idx.channels.values() if c.topic == topic]
-        if not ids:
-            raise RecordingError(f"{idx.path}: no topic {topic!r}; topics are: {_topics_text(idx)}")
-        bad = [type_of(idx.channels[i]) for i in ids if type_of(idx.channels[i]) not in types]
-        if bad:
-            raise RecordingError(f"{idx.path}: topic {topic!r} has type {bad[0]}, expected {' or '.join(types)}")
-        return ids
-    topics = sorted({c.topic for c in idx.channels.values() if type_of(c) in types})
-    if len(topics) == 1:
-        return [c.id for c in idx.channels.values() if c.topic == topics[0]]
-    if not topics:
-        if required:
-            raise RecordingError(f"{idx.path}: no {' or '.join(types)} topic for the {role}; topics are: {_topics_text(idx)}")
-        return []
-    if required:
-        raise RecordingError(f"{idx.path}: several {role} topics ({', '.join(topics)}); name one with --{role}-topic")
-    return []
-
-
-def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic) -> dict[str, list[int]]:
+def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic,
+               required=("force", "pose")) -> dict[str, list[int]]:
     """Channel ids of the force and pose topics (required) and of the joint and phase topics (optional)."""
     named = {"force": force_topic, "pose": pose_topic, "joint": joint_topic, "phase": phase_topic}
-    return {role: _select(idx, role, _ROLES[role], named[role], role in ("force", "pose")) for role in _ROLES}
+    table = _table(idx)
+    return {role: select_topic(table, str(idx.path), role, _ROLES[role], named[role], role in required)
+            for role in _ROLES}
 
 
 class _Streams:
     """Per-channel decoded arrays, accumulated chunk by chunk."""
 
-    def __init__(self) -> None:
+    def __init__(self, source: str) -> None:
         self.parts: dict[int, list[tuple]] = {}
+        self.frames: dict[int, str] = {}  # each stamped channel's header.frame_id (its first message's)
+        self.transforms = TransformBuffer(source)
 
     def add(self, cid: int, *arrays) -> None:
         self.parts.setdefault(cid, []).append(arrays)
@@ -110,19 +94,51 @@ def _generic_decoder(schema):
     return DecoderFactory().decoder_for("cdr", schema)
 
 
-def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range) -> tuple[_Streams, dict[int, list]]:
-    streams, strings = _Streams(), {}
+def _frame_id(buf: np.ndarray, data: int, size: int) -> str:
+    """header.frame_id of one little-endian CDR stamped message ('' when it cannot be read)."""
+    if size < 16:
+        return ""
+    n = int(np.frombuffer(buf[data + 12 : data + 16].tobytes(), "<u4")[0])
+    if n < 1 or 16 + n > size:
+        return ""
+    return buf[data + 16 : data + 15 + n].tobytes().decode(errors="replace")
+
+
+def _add_tf(streams: _Streams, msg, static: bool) -> None:
+    for tr in msg.transforms:
+        st, tt, q = tr.header.stamp, tr.transform.translation, tr.transform.rotation
+        streams.transforms.add(tr.header.frame_id, tr.child_frame_id, st.sec * 1_000_000_000 + st.nanosec,
+                               (tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w), static=static)
+
+
+def _tf_channels(idx: McapIndex) -> list[int]:
+    return [c.id for c in idx.channels.values()
+            if c.schema_id in idx.schemas and idx.schemas[c.schema_id].name == TF_TYPE]
+
+
+def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False) -> tuple[_Streams, dict[int, list]]:
+    streams, strings = _Streams(str(idx.path)), {}
     decoders: dict[int, Any] = {}
-    for chunk in iter_chunks(idx, log_range):
+    for chunk in iter_chunks(idx, log_range if "tf" not in want.values() else None):
         for cid, offs in chunk.offsets.items():
             if not idx.indexed:
                 want.update(_ros2_roles(idx, [cid]))
+                if tf and cid in _tf_channels(idx):
+                    want[cid] = "tf"
             role = want.get(cid)
             if role is None or offs.size == 0:
                 continue
             log_t, data, size = message_fields(chunk.buf, offs)
             schema = idx.schemas[idx.channels[cid].schema_id]
+            if role == "tf":
+                dec = decoders.setdefault(cid, _generic_decoder(schema))
+                static = idx.channels[cid].topic.endswith("tf_static")
+                for d, sz in zip(data, size):
+                    _add_tf(streams, dec(chunk.buf[d : d + sz].tobytes()), static)
+                continue
             if role in ("force", "pose"):
+                if cid not in streams.frames:
+                    streams.frames[cid] = _frame_id(chunk.buf, int(data[0]), int(size[0]))
                 stamps, values, ok = decode_stamped(chunk.buf, data, size, 3)
                 if not ok.all():
                     dec = decoders.setdefault(cid, _generic_decoder(schema))
@@ -195,24 +211,6 @@ def _decode_json(idx: McapIndex, log_range, names: dict[str, str]) -> dict[int, 
     return msgs
 
 
-def _clean_times(name: str, t: np.ndarray, *rest: np.ndarray, source: str):
-    """Sort by time; drop exact duplicates with a warning (an error when more than 1 % are duplicated)."""
-    order = np.argsort(t, kind="stable")
-    backward = int(np.sum(np.diff(t) < 0))
-    t = t[order]
-    rest = tuple(r[order] for r in rest)
-    dup = np.concatenate([[False], np.diff(t) == 0])
-    if dup.any() or backward:
-        n_dup = int(dup.sum())
-        if n_dup > 0.01 * t.size:
-            raise RecordingError(f"{source}: {n_dup} of {t.size} {name} timestamps are duplicated; the time base is broken")
-        warnings.warn(f"{source}: {name} stream: dropped {n_dup} duplicated and re-ordered {backward} "
-                      "out-of-order timestamps", DataWarning, stacklevel=4)
-        t = t[~dup]
-        rest = tuple(r[~dup] for r in rest)
-    return (t, *rest)
-
-
 def _read_metadata(idx: McapIndex) -> dict[str, Any]:
     for m in idx.metadata:
         if m.name == METADATA_NAME and "json" in m.metadata:
@@ -227,28 +225,18 @@ def _read_metadata(idx: McapIndex) -> dict[str, Any]:
     return {}
 
 
-def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str) -> np.ndarray:
-    markers = sorted(markers)
-    labels = [m[1] for m in markers]
-    bad = [x for x in labels if x not in PHASES]
-    if bad:
-        raise RecordingError(f"{source}: phase marker {plain(bad[0])} is not one of {', '.join(PHASES)}")
-    times = np.array([m[0] for m in markers], dtype=np.int64)
-    idx = np.searchsorted(times, t_ns, side="right") - 1
-    return np.where(idx >= 0, np.array(labels + ["baseline"])[idx], "baseline")
-
-
 def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
               joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
               start: float | None = None, end: float | None = None, force_sign: float | None = None,
               columns: dict[str, str] | None = None, planar_tol: float = 1e-3,
-              validate_crcs: bool = True) -> Recording:
+              validate_crcs: bool = True, units: dict[str, str] | None = None,
+              pose_frame: tuple[str, str] | None = None) -> Recording:
     """Read an MCAP recording (ROS 2 profile or JSON channels) into a Recording.
 
     Parameters
     ----------
     path : path-like
-        The .mcap file (or a rosbag2 folder holding exactly one).
+        The .mcap file.
     force_topic, pose_topic, joint_topic, phase_topic : str, optional
         Topic names, needed only when a type occurs on several topics.
     time_source : {'header', 'log'}
@@ -263,6 +251,11 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
         Largest allowed range of the handle's z, m (default 1e-3).
     validate_crcs : bool
         Check each chunk's CRC-32 (default True; a flipped byte otherwise decodes into absurd numbers).
+    units : dict, optional
+        The messages' units, e.g. ``{"position": "mm"}``; ROS messages are SI (REP 103), so a
+        disagreement warns.
+    pose_frame : (parent, child), optional
+        Take the handle position from TF: the child frame's origin in the parent (see `protocols.formats.tf`).
 
     Raises
     ------
@@ -276,11 +269,17 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
     DataWarning
         Duplicated stamps were dropped.
     """
+    streams = mcap_streams(path, force_topic=force_topic, pose_topic=pose_topic, joint_topic=joint_topic,
+                           phase_topic=phase_topic, time_source=time_source, start=start, end=end, columns=columns,
+                           validate_crcs=validate_crcs, pose_frame=pose_frame)
+    return assemble(streams, start=start, end=end, force_sign=force_sign, planar_tol=planar_tol, units=units,
+                    pose_frame=pose_frame, ranged_read=start is not None or end is not None)
+
+
+def mcap_streams(path: str | os.PathLike, **options) -> Streams:
+    """The decoded messages of one MCAP file (the options of `read_mcap` that select and decode)."""
     try:
-        return _read_mcap(path, force_topic=force_topic, pose_topic=pose_topic, joint_topic=joint_topic,
-                          phase_topic=phase_topic, time_source=time_source, start=start, end=end,
-                          force_sign=force_sign, columns=columns, planar_tol=planar_tol,
-                          validate_crcs=validate_crcs)
+        return _mcap_streams(path, **options)
     except RecordingError:
         raise
     except (McapError, struct.error, IndexError, KeyError, ValueError, UnicodeDecodeError, OverflowError,
@@ -288,18 +287,11 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
         raise RecordingError(f"{path}: corrupt MCAP file ({type(exc).__name__}: {exc})") from None
 
 
-def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
-              joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
-              start: float | None = None, end: float | None = None, force_sign: float | None = None,
-              columns: dict[str, str] | None = None, planar_tol: float = 1e-3,
-              validate_crcs: bool = True) -> Recording:
-    """The reader behind `read_mcap` (same parameters)."""
+def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
+                  joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
+                  start: float | None = None, end: float | None = None, columns: dict[str, str] | None = None,
+                  validate_crcs: bool = True, pose_frame: tuple[str, str] | None = None) -> Streams:
     path = Path(path)
-    if path.is_dir():
-        files = sorted(path.glob("*.mcap"))
-        if len(files) != 1:
-            raise RecordingError(f"{path}: a rosbag2 folder must hold exactly one .mcap file, found {len(files)}")
-        path = files[0]
     if time_source not in TIME_SOURCES:
         raise RecordingError(f"invalid value for the 'time_source' parameter: expected one of {', '.join(TIME_SOURCES)}, but got {time_source!r}")
     source = str(path)
@@ -316,87 +308,52 @@ def _read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_
     if columns and idx.channels and not is_json:
         raise RecordingError(f"{source}: a column mapping applies to CSV, Parquet and JSON-channel MCAP files, "
                              "not to ROS 2 topics (name those with --force-topic/--pose-topic)")
+    if pose_frame is not None and is_json:
+        raise RecordingError(f"{source}: --pose-frame reads /tf, which JSON-channel files do not have")
+    required = ("force",) if pose_frame is not None else ("force", "pose")
     if idx.indexed and not is_json:
-        roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic)
+        roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic, required)
         want = {cid: role for role, ids in roles.items() for cid in ids}
+        if pose_frame is not None:
+            want.update({cid: "tf" for cid in _tf_channels(idx)})
         streams, strings = _decode_ros2(idx, want, log_range)
     elif idx.indexed:
         json_msgs = _decode_json(idx, log_range, columns or {})
     else:  # scan: decode every candidate channel, choose topics afterwards
         want: dict[int, str] = {}
-        streams, strings = _decode_ros2(idx, want, None)
+        streams, strings = _decode_ros2(idx, want, None, tf=pose_frame is not None)
         is_json = any(c.message_encoding == "json" for c in idx.channels.values())
         if is_json:
             json_msgs = _decode_json(idx, None, columns or {})
         else:
             if not idx.channels:
                 raise RecordingError(f"{source}: no channels found (empty or corrupt MCAP file)")
-            roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic)
+            roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic, required)
         meta = _read_metadata(idx)
         t0 = meta.get("start_time_ns", t0)
     if idx.truncated:
         warnings.warn(f"{source}: file is truncated ({idx.truncated}); recovered the messages before the cut",
-                      TruncatedFileWarning, stacklevel=2)
+                      TruncatedFileWarning, stacklevel=3)
     if is_json:
         stamps_f, force, stamps_p, pos, joints, markers = _assemble_json(idx, json_msgs, columns or {}, t0, source,
                                                                          use_log=time_source == "log")
-    else:
-        pick = 0 if time_source == "header" else 1
-        f_stamp, f_log, force = streams.get(roles["force"], 3)
+        return Streams(source=source, force_t=stamps_f, force=force, pose_t=stamps_p, pose=pos, joints=joints,
+                       markers=markers, meta=meta, t0=t0, time_source="json", declared_units={})
+    pick = 0 if time_source == "header" else 1
+    f_stamp, f_log, force = streams.get(roles["force"], 3)
+    out = Streams(source=source, force_t=f_stamp if pick == 0 else f_log, force=force, meta=meta, t0=t0,
+                  time_source=time_source, markers=[m for cid in roles["phase"] for m in strings.get(cid, [])])
+    if roles["pose"] and pose_frame is None:
         p_stamp, p_log, pos = streams.get(roles["pose"], 3)
-        stamps_f, stamps_p = (f_stamp, p_stamp) if pick == 0 else (f_log, p_log)
-        joints = None
-        if roles["joint"]:
-            j_stamp, j_log, q = streams.get(roles["joint"], 0)
-            if q.size:
-                joints = (j_stamp if pick == 0 else j_log, q)
-        markers = [m for cid in roles["phase"] for m in strings.get(cid, [])]
-    if stamps_f.size == 0:
-        raise RecordingError(f"{source}: the force topic has no messages" + (" in the time range" if log_range else ""))
-    if stamps_p.size == 0:
-        raise RecordingError(f"{source}: the position topic has no messages" + (" in the time range" if log_range else ""))
-    if t0 is None:
-        t0 = int(min(stamps_f.min(), stamps_p.min()))
-    stamps_f, force = _clean_times("force", stamps_f, force, source=source)
-    stamps_p, pos = _clean_times("position", stamps_p, pos, source=source)
-    if pos.shape[1] > 2 and pos.shape[0]:
-        zr = float(np.ptp(pos[:, 2]))
-        if zr > planar_tol:
-            raise RecordingError(f"{source}: the handle position is not planar: z varies by {1e3 * zr:.3g} mm "
-                                 f"(more than {1e3 * planar_tol:g} mm)")
-    keep = (stamps_f >= stamps_p[0]) & (stamps_f <= stamps_p[-1])
-    if start is not None:
-        keep &= stamps_f >= t0 + int(round(start * 1e9))
-    if end is not None:
-        keep &= stamps_f <= t0 + int(round(end * 1e9))
-    if keep.sum() < 2:
-        raise RecordingError(f"{source}: fewer than 2 force samples overlap the position stream" +
-                             (" in the time range" if start is not None or end is not None else ""))
-    stamps_f, force = stamps_f[keep], force[keep]
-    rel_f = (stamps_f - t0).astype(float)
-    rel_p = (stamps_p - t0).astype(float)
-    position = np.column_stack([np.interp(rel_f, rel_p, pos[:, k]) for k in range(2)])
-    joint_angles = None
-    if joints is not None:
-        jt, q = _clean_times("joint", joints[0], joints[1], source=source)
-        rel_j = (jt - t0).astype(float)
-        joint_angles = np.column_stack([np.interp(rel_f, rel_j, q[:, k]) for k in range(q.shape[1])])
-    phase = _phase_labels(stamps_f, markers, source) if markers else None
-    if phase is not None and start is not None:
-        phase, _ = drop_leading_partial(phase)
-    if phase is not None:
-        phase, _ = drop_trailing_partial(phase, source=source, t=rel_f / 1e9)
-    meta = dict(meta)
-    sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
-    if sign not in (1, -1, 1.0, -1.0):
-        raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
-    meta.update(source=source, force_sign=1.0 if force_sign is None else float(sign), start_time_ns=int(t0),
-                time_source=time_source if not is_json else "json", units={"t": "s", "position": "m", "force": "N"})
-    try:
-        return Recording(t=rel_f / 1e9, position=position, force=float(sign) * force[:, :2],
-                         joint_angles=joint_angles, phase=phase, metadata=meta)
-    except RecordingError as exc:
-        raise RecordingError(f"{source}: {exc}") from None
+        out.pose_t, out.pose = (p_stamp if pick == 0 else p_log), pos
+    if roles["joint"]:
+        j_stamp, j_log, q = streams.get(roles["joint"], 0)
+        if q.size:
+            out.joints = (j_stamp if pick == 0 else j_log, q)
+    if pose_frame is not None:
+        out.transforms = streams.transforms
+        out.force_frame = streams.frames.get(roles["force"][0], "") if roles["force"] else ""
+    return out
 
 
 def _assemble_json(idx: McapIndex, msgs, columns: dict[str, str], t0, source: str, *, use_log: bool = False):

@@ -20,7 +20,7 @@ __all__ = ["read_parquet", "write_parquet"]
 
 
 def read_parquet(path: str | os.PathLike, *, columns: dict[str, str] | None = None, force_sign: float | None = None,
-                 start: float | None = None, end: float | None = None) -> Recording:
+                 start: float | None = None, end: float | None = None, units: dict[str, str] | None = None) -> Recording:
     """Read a Parquet recording and its sidecar JSON (see `read_csv` for the columns)."""
     path = Path(path)
     if not path.is_file():
@@ -33,7 +33,7 @@ def read_parquet(path: str | os.PathLike, *, columns: dict[str, str] | None = No
     except Exception as exc:  # pyarrow raises ArrowInvalid/OSError and friends for corrupt files
         raise RecordingError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0]})") from None
     return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,
-                              ranged=start is not None)
+                              ranged=start is not None, units=units)
 
 
 def write_parquet(recording: Recording, path: str | os.PathLike, *, force: bool = False) -> Path:

@@ -220,3 +220,39 @@ def test_temp_files_of_killed_writers_are_removed_by_the_next_write(tmp_path):
     assert not stale.exists() and live.exists() and other.exists()
     assert (tmp_path / "x.mcap").read_text() == "done"
     assert [p.name for p in tmp_path.glob(".x.mcap.*.tmp")] == [live.name]
+
+
+def test_csv_in_mm_recovers_K_with_units(tmp_path, recording):
+    """A CSV written in mm (the sidecar says nothing of units): --units position=mm gives the K of the SI file."""
+    from ident import fit_static
+    from protocols import DataWarning
+
+    si = fit_static(read_recording(write_csv(recording, tmp_path / "si.csv"))).K
+    frame = pd.DataFrame({"t": recording.t, "x": 1e3 * recording.position[:, 0], "y": 1e3 * recording.position[:, 1],
+                          "fx": recording.force[:, 0], "fy": recording.force[:, 1], "phase": recording.phase})
+    frame.to_csv(tmp_path / "mm.csv", index=False, float_format="%.12g")
+    with pytest.raises(RecordingError, match=r"'position' is implausible .*--units position=mm"):
+        read_recording(tmp_path / "mm.csv")  # 450 "m" from the shoulder
+    rec = read_recording(tmp_path / "mm.csv", units="position=mm,force=N")
+    assert rec.metadata["units"]["position"] == "m" and rec.metadata["units_in_file"]["position"] == "mm"
+    np.testing.assert_allclose(fit_static(rec).K, si, rtol=0, atol=1e-6)  # the two files round to 10 and 12 digits
+    # relative to the posture and in mm, every sample is within the 10 m bound, but the +/-8 mm steps span 16 "m"
+    frame["x"] -= frame["x"].iloc[0]
+    frame["y"] -= frame["y"].iloc[0]
+    frame.to_csv(tmp_path / "rel.csv", index=False)
+    with pytest.warns(DataWarning, match=r"spans 16\.\d+ m, which looks like mm read as m; if so, pass --units position=mm"):
+        read_recording(tmp_path / "rel.csv")
+
+
+def test_declared_units_and_disagreement(tmp_path, recording):
+    from protocols import DataWarning
+
+    path = write_csv(recording, tmp_path / "r.csv")
+    side = json.loads((tmp_path / "r.json").read_text())
+    side["units"]["force"] = "kN"  # the sidecar declares kN: declared units win over the SI default
+    (tmp_path / "r.json").write_text(json.dumps(side))
+    np.testing.assert_allclose(read_recording(path).force, 1e3 * recording.force, rtol=1e-9)
+    with pytest.warns(DataWarning, match="declares force in kN, but --units says N; using N"):
+        np.testing.assert_allclose(read_recording(path, units="force=N").force, recording.force, rtol=1e-9)
+    with pytest.raises(RecordingError, match="unknown position unit 'furlong'"):
+        read_recording(path, units="position=furlong")

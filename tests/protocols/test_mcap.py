@@ -7,7 +7,7 @@ from mcap.writer import CompressionType
 
 import protocols.formats.mcap_read as mcap_read
 import protocols.formats.mcap_scan as scan
-from protocols import (DataWarning, RecordingError, SpringlikeWarning, TruncatedFileWarning, ramp_and_hold, read_mcap,
+from protocols import (DataWarning, RecordingError, SpringlikeWarning, TruncatedFileWarning, ramp_and_hold, read_mcap, read_recording,
                        write_mcap)
 from synthetic import LinearSubject
 from tests.protocols.mcap_helpers import BASE_NS, pose, wrench, write_ros2
@@ -74,7 +74,7 @@ def test_reads_a_rosbag2_written_by_rosbags(tmp_path):
                 js = T["sensor_msgs/msg/JointState"](header=hp, name=["shoulder", "elbow"], position=np.array([0.5, i * 1e-3]),
                                                      velocity=np.array([]), effort=np.array([]))
                 w.write(cj, tp, ts.serialize_cdr(js, "sensor_msgs/msg/JointState"))
-    rec = read_mcap(bag)
+    rec = read_recording(bag)  # a rosbag2 folder: the dispatcher sends it to read_bag
     # force samples outside the position stream's span are dropped; the rest interpolate it exactly (linear data)
     np.testing.assert_allclose(rec.force[:, 0], fx[1 : n - 1])
     np.testing.assert_allclose(rec.t, np.arange(1, n - 1) * 1e-3, atol=1e-12)

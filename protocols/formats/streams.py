@@ -1,0 +1,204 @@
+"""Message streams to a Recording: what every log of timestamped messages (MCAP, rosbag2, ROS 1) shares.
+
+A reader decodes its file into `Streams`: the force and handle-position
+messages with their stamps (ns), optional joint angles and phase markers, and
+the transforms needed for ``pose_frame``. `assemble` then does the rest the
+same way for every format: sorts and de-duplicates stamps, takes the handle
+position from TF when asked, rotates the wrench into the pose frame, checks
+that the motion is planar, interpolates position and joints onto the force's
+instants, applies the time range, units and force sign, and labels phases.
+
+Topic selection is shared too (`select_topic`): a topic is found by message
+type when exactly one topic has it, else it is named with ``--force-topic``,
+``--pose-topic``, ``--joint-topic`` or ``--phase-topic``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..epochs import PHASES, drop_leading_partial, drop_trailing_partial
+from ..errors import DataWarning, RecordingError, plain
+from ..recording import Recording
+from . import units as _units
+
+__all__ = ["Streams", "assemble", "select_topic", "topics_text", "clean_times", "merge_streams"]
+
+
+@dataclass
+class Streams:
+    """Decoded messages of one log (or of several files of one split log)."""
+
+    source: str
+    force_t: np.ndarray  # int64 ns
+    force: np.ndarray  # (n, 3) N, in force_frame
+    pose_t: np.ndarray | None = None  # None when the position comes from TF
+    pose: np.ndarray | None = None  # (m, 3) m
+    joints: tuple[np.ndarray, np.ndarray] | None = None  # (stamps ns, (k, n_joints) rad)
+    markers: list[tuple[int, str]] = field(default_factory=list)  # (ns, phase)
+    force_frame: str = ""
+    transforms: Any = None  # a tf.TransformBuffer when the file has /tf
+    meta: dict[str, Any] = field(default_factory=dict)
+    t0: int | None = None  # ns that is t = 0
+    time_source: str = "header"
+    declared_units: dict[str, str] | None = None  # None: SI, as ROS messages are (REP 103)
+
+
+def topics_text(table: dict[int, tuple[str, str]]) -> str:
+    """``/force (geometry_msgs/msg/WrenchStamped), ...`` for an error message."""
+    return ", ".join(f"{t} ({n})" for t, n in sorted(set(table.values()))) or "none"
+
+
+def select_topic(table: dict[int, tuple[str, str]], source: str, role: str, types: tuple[str, ...],
+                 topic: str | None, required: bool) -> list[int]:
+    """Ids (channels, connections) of the topic of `role`: the named one, else the one topic of its types.
+
+    `table` maps each id to (topic, message type).
+    """
+    if topic is not None:
+        ids = [i for i, (t, _) in table.items() if t == topic]
+        if not ids:
+            raise RecordingError(f"{source}: no topic {topic!r}; topics are: {topics_text(table)}")
+        bad = [table[i][1] for i in ids if table[i][1] not in types]
+        if bad:
+            raise RecordingError(f"{source}: topic {topic!r} has type {bad[0]}, expected {' or '.join(types)}")
+        return ids
+    topics = sorted({t for t, n in table.values() if n in types})
+    if len(topics) == 1:
+        return [i for i, (t, _) in table.items() if t == topics[0]]
+    if not topics:
+        if required:
+            raise RecordingError(f"{source}: no {' or '.join(types)} topic for the {role}; topics are: {topics_text(table)}")
+        return []
+    if required:
+        raise RecordingError(f"{source}: several {role} topics ({', '.join(topics)}); name one with --{role}-topic")
+    return []
+
+
+def clean_times(name: str, t: np.ndarray, *rest: np.ndarray, source: str):
+    """Sort by time; drop exact duplicates with a warning (an error when more than 1 % are duplicated)."""
+    order = np.argsort(t, kind="stable")
+    backward = int(np.sum(np.diff(t) < 0))
+    t = t[order]
+    rest = tuple(r[order] for r in rest)
+    dup = np.concatenate([[False], np.diff(t) == 0])
+    if dup.any() or backward:
+        n_dup = int(dup.sum())
+        if n_dup > 0.01 * t.size:
+            raise RecordingError(f"{source}: {n_dup} of {t.size} {name} timestamps are duplicated; the time base is broken")
+        warnings.warn(f"{source}: {name} stream: dropped {n_dup} duplicated and re-ordered {backward} "
+                      "out-of-order timestamps", DataWarning, stacklevel=4)
+        t = t[~dup]
+        rest = tuple(r[~dup] for r in rest)
+    return (t, *rest)
+
+
+def merge_streams(parts: list[Streams], source: str) -> Streams:
+    """One Streams from the files of a split log, in order; t = 0 and metadata come from the first."""
+    first = parts[0]
+    cat = lambda xs, width: np.concatenate(xs) if xs else np.zeros((0, width))  # noqa: E731
+    out = Streams(source=source, force_t=np.concatenate([p.force_t for p in parts]).astype(np.int64),
+                  force=cat([p.force for p in parts], 3), force_frame=first.force_frame, meta=first.meta,
+                  t0=first.t0, time_source=first.time_source, declared_units=first.declared_units,
+                  markers=[m for p in parts for m in p.markers], transforms=first.transforms)
+    if all(p.pose_t is not None for p in parts):
+        out.pose_t = np.concatenate([p.pose_t for p in parts]).astype(np.int64)
+        out.pose = cat([p.pose for p in parts], 3)
+    joints = [p.joints for p in parts if p.joints is not None]
+    if joints:
+        widths = {j[1].shape[1] for j in joints}
+        if len(widths) != 1:
+            raise RecordingError(f"{source}: the files carry different numbers of joints {sorted(widths)}")
+        out.joints = (np.concatenate([j[0] for j in joints]), np.concatenate([j[1] for j in joints]))
+    for p in parts[1:]:
+        if p.transforms is not None and out.transforms is not None:
+            out.transforms.extend(p.transforms)
+    return out
+
+
+def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str) -> np.ndarray:
+    markers = sorted(markers)
+    labels = [m[1] for m in markers]
+    bad = [x for x in labels if x not in PHASES]
+    if bad:
+        raise RecordingError(f"{source}: phase marker {plain(bad[0])} is not one of {', '.join(PHASES)}")
+    times = np.array([m[0] for m in markers], dtype=np.int64)
+    idx = np.searchsorted(times, t_ns, side="right") - 1
+    return np.where(idx >= 0, np.array(labels + ["baseline"])[idx], "baseline")
+
+
+def assemble(s: Streams, *, start: float | None = None, end: float | None = None, force_sign: float | None = None,
+             planar_tol: float = 1e-3, units: dict[str, str] | None = None, pose_frame: str | None = None,
+             ranged_read: bool = False) -> Recording:
+    """The Recording of decoded streams (see the module docstring); `ranged_read`: only part of the file was read."""
+    source = s.source
+    in_range = " in the time range" if ranged_read else ""
+    if s.force_t.size == 0:
+        raise RecordingError(f"{source}: the force topic has no messages{in_range}")
+    resolved = _units.resolve_units(units, s.declared_units, source)
+    k_time, k_pos = _units.scale(resolved, "time"), _units.scale(resolved, "position")
+    k_force, k_angle = _units.scale(resolved, "force"), _units.scale(resolved, "angle")
+    stamps_f, force = clean_times("force", s.force_t, s.force, source=source)
+    t0 = s.t0
+    if pose_frame is not None:
+        if s.transforms is None:
+            raise RecordingError(f"{source}: --pose-frame needs /tf or /tf_static messages, and the file has none")
+        parent, child = pose_frame
+        stamps_p = stamps_f
+        pos = s.transforms.origin(parent, child, stamps_f)
+        if s.force_frame and s.force_frame != parent:
+            rot = s.transforms.rotation(parent, s.force_frame, stamps_f)
+            force = np.einsum("nij,nj->ni", rot, force)
+    else:
+        if s.pose_t is None or s.pose_t.size == 0:
+            raise RecordingError(f"{source}: the position topic has no messages{in_range}")
+        stamps_p, pos = clean_times("position", s.pose_t, s.pose, source=source)
+    if t0 is None:
+        t0 = int(min(stamps_f.min(), stamps_p.min()))
+    pos = pos * k_pos
+    if pos.shape[1] > 2 and pos.shape[0]:
+        zr = float(np.ptp(pos[:, 2]))
+        if zr > planar_tol:
+            raise RecordingError(f"{source}: the handle position is not planar: z varies by {1e3 * zr:.3g} mm "
+                                 f"(more than {1e3 * planar_tol:g} mm)")
+    keep = (stamps_f >= stamps_p[0]) & (stamps_f <= stamps_p[-1])
+    if start is not None:
+        keep &= stamps_f >= t0 + int(round(start * 1e9))
+    if end is not None:
+        keep &= stamps_f <= t0 + int(round(end * 1e9))
+    if keep.sum() < 2:
+        raise RecordingError(f"{source}: fewer than 2 force samples overlap the position stream" +
+                             (" in the time range" if start is not None or end is not None else ""))
+    stamps_f, force = stamps_f[keep], force[keep]
+    rel_f = (stamps_f - t0).astype(float)
+    rel_p = (stamps_p - t0).astype(float)
+    position = np.column_stack([np.interp(rel_f, rel_p, pos[:, k]) for k in range(2)])
+    _units.warn_if_mm(position, resolved, source)
+    joint_angles = None
+    if s.joints is not None and s.joints[1].size:
+        jt, q = clean_times("joint", s.joints[0], s.joints[1], source=source)
+        rel_j = (jt - t0).astype(float)
+        joint_angles = k_angle * np.column_stack([np.interp(rel_f, rel_j, q[:, k]) for k in range(q.shape[1])])
+    phase = _phase_labels(stamps_f, s.markers, source) if s.markers else None
+    if phase is not None and start is not None:
+        phase, _ = drop_leading_partial(phase)
+    if phase is not None:
+        phase, _ = drop_trailing_partial(phase, source=source, t=k_time * rel_f / 1e9)
+    meta = dict(s.meta)
+    sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
+    if sign not in (1, -1, 1.0, -1.0):
+        raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
+    meta.update(source=source, force_sign=1.0 if force_sign is None else float(sign), start_time_ns=int(t0),
+                time_source=s.time_source, units=_units.si_units(), units_in_file=_units.in_file(resolved))
+    if pose_frame is not None:
+        meta["pose_frame"] = f"{pose_frame[0]}:{pose_frame[1]}"
+        meta["force_frame"] = s.force_frame or pose_frame[0]
+    try:
+        return Recording(t=k_time * rel_f / 1e9, position=position, force=float(sign) * k_force * force[:, :2],
+                         joint_angles=joint_angles, phase=phase, metadata=meta)
+    except RecordingError as exc:
+        raise RecordingError(f"{source}: {exc}") from None

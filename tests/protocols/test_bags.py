@@ -1,0 +1,140 @@
+"""rosbag2 (sqlite3, MCAP, split), ROS 1 and TF: each written by rosbags' own writer, each recovers the CSV's K."""
+
+import sqlite3
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ident import fit_static
+from protocols import DataWarning, RecordingError, ramp_and_hold, read_recording, write_csv
+from synthetic import LinearSubject
+from tests.protocols.bag_helpers import messages, write_rosbag1, write_rosbag2, write_split
+
+
+@pytest.fixture(scope="module")
+def recording():
+    return LinearSubject(K=[[320, 15], [-25, 210]], name="S02").simulate(
+        ramp_and_hold(directions=4, repetitions=2, seed=3), seed=11)
+
+
+@pytest.fixture(scope="module")
+def csv_K(recording, tmp_path_factory):
+    path = write_csv(recording, tmp_path_factory.mktemp("csv") / "r.csv")
+    return fit_static(read_recording(path)).K
+
+
+@pytest.fixture(scope="module")
+def msgs(recording):
+    return messages(recording)
+
+
+def _check(rec, recording, csv_K):
+    np.testing.assert_allclose(rec.t, recording.t, atol=1e-9)
+    np.testing.assert_allclose(rec.position, recording.position, atol=1e-12)
+    np.testing.assert_allclose(rec.force, recording.force, atol=1e-9)
+    np.testing.assert_array_equal(rec.phase, recording.phase)
+    np.testing.assert_allclose(fit_static(rec).K, csv_K, rtol=1e-9)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_rosbag2_folder(tmp_path, msgs, recording, csv_K, storage):
+    bag = write_rosbag2(msgs, tmp_path / "bag", storage)
+    _check(read_recording(bag), recording, csv_K)
+
+
+def test_single_db3_file(tmp_path, msgs, recording, csv_K):
+    bag = write_rosbag2(msgs, tmp_path / "bag", "sqlite3")
+    _check(read_recording(bag / "bag.db3"), recording, csv_K)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_split_bag_reads_as_the_unsplit_one(tmp_path, msgs, recording, csv_K, storage):
+    whole = read_recording(write_rosbag2(msgs, tmp_path / "whole", storage))
+    split = write_split(msgs, tmp_path / "split", parts=3, storage=storage)
+    assert len(list(split.glob("*.db3" if storage == "sqlite3" else "*.mcap"))) == 3
+    rec = read_recording(split)
+    np.testing.assert_array_equal(rec.t, whole.t)
+    np.testing.assert_array_equal(rec.force, whole.force)
+    np.testing.assert_array_equal(rec.position, whole.position)
+    _check(rec, recording, csv_K)
+
+
+def test_split_bag_with_a_file_missing(tmp_path, msgs):
+    split = write_split(msgs, tmp_path / "split", parts=2, storage="mcap")
+    (split / "split_1.mcap").unlink()
+    with pytest.raises(RecordingError, match="metadata.yaml lists split_1.mcap, which the folder does not hold"):
+        read_recording(split)
+
+
+def test_ros1_bag(tmp_path, recording, csv_K):
+    bag = write_rosbag1(messages(recording, ros1=True), tmp_path / "r.bag")
+    _check(read_recording(bag), recording, csv_K)
+
+
+def test_bag_topic_selection_and_time_range(tmp_path, msgs, recording):
+    bag = write_rosbag2(msgs, tmp_path / "bag", "sqlite3")
+    with pytest.raises(RecordingError, match=r"no topic '/nope'; topics are: /ft \(geometry_msgs/msg/WrenchStamped\)"):
+        read_recording(bag, force_topic="/nope")
+    with pytest.raises(RecordingError, match="topic '/handle' has type geometry_msgs/msg/PoseStamped"):
+        read_recording(bag, force_topic="/handle")
+    with pytest.warns(DataWarning, match="ends during the hold"):
+        part = read_recording(bag, start=1.0, end=2.0)
+    keep = (recording.t >= 1.0 - 1e-9) & (recording.t <= 2.0 + 1e-9)
+    np.testing.assert_allclose(part.force, recording.force[keep], atol=1e-9)
+
+
+def test_corrupt_sqlite3_is_one_line(tmp_path, msgs):
+    bag = write_rosbag2(msgs, tmp_path / "bag", "sqlite3")
+    db = bag / "bag.db3"
+    raw = bytearray(db.read_bytes())
+    raw[:16] = b"not a database!!"
+    db.write_bytes(bytes(raw))
+    with pytest.raises(RecordingError, match=r"corrupt sqlite3 database|not a readable rosbag2") as err:
+        read_recording(bag)
+    assert "\n" not in str(err.value)
+    with pytest.raises(sqlite3.DatabaseError):  # the damage is real: sqlite itself refuses the file
+        sqlite3.connect(db).execute("select * from messages").fetchall()
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_tf_pose_and_rotated_sensor_frame(tmp_path, recording, csv_K, storage):
+    angle = 0.4 + 0.2 * np.sin(recording.t)  # the tool turns about z while the hand is displaced
+    sensor = Rotation.from_euler("xz", [np.pi, 0.7])  # the sensor is mounted upside down and turned
+    bag = write_rosbag2(messages(recording, tf={"angle": angle, "sensor": sensor}), tmp_path / "bag", storage)
+    with pytest.raises(RecordingError, match="no PoseStamped|no geometry_msgs/msg/PoseStamped"):
+        read_recording(bag)  # the pose is only on /tf
+    rec = read_recording(bag, pose_frame="base_link:tool0")
+    assert rec.metadata["force_frame"] == "ft_sensor"
+    _check(rec, recording, csv_K)
+    with pytest.raises(RecordingError, match=r"no transform from 'base_link' to 'gripper' .*the file has: "
+                                             r"base_link -> tool0, tool0 -> ft_sensor \(static\)"):
+        read_recording(bag, pose_frame="base_link:gripper")
+
+
+def test_lfs_pointer(tmp_path):
+    p = tmp_path / "trial.mcap"
+    p.write_text("version https://git-lfs.github.com/spec/v1\noid sha256:4d7a\nsize 12345\n")
+    with pytest.raises(RecordingError, match=r"a Git LFS pointer, not the recording itself; run `git lfs pull`"):
+        read_recording(p)
+
+
+def test_transform_chain_against_homogeneous_matrices():
+    """A chain walked forwards and backwards (world -> a, b -> a, b -> c) equals the product of 4x4 matrices."""
+    from protocols.formats.tf import TransformBuffer
+
+    rng = np.random.default_rng(4)
+    t = np.array([0, 10, 20], np.int64) * 1_000_000
+    buf, mats = TransformBuffer("test"), {}
+    for parent, child in [("world", "a"), ("b", "a"), ("b", "c")]:
+        rot = Rotation.random(3, random_state=rng)
+        xyz = rng.normal(size=(3, 3))
+        buf.add(parent, child, t, xyz, rot.as_quat())
+        m = np.tile(np.eye(4), (3, 1, 1))
+        m[:, :3, :3], m[:, :3, 3] = rot.as_matrix(), xyz
+        mats[(parent, child)] = m
+    want = mats[("world", "a")] @ np.linalg.inv(mats[("b", "a")]) @ mats[("b", "c")]
+    np.testing.assert_allclose(buf.origin("world", "c", t), want[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(buf.rotation("world", "c", t), want[:, :3, :3], atol=1e-12)
+    mid = buf.origin("world", "a", np.array([5_000_000]))  # halfway: linear in translation
+    np.testing.assert_allclose(mid[0], 0.5 * (mats[("world", "a")][0, :3, 3] + mats[("world", "a")][1, :3, 3]))
