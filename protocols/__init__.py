@@ -26,6 +26,12 @@ from .jsonutil import read_sidecar, sidecar_path, to_jsonable
 from .formats.mcap_read import TIME_SOURCES, read_mcap
 from .formats.mcap_write import PROFILES, write_mcap
 from .formats.parquetfile import read_parquet, write_parquet
+from .formats.c3d import read_c3d, write_c3d
+from .formats.kinarm import read_kinarm_zip
+from .formats.matlab import read_mat, write_mat
+from .formats.rosbag import read_bag
+from .formats.tf import parse_pose_frame
+from .formats.units import parse_units
 from .recording import Recording
 from .schedule import Schedule, min_jerk, ramp_and_hold, read_schedule, write_schedule
 from .stochastic import STOCHASTIC_KINDS, multisine, stochastic
@@ -37,6 +43,7 @@ __all__ = [
     "detect_phases", "labels_from_schedule", "with_command", "with_epochs",
     "read_recording", "write_recording", "READERS", "WRITERS",
     "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
+    "read_bag", "read_c3d", "write_c3d", "read_kinarm_zip", "read_mat", "write_mat", "parse_units", "parse_pose_frame",
     "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",
     "SPRINGLIKE_VERSION", "validate_metadata", "atomic_path", "check_writable", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
     "SpringlikeError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",

@@ -56,11 +56,15 @@ def _posture_text(meta: dict) -> str | None:
 
 
 def fit_one(path: str, method: str = "static", options: dict | None = None, alpha: float = 0.05,
-            min_ratio: float = 0.05, thumbnail: bool = True) -> dict[str, Any]:
-    """Read and fit one recording; return its table row (never raises)."""
+            min_ratio: float = 0.05, thumbnail: bool = True, reader: dict | None = None) -> dict[str, Any]:
+    """Read and fit one recording; return its table row (never raises).
+
+    `reader`: the reader options (``read_recording``'s, plus ``schedule``, a schedule file for logs
+    without phase labels), as ``springlike report`` takes them from its command line.
+    """
     import warnings
 
-    from protocols import SpringlikeError, read_recording, with_epochs
+    from protocols import SpringlikeError, read_recording, read_schedule, with_command, with_epochs
 
     from .pages import run_fit
 
@@ -71,7 +75,12 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rec = with_epochs(read_recording(path))
+            reader = dict(reader or {})
+            schedule = read_schedule(reader.pop("schedule")) if reader.get("schedule") else None
+            rec = read_recording(path, **reader)
+            if schedule is not None and rec.commanded is None:
+                rec = with_command(rec, schedule)
+            rec = with_epochs(rec, schedule if rec.phase is None else None)
             fit = run_fit(rec, method, **(options or {}))
         d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
         meta = rec.metadata
@@ -134,8 +143,8 @@ class BatchResult:
         return sum(1 for r in self.rows if r.get("flag"))
 
 
-def _iter_rows(paths, method, options, alpha, min_ratio, workers, scheduler):
-    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio)
+def _iter_rows(paths, method, options, alpha, min_ratio, workers, scheduler, reader=None):
+    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio, reader=reader or {})
     if scheduler:
         try:
             from dask.distributed import Client, as_completed
@@ -218,8 +227,11 @@ def _pool_rows(paths, args, workers, fit=None):
 def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, method: str = "static",
               options: dict | None = None, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, use_holm: bool = False, alpha: float = 0.05,
-              min_ratio: float = 0.05, progress: bool | None = None) -> BatchResult:
-    """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html."""
+              min_ratio: float = 0.05, progress: bool | None = None, reader: dict | None = None) -> BatchResult:
+    """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html.
+
+    `reader` holds the reader options every recording is read with (see `fit_one`).
+    """
     from tqdm import tqdm
 
     from protocols import SpringlikeError, check_writable
@@ -249,7 +261,7 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
     show = sys.stderr.isatty() if progress is None else progress
     with open(log, "a", encoding="utf-8") as fh, tqdm(total=len(paths), initial=len(paths) - len(todo), unit="rec",
                                                       disable=not show, file=sys.stderr) as bar:
-        for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, scheduler):
+        for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, scheduler, reader):
             fh.write(json.dumps(row) + "\n")
             fh.flush()
             os.fsync(fh.fileno())

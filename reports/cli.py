@@ -27,6 +27,8 @@ from protocols import (
     SpringlikeWarning,
     multisine,
     parse_columns,
+    parse_pose_frame,
+    parse_units,
     ramp_and_hold,
     read_recording,
     read_schedule,
@@ -225,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=_fraction, default=0.05)
     p.add_argument("--min-ratio", type=_number(0, 10), default=0.05)
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
+    _reader_options(p)
 
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
     p.add_argument("--protocol", help="a ramp-and-hold schedule file (default: compare candidate protocols)")
@@ -262,16 +265,24 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
                    help="MCAP: skip the chunks' CRC-32 check (a damaged chunk then decodes silently)")
     g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
     g.add_argument("--units", help="the file's units, e.g. position=mm,force=N,angle=deg (wins over what the file declares)")
+    g.add_argument("--arm", choices=("right", "left"), help="KINARM (C3D, exam .zip, exam_load .mat): which arm (default right)")
+    g.add_argument("--onset-event", metavar="NAME", help="KINARM: the event marking each perturbation's onset")
     g.add_argument("--pose-frame", metavar="PARENT:CHILD",
                    help="bags and MCAP: the handle position as CHILD's origin in PARENT, from /tf and /tf_static")
 
 
+def _reader_kwargs(args) -> dict:
+    """The reader options given on the command line (None for those not given), as `read_recording` takes them."""
+    return dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
+                start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
+                joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
+                validate_crcs=args.validate_crcs, units=args.units, pose_frame=args.pose_frame,
+                arm=args.arm, onset_event=args.onset_event)
+
+
 def _read(args, path=None):
     """The recording named on the command line (or `path`), with epochs from its labels, --schedule or detection."""
-    options = dict(columns=parse_columns(args.columns) if args.columns else None, force_sign=args.force_sign,
-                   start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
-                   joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
-                   validate_crcs=args.validate_crcs, units=args.units, pose_frame=args.pose_frame)
+    options = _reader_kwargs(args)
     recording = read_recording(args.recording if path is None else path, **options)
     schedule = read_schedule(args.schedule) if args.schedule else None
     if schedule is not None and recording.commanded is None:
@@ -381,7 +392,8 @@ def _fit_options(args) -> dict:
              "frf": ("band", "segment", "instrument"),
              "irf": ("max_lag",),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
-    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame")
+    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
+              "arm", "onset_event")
     return {"method": args.method, **{n: getattr(args, n) for n in names},
             **{n: getattr(args, n) for n in reader if getattr(args, n, None) is not None},
             "alpha": args.alpha, "min_ratio": args.min_ratio}
@@ -475,9 +487,14 @@ def _cmd_report(args) -> int:
     if args.scheduler is not None and not _looks_like_address(args.scheduler):
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
     options = {"variant": args.variant} if args.method != "timevarying" else {}
+    reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
+    parse_units(args.units)  # checked once here, not once per recording
+    parse_pose_frame(args.pose_frame)
+    if args.schedule:
+        reader["schedule"] = args.schedule
     result = run_batch(args.recordings, args.out, method=args.method, options=options, workers=args.workers,
                        scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,
-                       alpha=args.alpha, min_ratio=args.min_ratio)
+                       alpha=args.alpha, min_ratio=args.min_ratio, reader=reader)
     n = len(result.rows)
     print(f"{args.out}: {n - result.n_failed} of {n} recordings fitted, {result.n_flagged} flagged, "
           f"{result.n_failed} failed; results.csv, results.parquet, report.html")

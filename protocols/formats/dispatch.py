@@ -9,7 +9,10 @@ from typing import Any
 
 from ..errors import RecordingError
 from ..recording import Recording
+from .c3d import read_c3d, write_c3d
 from .csvfile import read_csv, write_csv
+from .kinarm import read_kinarm_zip
+from .matlab import read_mat, write_mat
 from .mcap_read import read_mcap
 from .mcap_write import write_mcap
 from .parquetfile import read_parquet, write_parquet
@@ -20,8 +23,8 @@ from .units import parse_units
 __all__ = ["read_recording", "write_recording", "READERS", "WRITERS", "LFS_POINTER"]
 
 READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap, ".db3": read_bag, ".bag": read_bag,
-           "rosbag2 folder": read_bag}
-WRITERS = {".csv": write_csv, ".parquet": write_parquet, ".mcap": write_mcap}
+           "rosbag2 folder": read_bag, ".c3d": read_c3d, ".zip": read_kinarm_zip, ".mat": read_mat}
+WRITERS = {".csv": write_csv, ".parquet": write_parquet, ".mcap": write_mcap, ".c3d": write_c3d, ".mat": write_mat}
 #: The first bytes of a Git LFS pointer file, which stands in for a file not yet pulled.
 LFS_POINTER = b"version https://git-lfs"
 
@@ -70,7 +73,7 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
 
 
 def write_recording(recording: Recording, path: str | os.PathLike, **options: Any) -> Path:
-    """Write a recording with the writer its suffix names (.csv, .parquet or .mcap)."""
+    """Write a recording with the writer its suffix names (see `WRITERS`)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in WRITERS:

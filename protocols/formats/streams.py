@@ -139,7 +139,9 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
     in_range = " in the time range" if ranged_read else ""
     if s.force_t.size == 0:
         raise RecordingError(f"{source}: the force topic has no messages{in_range}")
-    resolved = _units.resolve_units(units, s.declared_units, source)
+    declared = s.declared_units if s.declared_units is not None else {"time": "s", "position": "m", "force": "N",
+                                                                      "angle": "rad"}  # REP 103
+    resolved = _units.resolve_units(units, declared, source)
     k_time, k_pos = _units.scale(resolved, "time"), _units.scale(resolved, "position")
     k_force, k_angle = _units.scale(resolved, "force"), _units.scale(resolved, "angle")
     stamps_f, force = clean_times("force", s.force_t, s.force, source=source)

@@ -37,7 +37,7 @@ def parse_pose_frame(spec: str | tuple[str, str] | None) -> tuple[str, str] | No
             parent = ""
     parent, child = parent.strip().lstrip("/"), child.strip().lstrip("/")
     if not parent or not child or parent == child:
-        raise RecordingError(f"invalid value for --pose-frame: expected PARENT:CHILD with two different frames "
+        raise RecordingError(f"--pose-frame: expected PARENT:CHILD with two different frames "
                              f"(e.g. base_link:tool0), but got {spec!r}")
     return parent, child
 

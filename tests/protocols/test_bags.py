@@ -138,3 +138,29 @@ def test_transform_chain_against_homogeneous_matrices():
     np.testing.assert_allclose(buf.rotation("world", "c", t), want[:, :3, :3], atol=1e-12)
     mid = buf.origin("world", "a", np.array([5_000_000]))  # halfway: linear in translation
     np.testing.assert_allclose(mid[0], 0.5 * (mats[("world", "a")][0, :3, 3] + mats[("world", "a")][1, :3, 3]))
+
+
+def test_cli_reads_bags_with_tf_and_refuses_bad_reader_options(tmp_path, recording, csv_K, capsys):
+    import json
+
+    from reports import main
+    from tests.reports.test_cli import _one_line_error
+
+    angle = np.full(recording.t.shape, 0.3)
+    bag = write_rosbag2(messages(recording, tf={"angle": angle, "sensor": Rotation.from_euler("y", np.pi)}),
+                        tmp_path / "bag", "sqlite3")
+    out = tmp_path / "fit.json"
+    assert main(["fit", str(bag), "--pose-frame", "base_link:tool0", "--json", str(out)]) == 0
+    fit = json.loads(out.read_text())
+    np.testing.assert_allclose(fit["K"], csv_K, rtol=1e-9)
+    assert fit["options"]["pose_frame"] == "base_link:tool0"
+    capsys.readouterr()
+    for argv, match in [(["--pose-frame", "tool0"], "--pose-frame: expected PARENT:CHILD"),
+                        (["--units", "position=furlong"], "unknown position unit 'furlong'"),
+                        (["--units", "speed=fast"], "unknown quantity 'speed'"),
+                        (["--arm", "left"], "option(s) arm do not apply to folders")]:
+        assert main(["fit", str(bag)] + argv) == 2
+        _one_line_error(capsys, match)
+    with pytest.warns(DataWarning, match="declares position in m, but --units says mm"):
+        rec = read_recording(bag, pose_frame="base_link:tool0", units="position=mm")
+    np.testing.assert_allclose(rec.position, 1e-3 * read_recording(bag, pose_frame="base_link:tool0").position)

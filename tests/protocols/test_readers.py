@@ -59,3 +59,23 @@ def test_option_that_does_not_apply(tmp_path, recording):
     path = write_recording(recording, tmp_path / "r.csv")
     with pytest.raises(RecordingError, match="force_topic do not apply to .csv"):
         read_recording(path, force_topic="/f")
+
+
+#: Lab formats carry no phase labels (epochs are detected on reading) and C3D stores float32.
+LAB_FORMATS = [("c3d", 1e-6), ("mat", 1e-12)]
+
+
+@pytest.mark.parametrize("suffix,rtol", LAB_FORMATS, ids=[s for s, _ in LAB_FORMATS])
+def test_lab_format_conformance(tmp_path, recording, suffix, rtol):
+    """Write, read, compare to the format's precision; write the read recording again: it reads back the same."""
+    first = write_recording(recording, tmp_path / f"one.{suffix}")
+    back = read_recording(first)
+    np.testing.assert_allclose(back.t, recording.t - recording.t[0], rtol=0, atol=1e-9)
+    for name in ("position", "force", "commanded", "joint_angles"):
+        np.testing.assert_allclose(getattr(back, name), getattr(recording, name), rtol=rtol, atol=rtol)
+    assert back.metadata["truth"] == recording.metadata["truth"]
+    assert back.metadata["source"] == str(first)
+    assert len(back.epochs) == len(recording.epochs)  # detected from the command: the same epochs
+    second = read_recording(write_recording(back, tmp_path / f"two.{suffix}"))
+    for name in ("t", "position", "force", "commanded", "joint_angles", "phase", "epoch"):
+        np.testing.assert_array_equal(getattr(second, name), getattr(back, name))

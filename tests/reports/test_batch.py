@@ -214,3 +214,26 @@ def test_workers_die_with_a_killed_batch(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_report_takes_reader_options(tmp_path, recordings, capsys):
+    """`report` reads every recording with the reader options, as `fit` does: two files in mm with --units."""
+    from protocols import read_recording
+
+    mm = []
+    for k, path in enumerate(recordings[:2]):
+        frame = pd.read_csv(path)
+        frame[["x", "y"]] *= 1e3
+        frame.to_csv(tmp_path / f"mm{k}.csv", index=False, float_format="%.12g")
+        mm.append(str(tmp_path / f"mm{k}.csv"))
+    assert main(["report", *mm, "--out", str(tmp_path / "a"), "--workers", "1"]) == 2  # read as m: implausible
+    capsys.readouterr()
+    assert main(["report", *mm, "--out", str(tmp_path / "b"), "--workers", "1", "--units", "position=mm"]) == 0
+    table = pd.read_csv(tmp_path / "b" / "results.csv")
+    from ident import fit_static
+
+    want = [fit_static(read_recording(p)).K[0, 0] for p in recordings[:2]]
+    np.testing.assert_allclose(table["Kxx"], want, rtol=1e-6)
+    assert main(["report", *mm, "--out", str(tmp_path / "c"), "--units", "position=parsec"]) == 2
+    assert "unknown position unit 'parsec'" in capsys.readouterr().err
+    assert not (tmp_path / "c" / "results.csv").exists()
