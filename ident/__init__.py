@@ -17,6 +17,7 @@ from .stiffness import Ellipse, Stiffness, orientation_deg
 from .summary import dynamic_summary, posture_text, static_summary
 from .frf import FrfFit, fit_frf
 from .irf import IrfFit, fit_irf
+from .cascade import REFLEX_NONLINEARITIES, CascadeFit, fit_cascade
 from .kalman import PROCESS_NOISE_GROUPS, fit_kalman, kalman_loglik
 from .timevarying import TimeVaryingFit, fit_ensemble
 
@@ -27,7 +28,7 @@ __all__ = [
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
-    "fit_frf", "FrfFit", "fit_irf", "IrfFit", "remove_handle_mass", "subtract_calibration",
+    "fit_frf", "FrfFit", "fit_irf", "IrfFit", "fit_cascade", "CascadeFit", "REFLEX_NONLINEARITIES", "remove_handle_mass", "subtract_calibration",
     "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GROUPS", "kalman_loglik",
     "joint_stiffness", "JointStiffness", "posture_from_metadata",
     "NoiseModel", "StaticDesign", "predict_static", "predict_dynamic", "power", "min_detectable_ratio",

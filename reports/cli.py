@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
+from ident import DYNAMIC_VARIANTS, REFLEX_NONLINEARITIES, fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
 from protocols import (
     SPRINGLIKE_VERSION,
@@ -179,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
     p.add_argument("recording")
-    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "timevarying"], default="static")
+    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
@@ -199,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="irf: the two-sided IRF's lags, -L to +L, s (default 0.05)")
     p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
                    help="frf: Welch segment length, s (default 4)")
+    p.add_argument("--reflex-nonlinearity", choices=REFLEX_NONLINEARITIES, default=None,
+                   help="cascade: the reflex's static nonlinearity on the delayed velocity (default linear)")
+    p.add_argument("--reflex-delay", type=_number(0.001, 0.5, unit="s"), default=None, metavar="S",
+                   help="cascade: the reflex delay, s (default: profile likelihood over 10-100 ms)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=_positive, help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
@@ -380,7 +384,7 @@ def _cmd_synth(args) -> int:
 
 def _check_variant(method: str, variant: str) -> None:
     allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "frf": ("unconstrained",), "irf": ("unconstrained",),
-               "timevarying": ("unconstrained",)}[method]
+               "cascade": ("unconstrained",), "timevarying": ("unconstrained",)}[method]
     if variant not in allowed:
         raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
 
@@ -391,6 +395,7 @@ def _fit_options(args) -> dict:
              "dynamic": ("variant", "cutoff", "delay", "instrument"),
              "frf": ("band", "segment", "instrument"),
              "irf": ("max_lag",),
+             "cascade": ("reflex_nonlinearity", "reflex_delay", "cutoff", "instrument"),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
     reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
               "arm", "onset_event")
@@ -411,6 +416,9 @@ def _fit_with(args, recording):
         return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument)
     if args.method == "irf":
         return fit_irf(recording, max_lag=args.max_lag)
+    if args.method == "cascade":
+        return fit_cascade(recording, nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay,
+                           cutoff=args.cutoff, instrument=args.instrument)
     if args.tv_method == "kalman":
         return fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
     return fit_ensemble(recording, cutoff=args.cutoff)
@@ -421,6 +429,10 @@ def _cmd_fit(args) -> int:
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
+    if (args.reflex_nonlinearity is not None or args.reflex_delay is not None) and args.method != "cascade":
+        raise UsageError("--reflex-nonlinearity and --reflex-delay apply to --method cascade only")
+    if args.method == "cascade" and (args.calibration or args.handle_mass is not None or args.report):
+        raise UsageError("--calibration, --handle-mass and --report do not apply to --method cascade yet")
     if args.calibration and args.method in ("timevarying", "irf"):
         raise UsageError("--calibration applies to the static, dynamic and frf methods")
     if args.handle_mass is not None and args.method not in ("dynamic", "frf"):

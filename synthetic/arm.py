@@ -7,14 +7,19 @@
   with unit moment arms; DESIGN.md's arm has k = (9, 10, 6) N m/rad, giving
   R = [[15, 6], [6, 16]], and k_v = (1.4, 1.5, 0.9), giving
   R_v = [[2.3, 0.9], [0.9, 2.4]] N m s/rad.
-- Reflexes: T = -G_p dq(t - d) - G_v dqdot(t - d) about the equilibrium, delay
-  d (default 25 ms). Unequal heteronymous gains, G_p[0, 1] != G_p[1, 0], are
-  the only source of curl.
+- Reflexes: T = -G_p dq(t - d) - G_v g(dqdot(t - d)) about the equilibrium,
+  delay d (default 25 ms); g is the identity, or with ``"rectify": "velocity"``
+  the half-wave rectification max(., 0) of each joint's velocity, as spindles
+  respond to stretch in one direction only (a Hammerstein reflex pathway).
+  Unequal heteronymous gains, G_p[0, 1] != G_p[1, 0], are the only source of curl.
 - The robot is a stiff position servo (default 30 kN/m, 100 N s/m) between the
   commanded handle position and the hand; the logged force is the force the
   hand exerts on the handle.
 - Ground truth at the posture: R_total = R + G_p, K = J^-T R_total J^-1,
-  B = J^-T (R_v + G_v) J^-1 (the delay ignored), M = W^-1.
+  B = J^-T (R_v + G_v) J^-1 (the delay ignored), M = W^-1; and per pathway
+  K_intrinsic = J^-T R J^-1, B_intrinsic = J^-T R_v J^-1, K_reflex = J^-T G_p J^-1,
+  B_reflex = J^-T G_v J^-1 (the velocity gain before any rectification),
+  reflex_delay_s and reflex_rectify.
 
 JSON (``"type": "arm"``), every key optional but ``type``::
 
@@ -26,7 +31,7 @@ JSON (``"type": "arm"``), every key optional but ``type``::
                  "stiffness": [9, 10, 6], "viscosity": [1.4, 1.5, 0.9],
                  "coactivation": 1.0},
      "reflex": {"position_gain": [[0, 0], [0, 0]], "velocity_gain": [[0, 0], [0, 0]],
-                "delay": 0.025},
+                "delay": 0.025, "rectify": null},  # or "velocity"
      "robot": {"stiffness": 30000, "damping": 100},
      "noise": {"force_rms": 0.1, "position_rms": 2e-5, "drift_rms": 0.0,
                "drift_bandwidth": 0.1, "tremor_amplitude": 0.0,
@@ -124,6 +129,7 @@ class Reflex:
     position_gain: Any = ((0.0, 0.0), (0.0, 0.0))
     velocity_gain: Any = ((0.0, 0.0), (0.0, 0.0))
     delay: float = 0.025
+    rectify: str | None = None  # None, or "velocity": the velocity pathway sees max(dqdot, 0)
 
     def __post_init__(self) -> None:
         gp = np.array(self.position_gain, dtype=float)
@@ -131,10 +137,12 @@ class Reflex:
         object.__setattr__(self, "position_gain", _matrix("reflex.position_gain", gp, (n, n)))
         object.__setattr__(self, "velocity_gain", _matrix("reflex.velocity_gain", self.velocity_gain, (n, n)))
         _nonneg("reflex", delay=self.delay)
+        if self.rectify not in (None, "velocity"):
+            raise SubjectError(f"'reflex.rectify' must be null or \"velocity\", but got {plain(self.rectify)}")
 
     def to_dict(self) -> dict[str, Any]:
         return {"position_gain": self.position_gain.tolist(), "velocity_gain": self.velocity_gain.tolist(),
-                "delay": self.delay}
+                "delay": self.delay, "rectify": self.rectify}
 
 
 @dataclass(frozen=True)
@@ -236,9 +244,15 @@ class ArmSubject(Subject):
         K = self.endpoint_stiffness()
         B = joint_to_endpoint_stiffness(self.joint_viscosity(), q, self.chain)
         M = np.linalg.inv(self.chain.endpoint_mobility(q))
+        to_end = lambda r: joint_to_endpoint_stiffness(r, q, self.chain).tolist()  # noqa: E731
         return {"K": K.tolist(), "B": B.tolist(), "M": ((M + M.T) / 2).tolist(), "R": self.joint_stiffness().tolist(),
                 "R_intrinsic": self.joint_stiffness(reflex=False).tolist(),
                 "reflex_position_gain": self.reflex.position_gain.tolist(),
+                "reflex_velocity_gain": self.reflex.velocity_gain.tolist(),
+                "K_intrinsic": to_end(self.joint_stiffness(reflex=False)),
+                "B_intrinsic": to_end(self.joint_viscosity(reflex=False)),
+                "K_reflex": to_end(self.reflex.position_gain), "B_reflex": to_end(self.reflex.velocity_gain),
+                "reflex_delay_s": self.reflex.delay, "reflex_rectify": self.reflex.rectify,
                 "q_deg": np.degrees(q).tolist(), "posture": self.hand.tolist()}
 
     # -- JSON ----------------------------------------------------------------------

@@ -151,6 +151,7 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     Kr = np.array([s.robot.stiffness for s in subjects])[:, None]
     Br = np.array([s.robot.damping for s in subjects])[:, None]
     delay = np.array([int(round(s.reflex.delay / h)) for s in subjects])
+    rectify = np.array([s.reflex.rectify == "velocity" for s in subjects])[:, None]
     ring = int(delay.max()) + 1
     has_reflex = bool(np.any(Gp) or np.any(Gv))
     tremor_amp = np.array([s.noise.tremor_amplitude for s in subjects])[:, None]
@@ -215,6 +216,7 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
                 ready = ((k - delay) >= 0)[:, None]
                 dq_del = np.where(ready, hist_dq[past, rows], 0.0)
                 dqd_del = np.where(ready, hist_dqd[past, rows], 0.0)
+                dqd_del = np.where(rectify, np.maximum(dqd_del, 0.0), dqd_del)
                 t_reflex = -(Gp @ dq_del[:, :, None])[:, :, 0] - (Gv @ dqd_del[:, :, None])[:, :, 0]
             q, qd = rk4_step(accel, q, qd, h, (*s0[:4], t_reflex, s0[4]), (*s_mid[:4], t_reflex, s_mid[4]),
                              (*s1[:4], t_reflex, s1[4]))
@@ -258,6 +260,7 @@ def _metadata(s: ArmSubject, seed, schedule: Schedule, factors, R_trial, virtual
     r_total = R_trial + s.reflex.position_gain
     truth["K"] = joint_to_endpoint_stiffness(r_total, s.q0, s.chain).tolist()
     truth["R"] = r_total.tolist()
+    truth["K_intrinsic"] = joint_to_endpoint_stiffness(R_trial, s.q0, s.chain).tolist()
     truth["stiffness_factors"] = np.asarray(factors).tolist()
     if s.movement is not None:
         times = schedule.t[::10]

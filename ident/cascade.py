@@ -1,0 +1,456 @@
+"""Parallel-cascade identification in 2-D: intrinsic and reflex pathways, with the curl attributed to its pathway.
+
+Hogan's argument: muscles' intrinsic stiffness is spring-like (symmetric), so a
+curl in K can only come from heteronymous reflex feedback with unequal gains.
+The cascade tests it directly by separating the two pathways (Kearney, Stein &
+Parameswaran 1997, in one joint; here for the 2x2 endpoint):
+
+    F(t) = F0 - K_i d(t) - B_i d'(t) - M d''(t)          intrinsic: no delay
+              - K_r d(t - tau) - B_r g(d'(t - tau))       reflex: delayed, through g
+
+with d the displacement from the mean position and g the reflex's static
+nonlinearity:
+
+- ``linear``: g(v) = v;
+- ``rectify``: half-wave-rectified joint stretch velocity, max(qdot(t - tau), 0)
+  per joint (needs joint angles and link lengths); the fitted coefficients C
+  (force per rad/s) are reported as an endpoint viscosity B_r = -C J^-1 at the
+  mean posture, the gain for velocities that stretch;
+- ``poly3``: v, v^2 and v^3 of each endpoint velocity component; B_r is the
+  linear term.
+
+Filtering, derivatives, trimming and thinning are the dynamic fit's
+(`ident.dynamic.filtered_kinematics`); the delayed regressors are taken from
+the same filtered series `lag` samples earlier, at the full logging rate, so
+the delay resolves to one sample. The delay maximises the profile likelihood
+(Gaussian, -n/2 log det of the 2x2 residual covariance) over 10-100 ms, or is
+given. Its interval is the set of delays whose likelihood-ratio statistic,
+divided by the residuals' long-run variance factor (the HAC variance of the
+residual mean over its iid variance, so coloured residuals do not make it too
+narrow), is below the chi-square(1) quantile. With the delay fixed the model
+is linear: least squares, or with a commanded position the command's own
+filtered regressors as instruments (as in the dynamic fit), solved in one
+step, which is the fixed point the parallel cascade's alternation converges
+to. Standard errors are HAC (Bartlett kernel, bandwidth from the residuals' colour: `_hac`), t with its df.
+
+Separability. The reflex terms must not be linear combinations of the
+intrinsic ones: for a slowly varying d, d(t - tau) = d - tau d' + tau^2 d''/2,
+which is exactly a static hold and a ramp. The fit refuses (DesignError) when
+the intrinsic columns explain more than 1 - `MIN_REFLEX_INNOVATION` of the
+delayed displacement's variance, and refuses a ramp-and-hold recording (more
+than one epoch) outright: a static hold mixes the two pathways.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize, stats
+
+from protocols.errors import DesignError, RecordingError
+from protocols.recording import Recording
+
+from .checks import check_excitation
+from .dynamic import MIN_SAMPLES, filtered_kinematics
+from .hac import HacResult, _bartlett_moving
+from .inference import fit_json, format_p, t_test
+from .stiffness import Stiffness
+
+__all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
+           "curl_source"]
+
+REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
+#: The delays searched, s.
+DELAY_RANGE_S = (0.010, 0.100)
+#: Smallest share of the delayed displacement's variance that the intrinsic regressors may leave unexplained.
+MIN_REFLEX_INNOVATION = 0.02
+
+
+def curl_source(intrinsic_p: float, reflex_p: float, alpha: float = 0.05) -> str:
+    """'reflex', 'intrinsic', 'both' or 'none': which pathways' curls are significant at `alpha`."""
+    i, r = bool(intrinsic_p < alpha), bool(reflex_p < alpha)
+    return {(False, True): "reflex", (True, False): "intrinsic", (True, True): "both"}.get((i, r), "none")
+
+
+@dataclass(frozen=True, eq=False)
+class CascadeFit:
+    """Result of `fit_cascade`.
+
+    ``params`` (p, 2) are the coefficients of the columns named in ``columns`` for Fx and Fy; ``cov``
+    (2p, 2p) their HAC covariance (Fx's p, then Fy's). K_i, B_i, M, K_r, B_r are the pathways'
+    matrices (row i: force i), each with a standard error.
+    """
+
+    params: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    columns: tuple[str, ...]
+    delay: float
+    delay_ci: tuple[float, float]
+    delay_given: bool
+    profile: tuple[NDArray[np.float64], NDArray[np.float64]]  # (delays s, log-likelihood)
+    nonlinearity: str
+    vaf: dict[str, float]
+    df: float
+    cutoff: float
+    n_samples: int
+    instrument: str
+    source: str
+    cov_type: str
+    reflex_to_endpoint: NDArray[np.float64] | None = None  # rectify: J^-1, the map of endpoint to joint velocity
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    method = "cascade"
+
+    def _block(self, names: tuple[str, str]) -> tuple[NDArray, NDArray, list[int]]:
+        j = [self.columns.index(n) for n in names]
+        est = -self.params[j].T
+        p = len(self.columns)
+        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(2, p)[:, j]
+        return est, se, j
+
+    def _mat(self, kind: str) -> tuple[NDArray, NDArray, NDArray]:
+        """Estimate, SE and the (4, 2p) selector of vec (row-major) of one matrix."""
+        p = len(self.columns)
+        names = {"K_i": ("dx", "dy"), "B_i": ("vx", "vy"), "M": ("ax", "ay"), "K_r": ("rdx", "rdy"),
+                 "B_r": ("rv1", "rv2")}[kind]
+        est, se, j = self._block(names)
+        sel = np.zeros((4, 2 * p))
+        for r in range(2):
+            for c in range(2):
+                sel[2 * r + c, r * p + j[c]] = -1.0
+        if kind == "B_r" and self.reflex_to_endpoint is not None:  # C (force per joint velocity) -> -C J^-1
+            conv = self.reflex_to_endpoint
+            est = est @ conv
+            sel = np.kron(np.eye(2), conv.T) @ sel
+            se = np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(2, 2)
+        return est, se, sel
+
+    def matrix(self, kind: str) -> NDArray[np.float64]:
+        return self._mat(kind)[0]
+
+    def matrix_se(self, kind: str) -> NDArray[np.float64]:
+        return self._mat(kind)[1]
+
+    @property
+    def K(self) -> NDArray[np.float64]:
+        """The low-frequency stiffness, intrinsic plus reflex."""
+        return self.matrix("K_i") + self.matrix("K_r")
+
+    @property
+    def K_se(self) -> NDArray[np.float64]:
+        sel = self._mat("K_i")[2] + self._mat("K_r")[2]
+        return np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(2, 2)
+
+    def _curl(self, sel: NDArray) -> tuple[float, float]:
+        c = sel[2] - sel[1]  # Kyx - Kxy
+        return float(c @ self.params.T.reshape(-1)), float(np.sqrt(c @ self.cov @ c))
+
+    def curl_of(self, which: str, alpha: float = 0.05) -> dict[str, float]:
+        """Curl, SE, p and CI of 'intrinsic', 'reflex' or 'total' K."""
+        sel = {"intrinsic": self._mat("K_i")[2], "reflex": self._mat("K_r")[2],
+               "total": self._mat("K_i")[2] + self._mat("K_r")[2]}[which]
+        curl, se = self._curl(sel)
+        p, ci = t_test(curl, se, self.df, alpha=alpha)
+        return {"curl": curl, "curl_se": se, "curl_p": p, "curl_ci": list(ci)}
+
+    @property
+    def stiffness(self) -> Stiffness:
+        return Stiffness(self.K)
+
+    @property
+    def curl_se(self) -> float:
+        return self.curl_of("total")["curl_se"]
+
+    def curl_test(self, alpha: float = 0.05):
+        c = self.curl_of("total", alpha)
+        return c["curl_p"], tuple(c["curl_ci"])
+
+    def _pathway(self, kind: str, alpha: float) -> dict[str, Any]:
+        k_name, b_name = ("K_i", "B_i") if kind == "intrinsic" else ("K_r", "B_r")
+        K, K_se, _ = self._mat(k_name)
+        B, B_se, _ = self._mat(b_name)
+        out = {"K": K.tolist(), "K_se": K_se.tolist(), "B": B.tolist(), "B_se": B_se.tolist()}
+        if kind == "intrinsic":
+            M, M_se, _ = self._mat("M")
+            out.update(M=M.tolist(), M_se=M_se.tolist())
+        else:
+            out.update(delay_s=self.delay, delay_ci_s=list(self.delay_ci), delay_given=self.delay_given)
+        c = self.curl_of(kind, alpha)
+        out.update(curl=c["curl"], curl_se=c["curl_se"], curl_p=c["curl_p"], curl_ci=c["curl_ci"],
+                   antisym_ratio=Stiffness(K).antisym_ratio)
+        if kind == "reflex":
+            out["nonlinearity"] = self.nonlinearity
+        return out
+
+    def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
+        total = self.curl_of("total", alpha)
+        out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se,
+                       curl_se=total["curl_se"], curl_p=total["curl_p"], curl_ci=total["curl_ci"], alpha=alpha,
+                       min_ratio=min_ratio, source=self.source,
+                       B=self.matrix("B_i") + self.matrix("B_r"), M=self.matrix("M"))
+        intrinsic, reflex = self._pathway("intrinsic", alpha), self._pathway("reflex", alpha)
+        src = curl_source(intrinsic["curl_p"], reflex["curl_p"], alpha) if out["heteronymous_feedback"] else "none"
+        return {**out, "M_se": self._mat("M")[1].tolist(), "curl_df": self.df, "intrinsic": intrinsic,
+                "reflex": reflex, "vaf": dict(self.vaf), "curl_source": src, "cov_type": self.cov_type,
+                "instrument": self.instrument, "cutoff_hz": self.cutoff, "n_samples": self.n_samples,
+                "delay_profile": {"delay_s": self.profile[0].tolist(), "loglik": self.profile[1].tolist()},
+                "variant": self.nonlinearity}
+
+    def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
+        d = self.to_dict(alpha=alpha, min_ratio=min_ratio)
+        i, r = d["intrinsic"], d["reflex"]
+        ms = 1e3 * self.delay
+        lo, hi = (1e3 * x for x in self.delay_ci)
+        where = {"reflex": "all in the reflex pathway", "intrinsic": "in the intrinsic pathway, not the reflex",
+                 "both": "in both pathways", "none": "in neither pathway significantly"}[d["curl_source"]]
+        lines = [f"springlike cascade fit ({self.nonlinearity} reflex): {self.source}",
+                 f"{self.n_samples} samples at a {self.cutoff:g} Hz cutoff; reflex delay {ms:.0f} ms "
+                 f"({'given' if self.delay_given else f'profile likelihood, 95 % CI {lo:.0f}-{hi:.0f} ms'}); "
+                 f"{self.cov_type}", ""]
+        for name, p in (("intrinsic", i), ("reflex", r)):
+            K, se = np.array(p["K"]), np.array(p["K_se"])
+            lines.append(f"{name:9s} K (N/m): " + "   ".join(
+                f"K{a}{b} {K[m, n]:8.2f} +/- {se[m, n]:.2f}" for m, a in enumerate("xy") for n, b in enumerate("xy")))
+        K, se = self.K, self.K_se
+        lines.append("total     K (N/m): " + "   ".join(
+            f"K{a}{b} {K[m, n]:8.2f} +/- {se[m, n]:.2f}" for m, a in enumerate("xy") for n, b in enumerate("xy")))
+        lines += ["", f"VAF: total {self.vaf['total']:.1f} %, intrinsic pathway {self.vaf['intrinsic']:.1f} %, "
+                      f"reflex pathway {self.vaf['reflex']:.1f} %", ""]
+        lines.append(f"curl {d['curl']:.1f} +/- {d['curl_se']:.1f} N/m ({format_p(d['curl_p'])}), {where} "
+                     f"(delay {ms:.0f} ms); intrinsic curl {i['curl']:.1f} +/- {i['curl_se']:.1f} N/m "
+                     f"({format_p(i['curl_p'])}), reflex curl {r['curl']:.1f} +/- {r['curl_se']:.1f} N/m "
+                     f"({format_p(r['curl_p'])})")
+        lines.append("heteronymous feedback: " + ("YES" if d["heteronymous_feedback"] else "no")
+                     + f" (alpha {alpha:g}, ||Ka||/||Ks|| >= {min_ratio:g})")
+        return "\n".join(lines)
+
+
+def _jacobian(q: NDArray, lengths) -> NDArray:
+    l1, l2 = float(lengths[0]), float(lengths[1])
+    s1, c1, s12, c12 = np.sin(q[0]), np.cos(q[0]), np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
+    return np.array([[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
+
+
+_RV_NAMES = {"linear": ("rv1", "rv2"), "rectify": ("rv1", "rv2"),
+             "poly3": ("rv1", "rv2", "rv1^2", "rv2^2", "rv1^3", "rv2^3")}
+
+
+def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: float) -> NDArray:
+    """The reflex pathway's input at the full rate, on the fit's frequency response: the nonlinearity g is
+    applied to a velocity filtered at twice the cutoff (or 0.45 of the rate), and g's output is then filtered
+    like every other regressor. A nonlinearity does not commute with the filter, so g(filtered v) would
+    not match the filtered force."""
+    if kind == "linear":
+        return filtered_kinematics(t, signal_, None, cutoff=cutoff)[1]
+    fast = filtered_kinematics(t, signal_, None, cutoff=min(2.0 * cutoff, 0.45 * rate))[1]
+    g = np.maximum(fast, 0.0) if kind == "rectify" else np.column_stack([fast, fast**2, fast**3])
+    return filtered_kinematics(t, g, None, cutoff=cutoff)[0] if g.shape[1] == 2 else np.column_stack(
+        [filtered_kinematics(t, g[:, k : k + 2], None, cutoff=cutoff)[0] for k in range(0, g.shape[1], 2)])
+
+
+def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: float | None = None,
+                cutoff: float = 30.0, instrument: str = "auto", alpha: float = 0.05) -> CascadeFit:
+    """Separate the intrinsic and reflex pathways of a stochastic-perturbation recording (module docstring).
+
+    Parameters
+    ----------
+    recording : Recording
+        A stochastic (or multisine) perturbation; ramp-and-hold recordings are refused.
+    nonlinearity : {'linear', 'rectify', 'poly3'}
+        The reflex's static nonlinearity on the delayed velocity.
+    delay : float, optional
+        The reflex delay, s; default: chosen by profile likelihood over 10-100 ms.
+    cutoff : float
+        Low-pass corner of position and force, Hz (default 30).
+    instrument : {'auto', 'command', 'none'}
+        As in `fit_dynamic`: 'auto' uses the commanded displacement when the recording has one.
+    alpha : float
+        Level of the delay's likelihood-ratio interval (default 0.05).
+
+    Raises
+    ------
+    DesignError
+        A ramp-and-hold recording, or a perturbation too slow to separate the pathways; a bad option.
+    RecordingError
+        Too few samples.
+    """
+    if nonlinearity not in REFLEX_NONLINEARITIES:
+        raise DesignError(f"invalid value for the 'nonlinearity' parameter: expected one of "
+                          f"{', '.join(REFLEX_NONLINEARITIES)}, but got {nonlinearity!r}")
+    if instrument not in ("auto", "command", "none"):
+        raise DesignError(f"invalid value for the 'instrument' parameter: expected auto, command or none, but got {instrument!r}")
+    source = recording.source
+    if recording.phase is not None and len(recording.epochs) > 1:
+        raise DesignError(f"{source}: a ramp-and-hold recording ({len(recording.epochs)} epochs) cannot separate the "
+                          "intrinsic and reflex pathways: during a static hold d(t - tau) = d(t), so the two "
+                          "stiffnesses add up indistinguishably; use a stochastic perturbation (bandwidth >= 10 Hz)")
+    if instrument == "command" and recording.commanded is None:
+        raise DesignError(f"{source}: --instrument command needs the commanded position (x_cmd, y_cmd, or --schedule)")
+    check_excitation(recording)
+    t, x, f = recording.t, recording.position, recording.force
+    n = t.size
+    rate = (n - 1) / float(t[-1] - t[0])
+    if not 0 < cutoff < rate / 2:
+        raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
+    lags = np.arange(int(np.ceil(DELAY_RANGE_S[0] * rate)), int(np.floor(DELAY_RANGE_S[1] * rate)) + 1)
+    if delay is not None:
+        if not (isinstance(delay, (int, float)) and np.isfinite(delay) and 0 < delay <= 0.5):
+            raise DesignError(f"invalid value for the 'delay' parameter: expected a number in (0, 0.5] s, but got {delay!r}")
+        lags = np.array([int(round(delay * rate))])
+        if lags[0] < 1:
+            raise DesignError(f"the reflex delay {delay!r} s is under one sample at {rate:g} Hz")
+    conv = None
+    if nonlinearity == "rectify":
+        links = recording.metadata.get("link_lengths_m")
+        if recording.joint_angles is None or recording.joint_angles.shape[1] != 2 or links is None:
+            raise DesignError(f"{source}: --reflex-nonlinearity rectify works on joint stretch velocities, so it needs "
+                              "two joint angles (q1, q2) and link_lengths_m in the metadata")
+        conv = np.linalg.inv(_jacobian(recording.joint_angles.mean(axis=0), links))
+    use_iv = recording.commanded is not None and instrument != "none"
+    trim = max(2, int(np.ceil(3.0 / cutoff * rate))) + int(lags.max()) + 3
+    step = max(1, int(rate // (5.0 * cutoff)))
+    idx = np.arange(trim, n - trim)[::step]
+    if idx.size < MIN_SAMPLES:
+        raise RecordingError(f"{source}: {idx.size} usable samples after trimming and thinning; the cascade fit needs "
+                             f"at least {MIN_SAMPLES} (about {MIN_SAMPLES * step / rate + 2 * trim / rate:.1f} s)")
+    xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff)
+    xf = xf - xf[idx].mean(axis=0)
+    joint = nonlinearity == "rectify"
+    rv_in = _reflex_input(nonlinearity, t, recording.joint_angles if joint else x, cutoff, rate)
+    z = None
+    if use_iv:
+        zf, zv, za, _ = filtered_kinematics(t, recording.commanded, None, cutoff=cutoff)
+        zf = zf - zf[idx].mean(axis=0)
+        # the command's joint angles, to first order about the mean posture
+        cmd_in = recording.commanded @ conv.T if joint else recording.commanded
+        z = (zf, zv, za, _reflex_input(nonlinearity, t, cmd_in, cutoff, rate))
+    y = y[idx]
+
+    def design(lag: float, src=None) -> tuple[NDArray, tuple[str, ...]]:
+        xf_, v_, a_, rv_ = (xf, v, a, rv_in) if src is None else src
+        b = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
+        return np.column_stack([b, _shift(xf_, idx, lag), _shift(rv_, idx, lag)]), _RV_NAMES[nonlinearity]
+
+    profile_src = z  # the command's regressors when there is one: free of encoder noise (the reduced form)
+    X0, _ = design(float(lags[0]))
+    scale = np.sqrt(np.mean(X0**2, axis=0))
+    scale[scale == 0] = 1.0
+
+    def loglik(lag: float) -> float:
+        Xs_ = design(lag, profile_src)[0] / scale
+        theta_, *_ = np.linalg.lstsq(Xs_, y, rcond=None)
+        e_ = y - Xs_ @ theta_
+        return float(-0.5 * idx.size * np.linalg.slogdet(e_.T @ e_ / idx.size)[1])
+
+    logliks = np.array([loglik(float(L)) for L in lags])
+    if delay is None:  # refine between samples: the estimates are very sensitive to the delay
+        best = int(lags[int(np.argmax(logliks))])
+        lo_, hi_ = max(best - 1.0, float(lags[0])), min(best + 1.0, float(lags[-1]))
+        lag = float(optimize.minimize_scalar(lambda L: -loglik(L), bounds=(lo_, hi_), method="bounded",
+                                             options={"xatol": 1e-3}).x)
+    else:
+        lag = float(delay * rate)
+    X, rv_names = design(lag)
+    columns = ("1", "dx", "dy", "vx", "vy", "ax", "ay", "rdx", "rdy") + rv_names
+    # separability: how much of the delayed displacement is new beyond the intrinsic columns
+    Xi, Xr = X[:, :7], X[:, 7:9]
+    fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
+    innovation = float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
+    if innovation < MIN_REFLEX_INNOVATION:
+        raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
+                          f"intrinsic regressors explain {100 * (1 - innovation):.1f} % of the displacement "
+                          f"{1e3 * lag / rate:.0f} ms earlier; use a stochastic perturbation with bandwidth >= 10 Hz")
+
+    def solve(lag_: float):
+        Xs_ = design(lag_)[0] / scale
+        inst_ = design(lag_, z)[0] / scale if use_iv else Xs_
+        cross_ = inst_.T @ Xs_
+        return np.linalg.solve(cross_, inst_.T @ y), Xs_, inst_, cross_
+
+    theta_s, Xs, inst, cross = solve(lag)
+    resid = y - Xs @ theta_s
+    p = Xs.shape[1]
+    scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(2 * p, idx.size).T  # (n, 2p)
+    hac = _hac(scores, resid)
+    bread = np.linalg.inv(np.kron(np.eye(2), cross))
+    cov_s = bread @ hac.meat @ bread.T
+    delay_var = 0.0
+    if delay is None:
+        # The delay's uncertainty, from the estimator that chose it: the profile of the least-squares fit
+        # on `profile_src`'s regressors (the reduced form when there is a command), in a HAC sandwich with
+        # the lag as one more parameter (Gauss-Newton linearisation; the derivative in the lag by central
+        # differences over +/- half a sample, which smooths over the interpolation's stencils). It is then
+        # carried into the coefficients: Cov = Cov(theta | tau) + dtheta/dtau Var(tau) dtheta/dtau^T.
+        h = 0.5
+        R = design(lag, profile_src)[0] / scale
+        pi, *_ = np.linalg.lstsq(R, y, rcond=None)
+        u = y - R @ pi
+        g = ((design(lag + h, profile_src)[0] - design(lag - h, profile_src)[0]) / (2 * h) / scale) @ pi
+        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(2 * p, idx.size).T, np.sum(u * g, axis=1)])
+        jac = np.zeros((2 * p + 1, 2 * p + 1))
+        jac[: 2 * p, : 2 * p] = np.kron(np.eye(2), R.T @ R)
+        jac[: 2 * p, -1] = np.concatenate([R.T @ g[:, 0], R.T @ g[:, 1]])
+        jac[-1, : 2 * p] = np.concatenate([g[:, 0] @ R, g[:, 1] @ R])
+        jac[-1, -1] = float(np.sum(g * g))
+        inv = np.linalg.inv(jac)
+        delay_var = float((inv @ _hac(sc, u).meat @ inv.T)[-1, -1])  # samples^2
+        dtheta = (solve(lag + h)[0] - solve(lag - h)[0]).T.reshape(-1) / (2 * h)
+        cov_s = cov_s + np.outer(dtheta, dtheta) * delay_var
+    unscale = np.kron(np.eye(2), np.diag(1.0 / scale))
+    cov = unscale @ cov_s @ unscale
+    theta = theta_s / scale[:, None]
+    # VAF (about the mean): the model, and each pathway against the force the other leaves (as in the
+    # parallel cascade's alternation: intrinsic against F - reflex, reflex against F - intrinsic)
+    f_int = X[:, 1:7] @ theta[1:7]
+    f_ref = X[:, 7:] @ theta[7:]
+    vaf = lambda target, pred: 100.0 * (1.0 - float(np.sum(((target - target.mean(0)) - (pred - pred.mean(0))) ** 2))  # noqa: E731
+                                        / float(np.sum((target - target.mean(0)) ** 2)))
+    vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref)}
+    if delay is None:
+        half = float(stats.t.ppf(1 - alpha / 2, hac.df)) * np.sqrt(delay_var)
+        delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
+    else:
+        delay_ci = (lag / rate, lag / rate)
+    cov_type = (f"HAC (Bartlett kernel, Andrews bandwidth from the residuals' colour {hac.bandwidth:.1f} samples "
+                f"at {rate / step:g} Hz; t with {hac.df:.0f} df)" + ("; instrument: commanded displacement" if use_iv else "")
+                + ("; delay uncertainty included" if delay is None else "; delay given"))
+    return CascadeFit(params=theta, cov=cov, columns=columns, delay=lag / rate, delay_ci=delay_ci,
+                      delay_given=delay is not None, profile=(lags / rate, logliks), nonlinearity=nonlinearity,
+                      vaf=vafs, df=hac.df, cutoff=float(cutoff), n_samples=int(idx.size),
+                      instrument="command" if use_iv else "none", source=source, cov_type=cov_type,
+                      reflex_to_endpoint=conv, metadata=dict(recording.metadata))
+
+
+def _hac(scores: NDArray[np.float64], resid: NDArray[np.float64]) -> HacResult:
+    """Bartlett-kernel long-run covariance of the scores, its bandwidth from the residuals' colour.
+
+    Andrews' (1991) AR(1) plug-in, b = 1.1447 (alpha n)^(1/3) with alpha = 4 rho^2 / ((1 - rho)^2 (1 + rho)^2),
+    is taken from each force residual's first autocorrelation (the largest b of the two), not from the scores:
+    the scores are residuals times regressors that oscillate in the perturbation band, which an AR(1) or a
+    VAR(1) prewhitening of the scores misreads (prewhitened, the curl and stiffness SEs came out 1.4-3 times
+    too large under 5 Hz coloured force noise; with this bandwidth their z RMS was 1.0-1.2).
+    """
+    n = resid.shape[0]
+    e0, e1 = resid[:-1], resid[1:]
+    rho = np.clip(np.sum(e0 * e1, axis=0) / np.sum(e0 * e0, axis=0), -0.97, 0.97)
+    alpha = 4 * rho**2 / ((1 - rho) ** 2 * (1 + rho) ** 2)
+    b = float(max(1.0, np.max(1.1447 * (alpha * n) ** (1.0 / 3.0))))
+    meat = _bartlett_moving(np.ascontiguousarray(scores.T), int(np.ceil(b)))
+    return HacResult(meat=meat, bandwidth=b, df=float(max(1.5 * n / np.ceil(b), 1.0)))
+
+
+def _shift(z: NDArray[np.float64], idx: NDArray[np.int64], lag: float) -> NDArray[np.float64]:
+    """z at sample idx - lag for a fractional lag: four-point Lagrange (cubic) interpolation, exact to
+    (w dt)^4 / 24 of the signal's bandwidth w (1e-5 at 30 Hz and 1 kHz)."""
+    whole = int(np.floor(lag))
+    u = lag - whole  # the point lies u samples before idx - whole
+    if u < 1e-12:
+        return z[idx - whole]
+    pts = [z[idx - whole + 1], z[idx - whole], z[idx - whole - 1], z[idx - whole - 2]]
+    s = -u  # position relative to idx - whole, in samples; the nodes sit at 1, 0, -1, -2
+    w = [s * (s + 1) * (s + 2) / 6.0, -(s - 1) * (s + 1) * (s + 2) / 2.0, (s - 1) * s * (s + 2) / 2.0,
+         -(s - 1) * s * (s + 1) / 6.0]
+    return sum(wk * pk for wk, pk in zip(w, pts))

@@ -1,0 +1,149 @@
+"""The intrinsic/reflex cascade on recordings of its own model (tests/ident/cascade_cases.py): recovery, calibrated
+standard errors and delay interval, the curl attributed to its pathway, the nonlinearity, and refusals."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ident import fit_cascade
+from protocols import DesignError, Recording, ramp_and_hold, stochastic
+from synthetic import ArmSubject, LinearSubject, Reflex
+from tests.ident.cascade_cases import BR, KI, KR, cascade_recording
+
+
+def _rel(est, truth):
+    return float(np.abs(np.asarray(est) - truth).max() / np.abs(truth).max())
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_recovers_both_pathways_the_delay_and_where_the_curl_is(seed):
+    rec = cascade_recording(seed, duration=40.0, delay=0.034)
+    fit = fit_cascade(rec)
+    assert _rel(fit.matrix("K_i"), KI) < 0.05
+    assert _rel(fit.matrix("K_r"), KR) < 0.10
+    assert abs(fit.delay - 0.034) < 0.003
+    assert fit.delay_ci[0] <= fit.delay <= fit.delay_ci[1]
+    d = fit.to_dict()
+    assert d["curl_source"] == "reflex" and d["heteronymous_feedback"]
+    assert d["intrinsic"]["curl_p"] > 0.001 and d["reflex"]["curl_p"] < 1e-6
+    np.testing.assert_allclose(d["K"], fit.matrix("K_i") + fit.matrix("K_r"))
+    assert "all in the reflex pathway (delay 34 ms)" in fit.summary()
+
+
+@pytest.fixture(scope="module")
+def repeats():
+    """40 fits of 20 s records, white force noise, the delay and every coefficient estimated: z-scores
+    against the truth."""
+    z, zd, curl_i = [], [], []
+    for seed in range(40):
+        fit = fit_cascade(cascade_recording(seed, duration=20.0))
+        z.append(np.r_[((fit.matrix("K_i") - KI) / fit.matrix_se("K_i")).ravel(),
+                       ((fit.matrix("K_r") - KR) / fit.matrix_se("K_r")).ravel(),
+                       ((fit.matrix("B_r") - BR) / fit.matrix_se("B_r")).ravel()])
+        half = (fit.delay_ci[1] - fit.delay_ci[0]) / 2
+        zd.append((fit.delay - 0.030) / (half / stats.t.ppf(0.975, fit.df)))
+        c = fit.curl_of("intrinsic")
+        curl_i.append(c["curl"] / c["curl_se"])
+    return np.array(z), np.array(zd), np.array(curl_i)
+
+
+def test_standard_errors_are_calibrated(repeats):
+    """Each entry's z RMS within [0.7, 1.3] (about +/- 2.7 SD of an RMS over 40 draws): leaving the delay's
+    uncertainty out of the covariance gave 1.65 for Kyy (intrinsic and reflex); the delay's interval
+    likewise (from the profile's curvature without HAC it gave 2.05)."""
+    z, zd, _ = repeats
+    rms = np.sqrt(np.mean(z**2, axis=0))
+    assert rms.min() > 0.7 and rms.max() < 1.3, rms
+    assert np.abs(z.mean(axis=0)).max() < 0.6  # unbiased: a mean of 40 z's has SD 0.16
+    assert 0.7 < np.sqrt(np.mean(zd**2)) < 1.35
+
+
+def test_hac_under_coloured_force_noise():
+    """5 Hz coloured force noise (0.4 N), the delay given: z RMS within [0.7, 1.35] over 30 fits. An iid
+    covariance is 2-4 times too small here, and the VAR(1)-prewhitened HAC of the dynamic fit 1.4-3 times
+    too large (measured). With the delay estimated too, z RMS is 0.9-1.5 (see the issue note)."""
+    z = []
+    for seed in range(30):
+        fit = fit_cascade(cascade_recording(seed, duration=20.0, force_rms=0.4, noise_bandwidth=5.0), delay=0.030)
+        z.append(np.r_[((fit.matrix("K_i") - KI) / fit.matrix_se("K_i")).ravel(),
+                       ((fit.matrix("K_r") - KR) / fit.matrix_se("K_r")).ravel()])
+    rms = np.sqrt(np.mean(np.square(z), axis=0))
+    assert rms.min() > 0.7 and rms.max() < 1.35, rms
+
+
+def test_symmetric_intrinsic_curl_is_not_significant(repeats):
+    """Hogan: the intrinsic K is spring-like here, so its curl's z is standard normal over the repeats."""
+    _, _, curl_i = repeats
+    assert 0.7 < np.sqrt(np.mean(curl_i**2)) < 1.3
+    assert np.mean(np.abs(curl_i) > 1.96) < 0.15
+
+
+def test_no_reflex_gives_a_reflex_stiffness_within_2_se_of_zero():
+    z = []
+    for seed in range(6):
+        fit = fit_cascade(cascade_recording(seed, duration=20.0, Kr=np.zeros((2, 2)), Br=np.zeros((2, 2))),
+                          delay=0.030)
+        z.append((fit.matrix("K_r") / fit.matrix_se("K_r")).ravel())
+        assert fit.to_dict()["curl_source"] == "none"
+    z = np.array(z)
+    assert np.mean(np.abs(z) < 2) > 0.85 and np.abs(z).max() < 3.5
+
+
+def test_rectified_reflex_needs_its_nonlinearity():
+    """On a half-wave-rectified velocity reflex the linear model leaves force unexplained and biases B_r."""
+    rec = cascade_recording(3, duration=30.0, rectify=True)
+    rect, lin = fit_cascade(rec, nonlinearity="rectify"), fit_cascade(rec, nonlinearity="linear")
+    assert _rel(rect.matrix("B_r"), BR) < 0.15
+    assert _rel(lin.matrix("B_r"), BR) > 0.3
+    assert rect.vaf["reflex"] > lin.vaf["reflex"] + 4
+    assert rect.to_dict()["reflex"]["nonlinearity"] == "rectify"
+    bare = Recording(t=rec.t, position=rec.position, force=rec.force, commanded=rec.commanded, phase=rec.phase)
+    with pytest.raises(DesignError, match="rectify works on joint stretch velocities"):
+        fit_cascade(bare, nonlinearity="rectify")
+
+
+def test_ramp_and_hold_and_slow_perturbations_are_refused():
+    subject = LinearSubject(K=[[300, 0], [0, 200]], B=[[5, 0], [0, 5]], M=[[1.5, 0], [0, 1.5]])
+    rh = subject.simulate(ramp_and_hold(directions=4, repetitions=2, seed=1), seed=1)
+    with pytest.raises(DesignError, match="ramp-and-hold recording .* cannot separate the intrinsic and reflex"):
+        fit_cascade(rh)
+    slow = subject.simulate(stochastic(0.003, 1.0, 30.0, seed=2), seed=2)
+    with pytest.raises(DesignError, match="too slow to separate the intrinsic and reflex pathways"):
+        fit_cascade(slow)
+
+
+def test_arm_truth_splits_into_pathways():
+    arm = ArmSubject(reflex=Reflex(position_gain=[[4.0, 6.0], [1.0, 4.0]], velocity_gain=[[0.2, 0], [0, 0.2]],
+                                   delay=0.03, rectify="velocity"))
+    tr = arm.truth()
+    np.testing.assert_allclose(np.add(tr["K_intrinsic"], tr["K_reflex"]), tr["K"], atol=1e-9)
+    np.testing.assert_allclose(np.add(tr["B_intrinsic"], tr["B_reflex"]), tr["B"], atol=1e-9)
+    assert tr["reflex_delay_s"] == 0.03 and tr["reflex_rectify"] == "velocity"
+    ka = np.subtract(tr["K_reflex"], np.transpose(tr["K_reflex"]))
+    assert abs(ka[1, 0]) > 1 and np.allclose(tr["K_intrinsic"], np.transpose(tr["K_intrinsic"]))
+    from protocols import SubjectError
+
+    with pytest.raises(SubjectError, match="reflex.rectify"):
+        Reflex(rectify="position")
+
+
+def test_cli_cascade_json(tmp_path, capsys):
+    from protocols import write_recording
+    from reports import main
+
+    path = write_recording(cascade_recording(0, duration=20.0), tmp_path / "st.csv")
+    out = tmp_path / "c.json"
+    assert main(["fit", str(path), "--method", "cascade", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert {"K", "K_se", "B", "B_se", "M", "M_se", "curl", "curl_se", "curl_p", "antisym_ratio"} <= set(d["intrinsic"])
+    assert {"K", "K_se", "B", "B_se", "delay_s", "delay_ci_s", "curl", "curl_se", "curl_p", "antisym_ratio",
+            "nonlinearity"} <= set(d["reflex"])
+    assert set(d["vaf"]) == {"total", "intrinsic", "reflex"} and d["curl_source"] == "reflex"
+    assert d["method"] == "cascade" and d["options"]["reflex_nonlinearity"] is None
+    capsys.readouterr()
+    assert main(["fit", str(path), "--method", "cascade", "--reflex-delay", "0.03", "--reflex-nonlinearity", "poly3",
+                 "--format", "json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["reflex"]["delay_s"] == pytest.approx(0.03) and d["reflex"]["nonlinearity"] == "poly3"
