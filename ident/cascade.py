@@ -21,13 +21,14 @@ nonlinearity:
 
 Filtering, derivatives, trimming and thinning are the dynamic fit's
 (`ident.dynamic.filtered_kinematics`); the delayed regressors are taken from
-the same filtered series `lag` samples earlier, at the full logging rate, so
-the delay resolves to one sample. The delay maximises the profile likelihood
-(Gaussian, -n/2 log det of the 2x2 residual covariance) over 10-100 ms, or is
-given. Its interval is the set of delays whose likelihood-ratio statistic,
-divided by the residuals' long-run variance factor (the HAC variance of the
-residual mean over its iid variance, so coloured residuals do not make it too
-narrow), is below the chi-square(1) quantile. With the delay fixed the model
+the same filtered series `lag` samples earlier (four-point Lagrange
+interpolation between samples). The delay maximises the profile likelihood
+(Gaussian, -n/2 log det of the 2x2 residual covariance of a least-squares fit
+on the command's regressors when there is a command, else on the measured
+ones) over the delays of 10-100 ms at which the pathways are separable
+(below), on whole samples and then between them, or is given. Its interval and
+its share of the coefficients' uncertainty come from a HAC sandwich with the
+delay as one more parameter. With the delay fixed the model
 is linear: least squares, or with a commanded position the command's own
 filtered regressors as instruments (as in the dynamic fit), solved in one
 step, which is the fixed point the parallel cascade's alternation converges
@@ -345,23 +346,36 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         e_ = y - Xs_ @ theta_
         return float(-0.5 * idx.size * np.linalg.slogdet(e_.T @ e_ / idx.size)[1])
 
+    def innovation(lag_: float) -> float:
+        """The share of the delayed displacement's variance that the intrinsic columns leave unexplained."""
+        X_ = design(lag_)[0]
+        Xi, Xr = X_[:, :7], X_[:, 7:9]
+        fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
+        return float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
+
     logliks = np.array([loglik(float(L)) for L in lags])
+    separable = np.array([innovation(float(L)) >= MIN_REFLEX_INNOVATION for L in lags])
+    if not separable.any():
+        lag = float(lags[-1])
+        raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
+                          f"intrinsic regressors explain more than {100 * (1 - MIN_REFLEX_INNOVATION):.0f} % of the "
+                          f"displacement up to {1e3 * lag / rate:.0f} ms earlier; use a stochastic perturbation with "
+                          "bandwidth >= 10 Hz")
     if delay is None:  # refine between samples: the estimates are very sensitive to the delay
-        best = int(lags[int(np.argmax(logliks))])
-        lo_, hi_ = max(best - 1.0, float(lags[0])), min(best + 1.0, float(lags[-1]))
-        lag = float(optimize.minimize_scalar(lambda L: -loglik(L), bounds=(lo_, hi_), method="bounded",
-                                             options={"xatol": 1e-3}).x)
+        k = int(np.argmax(np.where(separable, logliks, -np.inf)))
+        best = int(lags[k])
+        lo_ = best - 1.0 if k > 0 and separable[k - 1] else float(best)
+        hi_ = best + 1.0 if k + 1 < lags.size and separable[k + 1] else float(best)
+        lag = float(best) if hi_ == lo_ else float(optimize.minimize_scalar(
+            lambda L: -loglik(L), bounds=(lo_, hi_), method="bounded", options={"xatol": 1e-3}).x)
     else:
         lag = float(delay * rate)
     X, rv_names = design(lag)
     columns = ("1", "dx", "dy", "vx", "vy", "ax", "ay", "rdx", "rdy") + rv_names
-    # separability: how much of the delayed displacement is new beyond the intrinsic columns
-    Xi, Xr = X[:, :7], X[:, 7:9]
-    fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
-    innovation = float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
-    if innovation < MIN_REFLEX_INNOVATION:
+    share = innovation(lag)
+    if share < MIN_REFLEX_INNOVATION:  # a given delay the protocol cannot resolve
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
-                          f"intrinsic regressors explain {100 * (1 - innovation):.1f} % of the displacement "
+                          f"intrinsic regressors explain {100 * (1 - share):.1f} % of the displacement "
                           f"{1e3 * lag / rate:.0f} ms earlier; use a stochastic perturbation with bandwidth >= 10 Hz")
 
     def solve(lag_: float):

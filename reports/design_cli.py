@@ -11,7 +11,7 @@ from ident.design import (NoiseModel, compare_protocols, default_candidates, opt
                           predict_static, repetitions_needed)
 from protocols import SpringlikeError, atomic_path, ramp_and_hold, read_schedule, to_jsonable, write_text
 
-__all__ = ["run_design", "load_stiffness"]
+__all__ = ["run_design", "run_cascade_design", "load_stiffness"]
 
 
 def load_stiffness(path: str | None) -> np.ndarray:
@@ -38,6 +38,47 @@ def load_stiffness(path: str | None) -> np.ndarray:
     return np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K)
 
 
+def run_cascade_design(args, K: np.ndarray, noise) -> int:
+    """``design --cascade``: the reflex pathway's precision on a stochastic protocol, and the bandwidth needed."""
+    from ident.design_cascade import bandwidth_table, predict_cascade
+
+    built = [n for n in ("protocol", "directions", "amplitude", "repetitions", "hold", "optimal", "plot")
+             if getattr(args, n, None) not in (None, False)]
+    if built:
+        raise SpringlikeError(f"--cascade designs a stochastic protocol; --{built[0]} applies to ramp-and-hold designs")
+    curl = float(np.sqrt(2.0) * args.curl_ratio * np.linalg.norm((K + K.T) / 2))
+    des = predict_cascade(K, noise, rms=args.rms, bandwidth=args.bandwidth, duration=args.duration,
+                          delay=args.reflex_delay, kind=args.kind, seed=0)
+    print(f"Predicted precision of the cascade (intrinsic and reflex pathways); {args.kind} perturbation, "
+          f"{1e3 * args.rms:g} mm RMS, {args.bandwidth:g} Hz, {args.duration:g} s; reflex delay {1e3 * args.reflex_delay:g} ms; "
+          f"force noise {args.force_noise:g} N ({'white' if args.force_bandwidth is None else f'{args.force_bandwidth:g} Hz'}), "
+          f"encoder {1e6 * args.position_noise:g} um")
+    if des.separable:
+        print(f"reflex K SE (N/m): {np.round(des.K_reflex_se, 2).tolist()}; intrinsic K SE: "
+              f"{np.round(des.K_intrinsic_se, 2).tolist()}")
+        print(f"reflex curl SE {des.curl_se:.2f} N/m; power {des.power(curl, args.alpha):.3f} at curl ratio "
+              f"{args.curl_ratio:g} (curl {curl:.1f} N/m, alpha {args.alpha:g})")
+    else:
+        print("this perturbation is too slow to separate the pathways at this delay")
+    rows = bandwidth_table(K, noise, curl=curl, alpha=args.alpha, rms=args.rms, duration=args.duration, kind=args.kind)
+    need = next((r["bandwidth_hz"] for r in rows if r["min_power"] >= args.power), None)
+    print()
+    print(f"{'bandwidth Hz':>12}  " + "  ".join(f"{d + ' ms':>15}" for d in rows[0]["delays_ms"]) + "   (reflex curl SE / power)")
+    for r in rows:
+        cells = [f"{c['reflex_curl_se']:7.2f} / {c['power']:5.3f}" if c["separable"] else f"{'not separable':>15}"
+                 for c in r["delays_ms"].values()]
+        print(f"{r['bandwidth_hz']:>12g}  " + "  ".join(cells))
+    print()
+    print(f"bandwidth needed for power {args.power:g} at every delay of 25-40 ms: "
+          + (f"{need:g} Hz" if need is not None else f"more than {rows[-1]['bandwidth_hz']:g} Hz (or a longer record)"))
+    result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "curl": curl, "power": args.power,
+              "alpha": args.alpha, "cascade": des.to_dict(), "predicted_power": des.power(curl, args.alpha),
+              "bandwidths": rows, "bandwidth_needed_hz": need}
+    if args.json_out:
+        write_text(args.json_out, json.dumps(to_jsonable(result), indent=2) + "\n", force=args.force)
+    return 0
+
+
 def run_design(args) -> int:
     K = load_stiffness(args.stiffness)
     if not np.linalg.norm((K + K.T) / 2) > 0:
@@ -45,6 +86,8 @@ def run_design(args) -> int:
                               "detect is relative to ||Ks||, so give a K with a non-zero spring-like part")
     noise = NoiseModel(force_rms=args.force_noise, force_bandwidth=args.force_bandwidth,
                        position_rms=args.position_noise, stiffness_cv=args.stiffness_cv)
+    if args.cascade:
+        return run_cascade_design(args, K, noise)
     built = any(v is not None for v in (args.directions, args.amplitude, args.repetitions, args.hold))
     if args.protocol and built:
         raise SpringlikeError("give either --protocol or the protocol options (--directions, ...), not both")

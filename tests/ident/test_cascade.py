@@ -147,3 +147,34 @@ def test_cli_cascade_json(tmp_path, capsys):
                  "--format", "json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["reflex"]["delay_s"] == pytest.approx(0.03) and d["reflex"]["nonlinearity"] == "poly3"
+
+
+def test_design_predicts_the_reflex_curl_se():
+    """`predict_cascade`'s reflex curl SE against the spread of 40 fits of the same protocol (delay given, as
+    the design assumes): within 25 %. Ignoring the encoder noise predicts 7.0 against about 11 N/m."""
+    from ident.design import NoiseModel
+    from ident.design_cascade import predict_cascade
+    from tests.ident.cascade_cases import BI, M
+
+    kr = np.array([[40.0, -20.0], [20.0, 60.0]])
+    des = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030)
+    curls = [fit_cascade(cascade_recording(seed, duration=10.0, Kr=kr, Br=np.zeros((2, 2))), delay=0.030)
+             .curl_of("reflex")["curl"] for seed in range(40)]
+    assert abs(des.curl_se / np.std(curls, ddof=1) - 1) < 0.25, (des.curl_se, np.std(curls, ddof=1))
+    slow = predict_cascade(KI, NoiseModel(force_rms=0.2), bandwidth=1.0, duration=10.0)
+    assert not slow.separable and slow.power(40.0) == 0.0
+
+
+def test_design_cascade_command(tmp_path, capsys):
+    from reports import main
+
+    out = tmp_path / "d.json"
+    assert main(["design", "--cascade", "--duration", "10", "--force-noise", "0.2", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "reflex curl SE" in text and "bandwidth needed for power 0.9 at every delay of 25-40 ms" in text
+    d = json.loads(out.read_text())
+    assert {"cascade", "bandwidths", "bandwidth_needed_hz", "predicted_power"} <= set(d)
+    powers = [r["min_power"] for r in d["bandwidths"]]
+    assert powers == sorted(powers)  # wider bands separate a 25-40 ms reflex better
+    assert main(["design", "--cascade", "--directions", "8"]) == 2
+    assert "applies to ramp-and-hold designs" in capsys.readouterr().err

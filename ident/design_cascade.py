@@ -1,0 +1,132 @@
+"""Design for the cascade: the reflex stiffness's standard error under a stochastic protocol, and the
+perturbation bandwidth that separates a 25-40 ms reflex from the intrinsic pathway.
+
+The cascade is linear in its coefficients once the delay is fixed, so the estimates' spread does not depend
+on the stiffness values: it is predicted by fitting (`fit_cascade`, the delay given) records of the protocol
+whose force is a nominal intrinsic response plus the noise model's force noise (and encoder noise on the
+position), a few independent draws averaged. The reflex curl's power then follows from its SE and df as for
+the other designs (`ident.design.power`), at the curl of the requested ``||Ka|| / ||Ks||``. The delay is
+taken as known, so the prediction holds when it is, or when the reflex is strong enough to pin it down.
+Measured (tests/benchmarks/bench_cascade_power.py, 200 fits of 10 s, 0.2 N force and 20 um encoder noise):
+predicted power 0.897, observed 0.945 with the delay given (the predicted SE is 15 % above the Monte Carlo
+SD); with the delay estimated, a weak reflex (K_r 40-60 N/m, no velocity gain) is detected only 0.56 of the
+time (the curl's SD 2.3 times larger), while a strong one (K_r 120-160 N/m, B_r 3-6 N s/m) loses 0-30 %
+of precision. Encoder noise makes the SEs depend on B and M (see `predict_cascade`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import signal
+
+from protocols.errors import DesignError
+from protocols.recording import Recording
+
+from .cascade import fit_cascade
+from .design import NoiseModel, power
+
+__all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "DELAYS_S", "BANDWIDTHS_HZ"]
+
+#: The reflex delays the bandwidth table covers (s) and the bandwidths it tries (Hz).
+DELAYS_S = (0.025, 0.030, 0.035, 0.040)
+BANDWIDTHS_HZ = (5.0, 8.0, 10.0, 15.0, 20.0, 25.0)
+_M = np.array([[1.5, 0.0], [0.0, 1.5]])  # a nominal endpoint mass, kg
+_B = np.array([[5.0, 0.0], [0.0, 5.0]])  # and viscosity, N s/m
+
+
+@dataclass(frozen=True)
+class CascadeDesign:
+    """Predicted SEs of the reflex and intrinsic K (N/m) and of the reflex curl, with the t df."""
+
+    K_reflex_se: np.ndarray
+    K_intrinsic_se: np.ndarray
+    curl_se: float
+    df: float
+    separable: bool
+    protocol: dict[str, Any]
+
+    def power(self, curl: float, alpha: float = 0.05) -> float:
+        return power(curl, self.curl_se, self.df, alpha) if self.separable else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"K_reflex_se": self.K_reflex_se.tolist(), "K_intrinsic_se": self.K_intrinsic_se.tolist(),
+                "reflex_curl_se": self.curl_se, "curl_df": self.df, "separable": self.separable,
+                "protocol": self.protocol}
+
+
+def _record(K: np.ndarray, B: np.ndarray, M: np.ndarray, Kr: np.ndarray, Br: np.ndarray, delay: float,
+            noise: NoiseModel, rms: float, bandwidth: float, duration: float, kind: str,
+            rng: np.random.Generator, seed: int) -> Recording:
+    from protocols.stochastic import stochastic
+
+    s = stochastic(rms, bandwidth, duration, kind=kind, seed=seed)
+    d = s.displacement
+    v, a = s.derivatives()[:2]
+    lag = int(round(delay * s.rate))
+    late = lambda z: np.vstack([np.zeros((lag, 2)), z[:-lag]])  # noqa: E731
+    e = rng.standard_normal(d.shape)
+    if noise.force_bandwidth is not None:  # first-order low-pass, as NoiseModel.rho describes
+        b, a_ = signal.butter(1, noise.force_bandwidth, fs=s.rate)
+        e = signal.lfilter(b, a_, e, axis=0)
+        e /= e.std(axis=0)
+    force = -(d @ K.T + v @ B.T + a @ M.T + late(d) @ Kr.T + late(v) @ Br.T) + noise.force_rms * e
+    hand = np.array([0.0, 0.45])
+    return Recording(t=s.t, position=hand + d + rng.normal(0.0, noise.position_rms, d.shape), force=force,
+                     commanded=hand + d, phase=s.phase)
+
+
+def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayLike | None = None,
+                    M: ArrayLike | None = None, K_reflex: ArrayLike | None = None, B_reflex: ArrayLike | None = None,
+                    rms: float = 0.003, bandwidth: float = 15.0, duration: float = 30.0, delay: float = 0.030,
+                    kind: str = "gaussian", draws: int = 4, seed: int = 0) -> CascadeDesign:
+    """Predicted precision of `fit_cascade` on a stochastic protocol (see the module docstring).
+
+    K (intrinsic), B, M and the reflex's K_reflex, B_reflex (default a nominal 1.5 kg, 5 N s/m and no
+    reflex) matter through the encoder noise only: it enters the residual as -(K + B s + M s^2) times the
+    noise, so the mass sets most of the SE under encoder noise.
+    """
+    mats = []
+    for name, value, default in (("K", K, None), ("B", B, _B), ("M", M, _M), ("K_reflex", K_reflex, np.zeros((2, 2))),
+                                 ("B_reflex", B_reflex, np.zeros((2, 2)))):
+        m = np.asarray(default if value is None else value, dtype=float)
+        if m.shape != (2, 2) or not np.all(np.isfinite(m)):
+            raise DesignError(f"{name} must be a finite 2x2 matrix")
+        mats.append(m)
+    K, B, M, Kr, Br = mats
+    rng = np.random.default_rng(seed)
+    kr, ki, curl, dfs = [], [], [], []
+    protocol = {"kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth, "duration_s": duration, "delay_s": delay}
+    for k in range(int(draws)):
+        try:
+            fit = fit_cascade(_record(K, B, M, Kr, Br, delay, noise, rms, bandwidth, duration, kind, rng, seed + k),
+                              delay=delay)
+        except DesignError:  # too slow to separate the pathways
+            nan = np.full((2, 2), np.nan)
+            return CascadeDesign(nan, nan, float("nan"), float("nan"), False, protocol)
+        kr.append(fit.matrix_se("K_r") ** 2)
+        ki.append(fit.matrix_se("K_i") ** 2)
+        curl.append(fit.curl_of("reflex")["curl_se"] ** 2)
+        dfs.append(fit.df)
+    return CascadeDesign(np.sqrt(np.mean(kr, axis=0)), np.sqrt(np.mean(ki, axis=0)), float(np.sqrt(np.mean(curl))),
+                         float(np.mean(dfs)), True, protocol)
+
+
+def bandwidth_table(K: ArrayLike, noise: NoiseModel, *, curl: float, alpha: float = 0.05, rms: float = 0.003,
+                    duration: float = 30.0, kind: str = "gaussian", draws: int = 2, seed: int = 0,
+                    bandwidths=BANDWIDTHS_HZ, delays=DELAYS_S, **mats) -> list[dict[str, Any]]:
+    """For each bandwidth, the reflex curl SE and power at each delay of `delays` (25-40 ms by default)."""
+    rows = []
+    for bw in bandwidths:
+        cells = {}
+        for d in delays:
+            des = predict_cascade(K, noise, rms=rms, bandwidth=bw, duration=duration, delay=d, kind=kind,
+                                  draws=draws, seed=seed, **mats)
+            cells[f"{1e3 * d:.0f}"] = {"reflex_curl_se": des.curl_se, "power": des.power(curl, alpha),
+                                       "separable": des.separable}
+        rows.append({"bandwidth_hz": bw, "delays_ms": cells,
+                     "min_power": min(c["power"] for c in cells.values())})
+    return rows
