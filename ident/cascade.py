@@ -101,6 +101,7 @@ class CascadeFit:
     source: str
     cov_type: str
     reflex_to_endpoint: NDArray[np.float64] | None = None  # rectify: J^-1, the map of endpoint to joint velocity
+    rate: float = 1000.0  # the recording's sampling rate, Hz
     metadata: dict[str, Any] = field(default_factory=dict)
 
     method = "cascade"
@@ -435,7 +436,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                       delay_given=delay is not None, profile=(lags / rate, logliks), nonlinearity=nonlinearity,
                       vaf=vafs, df=hac.df, cutoff=float(cutoff), n_samples=int(idx.size),
                       instrument="command" if use_iv else "none", source=source, cov_type=cov_type,
-                      reflex_to_endpoint=conv, metadata=dict(recording.metadata))
+                      reflex_to_endpoint=conv, rate=float(rate), metadata=dict(recording.metadata))
 
 
 def _hac(scores: NDArray[np.float64], resid: NDArray[np.float64]) -> HacResult:

@@ -438,8 +438,8 @@ def _cmd_fit(args) -> int:
     args.tv_method = args.tv_method or "kalman"
     if (args.reflex_nonlinearity is not None or args.reflex_delay is not None) and args.method != "cascade":
         raise UsageError("--reflex-nonlinearity and --reflex-delay apply to --method cascade only")
-    if args.method == "cascade" and (args.calibration or args.handle_mass is not None or args.report):
-        raise UsageError("--calibration, --handle-mass and --report do not apply to --method cascade yet")
+    if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
+        raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
     if args.calibration and args.method in ("timevarying", "irf"):
         raise UsageError("--calibration applies to the static, dynamic and frf methods")
     if args.handle_mass is not None and args.method not in ("dynamic", "frf"):

@@ -11,7 +11,7 @@ from ident import fit_dynamic, fit_ensemble, fit_kalman, fit_static, posture_fro
 
 from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
-from .plots_limb import plot_postures, plot_residuals, plot_stiffness_timecourse
+from .plots_limb import plot_cascade, plot_postures, plot_residuals, plot_stiffness_timecourse
 
 __all__ = ["run_fit", "fit_figures", "write_fit_report"]
 
@@ -53,6 +53,9 @@ def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
         figs.append(("Stiffness ellipse on the arm at the recorded posture", plot_postures(chain, [q], [k])))
     if fit.method == "static":
         figs.append(("Residual diagnostics", plot_residuals(fit)))
+    if fit.method == "cascade":
+        figs.insert(0, ("The two pathways: stiffness ellipses and curls, and force impulse responses (filtered at the "
+                        f"fit's {fit.cutoff:g} Hz cutoff)", plot_cascade(fit, alpha=alpha)))
     return figs
 
 

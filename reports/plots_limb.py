@@ -12,9 +12,9 @@ from matplotlib.figure import Figure
 from ident.stiffness import Stiffness
 from synthetic.chain import PlanarChain
 
-from .plots import new_axes
+from .plots import new_axes, plot_stiffness_ellipse
 
-__all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals"]
+__all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals", "plot_cascade"]
 
 
 def _ellipse_points(matrix: np.ndarray, n: int = 121) -> np.ndarray:
@@ -108,4 +108,48 @@ def plot_residuals(fit, fig: Figure | None = None) -> Figure:
     ax2.set_xlabel("displacement direction (deg)")
     ax1.set_title("Residuals against time")
     ax2.set_title("Residuals against direction")
+    return fig
+
+
+def plot_cascade(fit, *, alpha: float = 0.05) -> Figure:
+    """The cascade's two pathways: their stiffness ellipses and curls side by side (top), and their
+    force impulse responses to a unit displacement impulse as the fit sees it, low-passed at its cutoff
+    (bottom: one panel per entry of the 2x2; the intrinsic pathway at lag 0, the reflex at its delay)."""
+    from scipy import signal
+
+    fig = Figure(figsize=(9.0, 8.0), layout="constrained")
+    grid = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1])
+    for col, kind in enumerate(("intrinsic", "reflex")):
+        ax = fig.add_subplot(grid[0, col])
+        K = fit.matrix("K_i" if kind == "intrinsic" else "K_r")
+        c = fit.curl_of(kind, alpha)
+        plot_stiffness_ellipse(Stiffness(K), ax, title=f"{kind} pathway" + (
+            f" (delay {1e3 * fit.delay:.0f} ms)" if kind == "reflex" else ""), curl_ci=tuple(c["curl_ci"]),
+            color="C0" if kind == "intrinsic" else "C1")
+    rate = fit.rate
+    dt = 1.0 / rate
+    lags = np.arange(-0.05, max(0.12, fit.delay + 0.05), dt)
+    imp = np.zeros(lags.size)
+    imp[np.argmin(np.abs(lags))] = 1.0 / dt
+    h = signal.sosfiltfilt(signal.butter(2, fit.cutoff, fs=rate, output="sos"), imp)
+    hd, hdd = np.gradient(h, dt), np.gradient(np.gradient(h, dt), dt)
+    shift = int(round(fit.delay * rate))
+    late = lambda z: np.concatenate([np.zeros(shift), z[:-shift]]) if shift else z  # noqa: E731
+    Ki, Bi, M = fit.matrix("K_i"), fit.matrix("B_i"), fit.matrix("M")
+    Kr, Br = fit.matrix("K_r"), fit.matrix("B_r")
+    for i in range(2):
+        for j in range(2):
+            ax = fig.add_subplot(grid[1 + i, j])
+            intrinsic = -(Ki[i, j] * h + Bi[i, j] * hd + M[i, j] * hdd) * dt
+            reflex = -(Kr[i, j] * late(h) + Br[i, j] * late(hd)) * dt
+            ax.plot(1e3 * lags, intrinsic, color="C0", lw=1, label="intrinsic (left axis)")
+            ax.set_ylabel("intrinsic, N / (m s)", color="C0", fontsize=8)
+            ax2 = ax.twinx()  # the reflex is far smaller than the inertial peak: its own scale
+            ax2.plot(1e3 * lags, reflex, color="C1", lw=1.5, label="reflex (right axis)")
+            ax2.set_ylabel("reflex, N / (m s)", color="C1", fontsize=8)
+            ax.axvline(1e3 * fit.delay, color="0.6", ls=":", lw=0.8)
+            ax.set_title(f"F{'xy'[i]} per unit d{'xy'[j]} impulse", fontsize=9)
+            ax.set_xlabel("lag (ms)")
+            if i == 0 and j == 0:
+                ax.legend(handles=ax.get_lines()[:1] + ax2.get_lines(), fontsize=7, loc="upper right")
     return fig

@@ -147,6 +147,10 @@ def test_cli_cascade_json(tmp_path, capsys):
                  "--format", "json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["reflex"]["delay_s"] == pytest.approx(0.03) and d["reflex"]["nonlinearity"] == "poly3"
+    assert main(["fit", str(path), "--method", "cascade", "--reflex-delay", "0.03", "--report", str(tmp_path / "r")]) == 0
+    html = (tmp_path / "r" / "report.html").read_text()
+    assert "The two pathways: stiffness ellipses and curls, and force impulse responses" in html
+    assert "all in the reflex pathway" in html
 
 
 def test_design_predicts_the_reflex_curl_se():
