@@ -9,9 +9,11 @@ The skeleton is an admittance and the muscles, reflexes and robot impedances
 
 by classical Runge-Kutta (fixed step, default 0.5 ms, so two steps per 1 kHz
 log sample). The command is the virtual trajectory x_eq (the posture, or a
-minimum-jerk movement) plus the schedule's displacement, linearly interpolated
-between schedule samples. Reflex torques come from a ring buffer of past
-states and are held over a step. The logged force is the force the hand exerts
+minimum-jerk movement) plus the schedule's displacement, which between schedule
+samples is the quintic Hermite interpolant of its displacement, velocity and
+acceleration. Reflex torques come from a ring buffer of past states: at each
+Runge-Kutta stage the state exactly the delay earlier (the midpoint stage takes
+the mean of the two stored states around it). The logged force is the force the hand exerts
 on the handle, -(K_r (x_cmd - x) + B_r (v_cmd - v)), plus white sensor noise and
 drift; the logged position is the hand's plus encoder noise.
 
@@ -162,9 +164,7 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     n_log = schedule.t.size
     steps = (n_log - 1) * sub
     grid = schedule.t[0] + np.arange(2 * steps + 1) * (h / 2)
-    disp_v = schedule.derivatives()[0]
-    d_half = np.column_stack([np.interp(grid, schedule.t, schedule.displacement[:, k]) for k in range(2)])
-    v_half = np.column_stack([np.interp(grid, schedule.t, disp_v[:, k]) for k in range(2)])
+    d_half, v_half = _command_on_grid(schedule, grid)
 
     def accel(q, qd, x_cmd, v_cmd, q_eq, qd_eq, t_reflex, t_tremor):
         m, c, jac, x, v = chain.dynamics(q, qd)
@@ -208,18 +208,25 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below, once per log sample
         for k in range(steps):
             s_mid, s1 = stage(2 * k + 1), stage(2 * k + 2)
-            t_reflex = zero_reflex
+            t0_r = t_mid_r = t1_r = zero_reflex
             if has_reflex:
+                # the state exactly `delay` steps before each RK4 stage: stored states at the stage ends,
+                # their mean at the midpoint (a torque held over the step delayed the reflex by h/2 more)
                 slot = k % ring
                 hist_dq[slot], hist_dqd[slot] = q - s0[2], qd - s0[3]
-                past = (k - delay) % ring
-                ready = ((k - delay) >= 0)[:, None]
-                dq_del = np.where(ready, hist_dq[past, rows], 0.0)
-                dqd_del = np.where(ready, hist_dqd[past, rows], 0.0)
-                dqd_del = np.where(rectify, np.maximum(dqd_del, 0.0), dqd_del)
-                t_reflex = -(Gp @ dq_del[:, :, None])[:, :, 0] - (Gv @ dqd_del[:, :, None])[:, :, 0]
-            q, qd = rk4_step(accel, q, qd, h, (*s0[:4], t_reflex, s0[4]), (*s_mid[:4], t_reflex, s_mid[4]),
-                             (*s1[:4], t_reflex, s1[4]))
+                lag0 = k - delay
+                lag1 = np.where(delay > 0, lag0 + 1, lag0)  # no delay: the step's start, held
+                d0 = [np.where((lag0 >= 0)[:, None], hist[lag0 % ring, rows], 0.0) for hist in (hist_dq, hist_dqd)]
+                d1 = [np.where((lag1 >= 0)[:, None], hist[lag1 % ring, rows], 0.0) for hist in (hist_dq, hist_dqd)]
+
+                def reflex_torque(dq_del, dqd_del):
+                    dqd_del = np.where(rectify, np.maximum(dqd_del, 0.0), dqd_del)
+                    return -(Gp @ dq_del[:, :, None])[:, :, 0] - (Gv @ dqd_del[:, :, None])[:, :, 0]
+
+                t0_r, t1_r = reflex_torque(*d0), reflex_torque(*d1)
+                t_mid_r = reflex_torque(0.5 * (d0[0] + d1[0]), 0.5 * (d0[1] + d1[1]))
+            q, qd = rk4_step(accel, q, qd, h, (*s0[:4], t0_r, s0[4]), (*s_mid[:4], t_mid_r, s_mid[4]),
+                             (*s1[:4], t1_r, s1[4]))
             s0 = s1
             if (k + 1) % sub == 0:
                 if not np.all(np.isfinite(qd)):
@@ -230,6 +237,36 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     if progress is not None:
         progress(1.0)
     return _recordings(subjects, seeds, rngs, schedule, out_f, out_x, out_q, out_cmd, factors, R, virtual, n_log)
+
+
+def _command_on_grid(schedule: Schedule, grid: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The commanded displacement and its velocity between schedule samples: the quintic Hermite
+    interpolant through each sample's displacement, velocity and acceleration, so the command is twice
+    continuously differentiable.
+
+    Linear interpolation made the command's velocity jump at every schedule sample; behind the massless
+    servo the hand's jerk then jumped too, and its acceleration estimated from 1 kHz samples missed 0.1 % of
+    the inertial force in band (0.0024 of 2.4 N at 0.3 mm, 15 Hz; 16 times less at a 4 kHz schedule; 3e-6 N
+    with this interpolant): enough to bias the intrinsic/reflex split, which amplifies any misfit of the
+    second-order model. (scipy's ``BPoly.from_derivatives`` builds the same interpolant but took 9 s for a
+    60 s schedule; the basis below is evaluated in one vectorised pass.)
+    """
+    v, a = schedule.derivatives()
+    t, x = schedule.t, schedule.displacement
+    g = np.clip(grid, t[0], t[-1])
+    i = np.clip(np.searchsorted(t, g, side="right") - 1, 0, t.size - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    s = ((g - t[i]) / h[:, 0])[:, None]
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    basis = (1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5, 0.5 * (s2 - 3 * s3 + 3 * s4 - s5),
+             10 * s3 - 15 * s4 + 6 * s5, -4 * s3 + 7 * s4 - 3 * s5, 0.5 * (s3 - 2 * s4 + s5))
+    slope = (-30 * s2 + 60 * s3 - 30 * s4, 1 - 18 * s2 + 32 * s3 - 15 * s4, 0.5 * (2 * s - 9 * s2 + 12 * s3 - 5 * s4),
+             30 * s2 - 60 * s3 + 30 * s4, -12 * s2 + 28 * s3 - 15 * s4, 0.5 * (3 * s2 - 8 * s3 + 5 * s4))
+    nodes = (x[i], h * v[i], h * h * a[i], x[i + 1], h * v[i + 1], h * h * a[i + 1])
+    d_out = sum(b_ * n_ for b_, n_ in zip(basis, nodes))
+    v_out = sum(b_ * n_ for b_, n_ in zip(slope, nodes)) / h
+    return d_out, v_out
 
 
 def _diverged() -> SubjectError:
