@@ -38,9 +38,10 @@ def jacobian(q: np.ndarray) -> np.ndarray:
 
 def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030, Kr=KR, Br=BR,
                       force_rms: float = 0.2, position_rms: float = 20e-6, rms: float = 0.003, bandwidth: float = 15.0,
-                      rectify: bool = False, noise_bandwidth: float | None = None) -> Recording:
+                      rectify: bool = False, noise_bandwidth: float | None = None, parts: bool = False):
     """`noise_bandwidth` (Hz) low-passes the force noise (default white). With `rectify`, the reflex's velocity pathway is C max(qdot(t - tau), 0) on the joint velocities of a
-    two-link arm at the hand, C = -Br J (so that Br is its endpoint gain for stretching velocities)."""
+    two-link arm at the hand, C = -Br J (so that Br is its endpoint gain for stretching velocities).
+    With `parts`, also returns the noise-free intrinsic and reflex forces (each (n, 2), N)."""
     s = stochastic(rms, bandwidth, duration, kind="gaussian", seed=seed)
     d = s.displacement
     v, a = s.derivatives()[:2]
@@ -53,7 +54,9 @@ def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030
     else:
         vel = delayed(v, lag) @ np.asarray(Br).T
     rng = np.random.default_rng(1000 + seed)
-    f = -(d @ KI.T + v @ BI.T + a @ M.T + delayed(d, lag) @ np.asarray(Kr).T + vel)
+    f_intrinsic = -(d @ KI.T + v @ BI.T + a @ M.T)
+    f_reflex = -(delayed(d, lag) @ np.asarray(Kr).T + vel)
+    f = f_intrinsic + f_reflex
     noise = rng.normal(0.0, 1.0, d.shape)
     if noise_bandwidth is not None:  # coloured force noise: low-passed, rescaled to force_rms
         from scipy import signal
@@ -63,5 +66,6 @@ def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030
     f = f + force_rms * noise
     meta = {"truth": {"K_intrinsic": KI.tolist(), "K_reflex": np.asarray(Kr).tolist(), "reflex_delay_s": delay},
             "link_lengths_m": list(LINKS)}
-    return Recording(t=s.t, position=HAND + d + rng.normal(0.0, position_rms, d.shape), force=f,
-                     commanded=HAND + d, joint_angles=q, phase=s.phase, metadata=meta)
+    rec = Recording(t=s.t, position=HAND + d + rng.normal(0.0, position_rms, d.shape), force=f,
+                    commanded=HAND + d, joint_angles=q, phase=s.phase, metadata=meta)
+    return (rec, f_intrinsic, f_reflex) if parts else rec

@@ -104,6 +104,29 @@ def test_rectified_reflex_needs_its_nonlinearity():
         fit_cascade(bare, nonlinearity="rectify")
 
 
+def test_rectified_reflex_vaf_matches_its_true_share():
+    """The pathways' VAF (each against the force the other leaves) within 2 points of the same quantity
+    computed from the true pathway forces, filtered as the fit filters (30 Hz); the linear model's is 10
+    points lower. Force noise 0.5 N and no encoder noise: encoder noise enters the fit's measured regressors
+    (through M times its acceleration), which the true forces do not carry, and lowered the fitted VAF by
+    3.5 points at 20 um."""
+    from ident.dynamic import filtered_kinematics
+
+    rec, f_i, f_r = cascade_recording(5, duration=30.0, rectify=True, parts=True, position_rms=0.0, force_rms=0.5)
+    fit = fit_cascade(rec, nonlinearity="rectify")
+    assert fit_cascade(rec, nonlinearity="linear").vaf["reflex"] < fit.vaf["reflex"] - 5
+    filt = lambda z: filtered_kinematics(rec.t, z, None, cutoff=30.0)[0][500:-500]  # noqa: E731
+    y, fi, fr = filt(rec.force), filt(f_i), filt(f_r)
+
+    def vaf(target, pred):
+        target, pred = target - target.mean(0), pred - pred.mean(0)
+        return 100 * (1 - np.sum((target - pred) ** 2) / np.sum(target**2))
+
+    assert abs(fit.vaf["reflex"] - vaf(y - fi, fr)) < 2
+    assert abs(fit.vaf["intrinsic"] - vaf(y - fr, fi)) < 2
+    assert abs(fit.vaf["total"] - vaf(y, fi + fr)) < 2
+
+
 def test_ramp_and_hold_and_slow_perturbations_are_refused():
     subject = LinearSubject(K=[[300, 0], [0, 200]], B=[[5, 0], [0, 5]], M=[[1.5, 0], [0, 1.5]])
     rh = subject.simulate(ramp_and_hold(directions=4, repetitions=2, seed=1), seed=1)
