@@ -24,8 +24,8 @@ Filtering, derivatives, trimming and thinning are the dynamic fit's
 the same filtered series `lag` samples earlier (four-point Lagrange
 interpolation between samples). The delay maximises the profile likelihood
 (Gaussian, -n/2 log det of the 2x2 residual covariance of a least-squares fit
-on the command's regressors when there is a command, else on the measured
-ones) over the delays of 10-100 ms at which the pathways are separable
+on the command's regressors when the hand follows the command, else on the
+measured ones) over the delays of 10-100 ms at which the pathways are separable
 (below), on whole samples and then between them, or is given. Its interval and
 its share of the coefficients' uncertainty come from a HAC sandwich with the
 delay as one more parameter. With the delay fixed the model
@@ -61,13 +61,15 @@ from .inference import fit_json, format_p, t_test
 from .stiffness import Stiffness
 
 __all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
-           "curl_source"]
+           "FOLLOW_TOLERANCE", "curl_source"]
 
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
 #: The delays searched, s.
 DELAY_RANGE_S = (0.010, 0.100)
 #: Smallest share of the delayed displacement's variance that the intrinsic regressors may leave unexplained.
 MIN_REFLEX_INNOVATION = 0.02
+#: The hand "follows the command" when their filtered RMS difference is at most this share of the displacement.
+FOLLOW_TOLERANCE = 0.05
 
 
 def curl_source(intrinsic_p: float, reflex_p: float, alpha: float = 0.05) -> str:
@@ -336,7 +338,15 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         b = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
         return np.column_stack([b, _shift(xf_, idx, lag), _shift(rv_, idx, lag)]), _RV_NAMES[nonlinearity]
 
-    profile_src = z  # the command's regressors when there is one: free of encoder noise (the reduced form)
+    # The profile on the command's regressors (free of encoder noise) when the hand follows the command: then
+    # that least-squares fit is the model itself. Behind a compliant servo the hand does not (the 30 kN/m robot
+    # of the synthetic arm leaves 30 % of the displacement between them at 1 mm and 15 Hz), and the command's
+    # delays would absorb the servo's own lag: the profile is then on the measured regressors.
+    follows = False
+    if z is not None:
+        gap = np.sqrt(np.mean((xf[idx] - z[0][idx]) ** 2))
+        follows = bool(gap <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xf[idx] ** 2)))
+    profile_src = z if follows else None
     X0, _ = design(float(lags[0]))
     scale = np.sqrt(np.mean(X0**2, axis=0))
     scale[scale == 0] = 1.0
