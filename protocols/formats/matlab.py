@@ -67,6 +67,7 @@ def load_mat(path: Path) -> dict[str, Any]:
     """The file's variables as nested dicts, lists (struct and cell arrays) and arrays."""
     import h5py
     import scipy.io
+    from scipy.io.matlab import MatReadError
 
     if h5py.is_hdf5(path):  # v7.3 (MATLAB's 512-byte user block or none)
         try:
@@ -76,7 +77,8 @@ def load_mat(path: Path) -> dict[str, Any]:
             raise RecordingError(f"{path}: not a readable MATLAB v7.3 file ({exc})") from None
     try:
         return {k: v for k, v in scipy.io.loadmat(str(path), simplify_cells=True).items() if not k.startswith("__")}
-    except (ValueError, TypeError, OSError, EOFError, IndexError, KeyError, UnicodeDecodeError) as exc:
+    except (MatReadError, ValueError, TypeError, OSError, EOFError, IndexError, KeyError, UnicodeDecodeError,
+            NotImplementedError, MemoryError) as exc:
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RecordingError(f"{path}: not a readable MATLAB file ({text})") from None
 

@@ -273,6 +273,13 @@ def test_damaged_lab_files_are_one_line(tmp_path, recording):
     (tmp_path / "bad.mat").write_bytes(b"MATLAB 5.0 MAT-file" + b"\0" * 200)
     with pytest.raises(RecordingError, match="not a readable MATLAB file"):
         read_recording(tmp_path / "bad.mat")
+    (tmp_path / "short.mat").write_bytes(b"garbage")  # scipy's MatReadError is no ValueError: was an internal error
+    with pytest.raises(RecordingError, match="not a readable MATLAB file"):
+        read_recording(tmp_path / "short.mat")
+    good = write_recording(recording, tmp_path / "whole.mat").read_bytes()
+    (tmp_path / "cut.mat").write_bytes(good[: len(good) // 2])
+    with pytest.raises(RecordingError, match="not a readable MATLAB file"):
+        read_recording(tmp_path / "cut.mat")
     (tmp_path / "bad.zip").write_bytes(b"PK\3\4 not really")
     with pytest.raises(RecordingError, match="not a readable zip file"):
         read_recording(tmp_path / "bad.zip")
