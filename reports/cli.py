@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="fit many recordings: one table and one HTML page")
     p.add_argument("recordings", nargs="+")
     p.add_argument("--out", required=True, help="output folder (results.csv, results.parquet, report.html)")
-    p.add_argument("--method", choices=["static", "dynamic", "timevarying"], default="static")
+    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
     p.add_argument("--variant", default="unconstrained", help="the method's variant (as for fit)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=_number(1, 256, integer=True), help="local worker processes (default: the number of cores)")
@@ -505,7 +505,7 @@ def _cmd_report(args) -> int:
         raise UsageError("give --resume (continue the batch in --out) or --force (start it over), not both")
     if args.scheduler is not None and not _looks_like_address(args.scheduler):
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
-    options = {"variant": args.variant} if args.method != "timevarying" else {}
+    options = {"variant": args.variant} if args.method in ("static", "dynamic") else {}
     reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
     parse_units(args.units)  # checked once here, not once per recording
     parse_pose_frame(args.pose_frame)

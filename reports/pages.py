@@ -7,7 +7,8 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from ident import fit_dynamic, fit_ensemble, fit_kalman, fit_static, posture_from_metadata
+from ident import (fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static,
+                   posture_from_metadata)
 
 from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
@@ -17,7 +18,14 @@ __all__ = ["run_fit", "fit_figures", "write_fit_report"]
 
 
 def run_fit(recording, method: str = "static", **options: Any):
-    """Fit `recording` with the named method ('static', 'dynamic', 'timevarying'/'kalman', 'ensemble')."""
+    """Fit `recording` with the named method ('static', 'dynamic', 'frf', 'irf', 'cascade', 'timevarying'/'kalman',
+    'ensemble')."""
+    if method == "frf":
+        return fit_frf(recording, **options)
+    if method == "irf":
+        return fit_irf(recording, **options)
+    if method == "cascade":
+        return fit_cascade(recording, **options)
     if method == "static":
         return fit_static(recording, **options)
     if method == "dynamic":

@@ -237,3 +237,19 @@ def test_report_takes_reader_options(tmp_path, recordings, capsys):
     assert main(["report", *mm, "--out", str(tmp_path / "c"), "--units", "position=parsec"]) == 2
     assert "unknown position unit 'parsec'" in capsys.readouterr().err
     assert not (tmp_path / "c" / "results.csv").exists()
+
+
+@pytest.mark.parametrize("method", ["frf", "irf", "cascade"])
+def test_report_runs_the_nonparametric_and_cascade_methods(tmp_path, method):
+    """`report --method frf|irf|cascade`: one row per stochastic recording, equal to the single fit."""
+    from ident import fit_cascade, fit_frf, fit_irf
+    from tests.ident.cascade_cases import cascade_recording
+
+    paths = [write_recording(cascade_recording(s, duration=20.0), tmp_path / f"st{s}.csv") for s in (0, 1)]
+    assert main(["report", *map(str, paths), "--out", str(tmp_path / "out"), "--method", method, "--workers", "1"]) == 0
+    table = pd.read_csv(tmp_path / "out" / "results.csv")
+    assert list(table["method"]) == [method, method] and table["error"].isna().all()
+    from protocols import read_recording
+
+    single = {"frf": fit_frf, "irf": fit_irf, "cascade": fit_cascade}[method](read_recording(paths[0]))
+    assert table["Kxx"][0] == pytest.approx(single.K[0, 0], rel=1e-9)
