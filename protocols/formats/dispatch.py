@@ -35,6 +35,31 @@ def _suffix(path: Path) -> str:
     return path.suffix.lower()
 
 
+def _check_path(path: Path) -> None:
+    """One clear line for what is not a readable file: missing, a symbolic-link loop, a FIFO or device, or a
+    folder that carries a file format's suffix (a rosbag2 folder has metadata.yaml or an .mcap file)."""
+    import errno
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise RecordingError(f"{path}: a symbolic link loop, not a file") from None
+        raise RecordingError(f"{path}: cannot be read ({exc.strerror})") from None
+    if stat.S_ISDIR(mode):
+        suffix = path.suffix.lower()
+        if suffix in READERS and not ((path / "metadata.yaml").is_file() or any(path.glob("*.mcap"))):
+            raise RecordingError(f"{path}: is a folder, expected a {suffix} file")
+        return
+    if not stat.S_ISREG(mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "not a regular file")
+        raise RecordingError(f"{path}: {kind}, not a recording file")
+
+
 def _check_lfs(path: Path) -> None:
     try:
         with open(path, "rb") as f:
@@ -56,6 +81,7 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     if suffix not in READERS:
         raise RecordingError(f"{path}: unsupported recording format {suffix or '(no suffix)'!r}; "
                              f"expected one of {', '.join(READERS)}")
+    _check_path(path)
     if path.is_file():
         _check_lfs(path)
     reader = READERS[suffix]

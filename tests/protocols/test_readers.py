@@ -79,3 +79,19 @@ def test_lab_format_conformance(tmp_path, recording, suffix, rtol):
     second = read_recording(write_recording(back, tmp_path / f"two.{suffix}"))
     for name in ("t", "position", "force", "commanded", "joint_angles", "phase", "epoch"):
         np.testing.assert_array_equal(getattr(second, name), getattr(back, name))
+
+
+def test_paths_that_are_not_files_are_one_line(tmp_path):
+    """A folder with a file's suffix, a symbolic-link loop and a FIFO each say what they are; before, the
+    loop and the FIFO were 'no such file' and the folder a complaint about rosbag2 metadata."""
+    import os
+
+    from protocols import RecordingError
+
+    (tmp_path / "rec.csv").mkdir()
+    (tmp_path / "loop.mat").symlink_to(tmp_path / "loop.mat")
+    os.mkfifo(tmp_path / "pipe.c3d")
+    for name, match in [("rec.csv", "is a folder, expected a .csv file"), ("loop.mat", "a symbolic link loop"),
+                        ("pipe.c3d", "a FIFO, not a recording file"), ("none.csv", "no such file")]:
+        with pytest.raises(RecordingError, match=match):
+            read_recording(tmp_path / name)
