@@ -90,17 +90,9 @@ class FrfFit(KbmFitMixin):
     coherence: NDArray[np.float64]  # (n_f, 2)
     dof: float  # 2 (n_d - q): the real df of the variance estimate
     band_hz: tuple[float, float]
-    K: NDArray[np.float64]
-    K_se: NDArray[np.float64]
-    B: NDArray[np.float64]
-    B_se: NDArray[np.float64]
-    M: NDArray[np.float64]
-    M_se: NDArray[np.float64]
-    curl_se: float
     param_df: float
     instrument: str
     vaf: float
-    source: str
     n_averages: float
     metadata: dict[str, Any] = field(default_factory=dict)
 

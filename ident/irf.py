@@ -47,18 +47,10 @@ class IrfFit(KbmFitMixin):
     lags_s: NDArray[np.float64]  # (n_lag,)
     h: NDArray[np.float64]  # (n_lag, 2, 2): h[:, i, k], N/m/s
     h_se: NDArray[np.float64]
-    K: NDArray[np.float64]
-    K_se: NDArray[np.float64]
-    B: NDArray[np.float64]
-    B_se: NDArray[np.float64]
-    M: NDArray[np.float64]
-    M_se: NDArray[np.float64]
-    curl_se: float
     df: float
     rank: int
     vaf: float
     rate: float
-    source: str
     n_samples: int
     metadata: dict[str, Any] = field(default_factory=dict)
 

@@ -3,7 +3,11 @@ curl's t test, the common JSON keys and the summary's parameter lines."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from .inference import fit_json, format_p, t_test
 from .stiffness import Stiffness
@@ -11,8 +15,18 @@ from .stiffness import Stiffness
 __all__ = ["KbmFitMixin"]
 
 
+@dataclass(frozen=True, eq=False)
 class KbmFitMixin:
-    """Needs attributes K, K_se, B, B_se, M, M_se, curl_se, source, method and the property `test_df`."""
+    """The fields the two fits share; a subclass adds its own, `method` and the property `test_df`."""
+
+    K: NDArray[np.float64]
+    K_se: NDArray[np.float64]
+    B: NDArray[np.float64]
+    B_se: NDArray[np.float64]
+    M: NDArray[np.float64]
+    M_se: NDArray[np.float64]
+    curl_se: float
+    source: str
 
     @property
     def stiffness(self) -> Stiffness:
