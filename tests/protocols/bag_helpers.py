@@ -75,30 +75,29 @@ def _transform(T, header, child, xyz, q):
                                        rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
 
 
+def _write_all(writer, msgs, ts):
+    """Every message through an open rosbags writer, one connection per topic."""
+    conns = {}
+    for topic, msgtype, ns, payload in msgs:
+        if topic not in conns:
+            conns[topic] = writer.add_connection(topic, msgtype, typestore=ts)
+        writer.write(conns[topic], ns, payload)
+
+
 def write_rosbag2(msgs, folder, storage="sqlite3"):
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    ts, _ = _types(False)
     plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
     with Writer(folder, version=9, storage_plugin=plugin) as w:
-        conns = {}
-        for topic, msgtype, ns, payload in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
-            w.write(conns[topic], ns, payload)
+        _write_all(w, msgs, _types(False)[0])
     return folder
 
 
 def write_rosbag1(msgs, path):
     from rosbags.rosbag1 import Writer
 
-    ts, _ = _types(True)
     with Writer(path) as w:
-        conns = {}
-        for topic, msgtype, ns, payload in msgs:
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
-            w.write(conns[topic], ns, payload)
+        _write_all(w, msgs, _types(True)[0])
     return path
 
 
