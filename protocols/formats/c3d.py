@@ -31,7 +31,7 @@ from ..errors import RecordingError, TruncatedFileWarning
 from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
 from . import units as _units
-from .csvfile import REQUIRED_COLUMNS, frame_to_recording
+from .csvfile import REQUIRED_COLUMNS, frame_to_recording, time_range
 
 __all__ = ["read_c3d", "write_c3d", "open_c3d", "c3d_frame", "KINARM_UNITS"]
 
@@ -191,30 +191,18 @@ def read_c3d(path: str | os.PathLike, *, columns: dict[str, str] | None = None, 
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     c = open_c3d(path)
-    if not columns:
+    if not columns or onset_event is not None:  # a KINARM trial: its epochs, events and link lengths
         labels = [_label(s) for s in (_param(c, "ANALOG", "LABELS") or [])]
-        mapping = kinarm_columns(labels, arm, str(path))
+        mapping = columns or kinarm_columns(labels, arm, str(path))
         return read_kinarm_trials([(path.stem, c)], str(path), mapping=mapping, arm=arm, force_sign=force_sign,
                                   units=units, start=start, end=end, onset_event=onset_event,
                                   meta=read_sidecar(path))
-    if onset_event is not None:
-        return read_kinarm_trials([(path.stem, c)], str(path), mapping=columns, arm=arm, force_sign=force_sign,
-                                  units=units, start=start, end=end, onset_event=onset_event, meta=read_sidecar(path))
     frame, declared = c3d_frame(c, str(path), dict(columns))
-    frame = _range(frame, start, end)
+    frame = time_range(frame, start, end)
     meta = read_sidecar(path)
     meta["events"] = [list(e) for e in events(c)]
     return frame_to_recording(frame, meta, str(path), force_sign=force_sign, units=units, declared_units=declared,
                               ranged=start is not None)
-
-
-def _range(frame: pd.DataFrame, start, end) -> pd.DataFrame:
-    keep = np.ones(len(frame), bool)
-    if start is not None:
-        keep &= frame["t"].to_numpy() >= start
-    if end is not None:
-        keep &= frame["t"].to_numpy() <= end
-    return frame[keep].reset_index(drop=True)
 
 
 def write_c3d(recording: Recording, path: str | os.PathLike, *, force: bool = False, arm: str = "Right") -> Path:

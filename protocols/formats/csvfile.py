@@ -25,7 +25,7 @@ from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
 from . import units as _units
 
-__all__ = ["read_csv", "write_csv", "parse_columns", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
+__all__ = ["read_csv", "write_csv", "parse_columns", "time_range", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
 
 REQUIRED_COLUMNS = ("t", "x", "y", "fx", "fy")
 OPTIONAL_COLUMNS = ("x_cmd", "y_cmd", "epoch", "phase")
@@ -128,6 +128,16 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
         )
     except RecordingError as exc:
         raise RecordingError(f"{source}: {exc}") from None
+
+
+def time_range(frame: pd.DataFrame, start: float | None, end: float | None) -> pd.DataFrame:
+    """The rows with start <= t <= end (either bound optional), renumbered from 0."""
+    keep = np.ones(len(frame), bool)
+    if start is not None:
+        keep &= frame["t"].to_numpy() >= start
+    if end is not None:
+        keep &= frame["t"].to_numpy() <= end
+    return frame[keep].reset_index(drop=True)
 
 
 def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,

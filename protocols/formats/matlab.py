@@ -33,7 +33,7 @@ from ..errors import RecordingError
 from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
 from . import units as _units
-from .csvfile import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, frame_to_recording
+from .csvfile import OPTIONAL_COLUMNS, REQUIRED_COLUMNS, frame_to_recording, time_range
 
 __all__ = ["read_mat", "write_mat", "load_mat", "resolve"]
 
@@ -191,12 +191,8 @@ def read_mat(path: str | os.PathLike, *, columns: dict[str, str] | None = None, 
     if len(set(lengths.values())) != 1:
         raise RecordingError(f"{path}: the columns have different lengths: "
                              + ", ".join(f"{k} {n}" for k, n in lengths.items()))
-    frame = pd.DataFrame(data)
-    if start is not None:
-        frame = frame[frame["t"] >= start]
-    if end is not None:
-        frame = frame[frame["t"] <= end]
-    return frame_to_recording(frame.reset_index(drop=True), read_sidecar(path), str(path), force_sign=force_sign,
+    frame = time_range(pd.DataFrame(data), start, end)
+    return frame_to_recording(frame, read_sidecar(path), str(path), force_sign=force_sign,
                               units=units, ranged=start is not None)
 
 

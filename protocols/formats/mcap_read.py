@@ -94,7 +94,7 @@ def _generic_decoder(schema):
     return DecoderFactory().decoder_for("cdr", schema)
 
 
-def _frame_id(buf: np.ndarray, data: int, size: int) -> str:
+def cdr_frame_id(buf: np.ndarray, data: int, size: int) -> str:
     """header.frame_id of one little-endian CDR stamped message ('' when it cannot be read)."""
     if size < 16:
         return ""
@@ -102,13 +102,6 @@ def _frame_id(buf: np.ndarray, data: int, size: int) -> str:
     if n < 1 or 16 + n > size:
         return ""
     return buf[data + 16 : data + 15 + n].tobytes().decode(errors="replace")
-
-
-def _add_tf(streams: _Streams, msg, static: bool) -> None:
-    for tr in msg.transforms:
-        st, tt, q = tr.header.stamp, tr.transform.translation, tr.transform.rotation
-        streams.transforms.add(tr.header.frame_id, tr.child_frame_id, st.sec * 1_000_000_000 + st.nanosec,
-                               (tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w), static=static)
 
 
 def _tf_channels(idx: McapIndex) -> list[int]:
@@ -134,11 +127,11 @@ def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = Fal
                 dec = decoders.setdefault(cid, _generic_decoder(schema))
                 static = idx.channels[cid].topic.endswith("tf_static")
                 for d, sz in zip(data, size):
-                    _add_tf(streams, dec(chunk.buf[d : d + sz].tobytes()), static)
+                    streams.transforms.add_message(dec(chunk.buf[d : d + sz].tobytes()), static)
                 continue
             if role in ("force", "pose"):
                 if cid not in streams.frames:
-                    streams.frames[cid] = _frame_id(chunk.buf, int(data[0]), int(size[0]))
+                    streams.frames[cid] = cdr_frame_id(chunk.buf, int(data[0]), int(size[0]))
                 stamps, values, ok = decode_stamped(chunk.buf, data, size, 3)
                 if not ok.all():
                     dec = decoders.setdefault(cid, _generic_decoder(schema))

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import RecordingError
 from ..jsonutil import read_sidecar
 from ..recording import Recording
-from .mcap_read import TIME_SOURCES, mcap_streams
+from .mcap_read import TIME_SOURCES, cdr_frame_id, mcap_streams
 from .mcap_scan import gather
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_stamped
 from .streams import Streams, assemble, merge_streams, select_topic
@@ -196,10 +196,7 @@ def _collect(reader, path: Path, time_source: str, start, end, pose_frame, *, fo
         for i in roles["tf"]:
             static = conns[i].topic.endswith("tf_static")
             for d in raw[i]:
-                for tr in reader.deserialize(d, TF_TYPE).transforms:
-                    st, tt, q = tr.header.stamp, tr.transform.translation, tr.transform.rotation
-                    out.transforms.add(tr.header.frame_id, tr.child_frame_id, st.sec * 1_000_000_000 + st.nanosec,
-                                       (tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w), static=static)
+                out.transforms.add_message(reader.deserialize(d, TF_TYPE), static)
         if not out.transforms:
             raise RecordingError(f"{source}: --pose-frame needs /tf or /tf_static messages, and the bag has none")
     return out
@@ -212,9 +209,7 @@ def _decode_stamped_raw(payloads: list[bytes], ros1: bool):
     buf = np.frombuffer(b"".join(payloads), np.uint8)
     if not ros1:
         stamps, values, ok = decode_stamped(buf, data, size, 3)
-        first = payloads[0]
-        n = int(np.frombuffer(first[12:16], "<u4")[0]) if len(first) >= 16 else 0
-        return stamps, values, ok, first[16 : 15 + n].decode(errors="replace") if n else ""
+        return stamps, values, ok, cdr_frame_id(buf, 0, int(size[0]))
     ok = size >= 16
     safe = np.where(ok, data, 0)
     flen = gather(buf, safe + 12, "<u4").astype(np.int64)

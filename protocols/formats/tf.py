@@ -59,6 +59,13 @@ class TransformBuffer:
         if static:
             self._static.add(key)
 
+    def add_message(self, msg, static: bool = False) -> None:
+        """Every TransformStamped of a decoded tf2_msgs/msg/TFMessage (mcap-ros2-support or rosbags)."""
+        for tr in msg.transforms:
+            st, tt, q = tr.header.stamp, tr.transform.translation, tr.transform.rotation
+            self.add(tr.header.frame_id, tr.child_frame_id, st.sec * 1_000_000_000 + st.nanosec,
+                     (tt.x, tt.y, tt.z), (q.x, q.y, q.z, q.w), static=static)
+
     def extend(self, other: "TransformBuffer") -> None:
         for key, rows in other._rows.items():
             self._rows.setdefault(key, []).extend(rows)
