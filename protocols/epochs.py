@@ -58,14 +58,45 @@ class Epoch:
         return self.hold_end - self.hold_start
 
 
-def _check_phases(phase: NDArray) -> None:
-    bad = ~np.isin(phase, PHASES)
+def _labels(phase: ArrayLike) -> NDArray[np.str_]:
+    """`phase` as a string array (no copy when it already is one)."""
+    phase = np.asarray(phase)
+    return phase if phase.dtype.kind == "U" else phase.astype(str)
+
+
+def _check_phases(phase: NDArray) -> NDArray[np.int8]:
+    """Each label's index in PHASES; an unknown label is an error naming its sample.
+
+    Built by comparing against each name (one byte per sample), not by np.isin,
+    which sorts a copy of the strings.
+    """
+    codes = np.full(phase.shape, -1, np.int8)
+    for i, name in enumerate(PHASES):
+        codes[phase == name] = i
+    bad = codes < 0
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise RecordingError(
             f"invalid value for 'phase' at sample {i}: expected one of {', '.join(PHASES)}, "
             f"but got {plain(phase[i])}"
         )
+    return codes
+
+
+_RAMP, _HOLD, _RETURN = (PHASES.index(p) for p in EPOCH_PHASES)
+
+
+def _inside(codes: NDArray[np.int8]) -> NDArray[np.bool_]:
+    return (codes >= _RAMP) & (codes <= _RETURN)
+
+
+def _shifted(a: NDArray, fill) -> NDArray:
+    """a[i - 1] at i, `fill` at 0."""
+    out = np.empty_like(a)
+    if a.size:
+        out[0] = fill
+        out[1:] = a[:-1]
+    return out
 
 
 def label_epochs(phase: ArrayLike) -> NDArray[np.int64]:
@@ -74,20 +105,21 @@ def label_epochs(phase: ArrayLike) -> NDArray[np.int64]:
     An epoch is a maximal run of ramp/hold/return samples that starts with a ramp
     sample. Samples outside epochs get -1.
     """
-    phase = np.asarray(phase).astype(str)
-    _check_phases(phase)
-    inside = np.isin(phase, EPOCH_PHASES)
-    prev = np.concatenate([[""], phase[:-1]])
-    prev_inside = np.concatenate([[False], inside[:-1]])
-    bad = inside & ~prev_inside & (phase != "ramp")
+    phase = _labels(phase)
+    codes = _check_phases(phase)
+    inside = _inside(codes)
+    ramp = codes == _RAMP
+    bad = inside & ~_shifted(inside, False) & ~ramp
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise RecordingError(
             f"phase labels: the epoch at sample {i} begins with {plain(phase[i])}, "
             "expected every epoch to begin with 'ramp'"
         )
-    starts = (phase == "ramp") & (prev != "ramp")
-    return np.where(inside, np.cumsum(starts) - 1, -1).astype(np.int64)
+    epoch = np.cumsum(ramp & ~_shifted(ramp, False), dtype=np.int64)
+    epoch -= 1
+    epoch[~inside] = -1
+    return epoch
 
 
 def epochs_from_labels(
@@ -117,7 +149,7 @@ def epochs_from_labels(
     """
     t = np.asarray(t, dtype=float)
     epoch = np.asarray(epoch, dtype=np.int64)
-    phase = np.asarray(phase).astype(str)
+    phase = _labels(phase)
     _check_phases(phase)
     ids = np.unique(epoch[epoch >= 0])
     out = []
@@ -155,13 +187,15 @@ def drop_leading_partial(phase: ArrayLike, epoch: ArrayLike | None = None) -> tu
     Such an epoch has no baseline before it, so no estimator can use it. Epoch
     numbers are left as they are (-1 for the relabelled samples).
     """
-    phase = np.asarray(phase).astype(str).copy()
-    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64).copy()
-    inside = np.isin(phase, EPOCH_PHASES)
-    if phase.size and inside[0]:
+    phase = _labels(phase)
+    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64)
+    if phase.size and phase[0] in EPOCH_PHASES:
+        inside = _inside(_check_phases(phase))
         stop = int(np.argmin(inside)) if not inside.all() else phase.size
+        phase = phase.copy()
         phase[:stop] = "rest"
         if epoch is not None:
+            epoch = epoch.copy()
             epoch[:stop] = -1
     return phase, epoch
 
@@ -173,11 +207,13 @@ def drop_trailing_partial(phase: ArrayLike, epoch: ArrayLike | None = None, *, s
 
     An epoch cut during its return keeps its whole hold and is left as it is.
     """
-    phase = np.asarray(phase).astype(str).copy()
-    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64).copy()
+    phase = _labels(phase)
+    epoch = None if epoch is None else np.asarray(epoch, dtype=np.int64)
     if not phase.size or phase[-1] not in ("ramp", "hold"):
         return phase, epoch
-    inside = np.isin(phase, EPOCH_PHASES)
+    phase = phase.copy()
+    epoch = None if epoch is None else epoch.copy()
+    inside = _inside(_check_phases(phase))
     start = phase.size - int(np.argmin(inside[::-1])) if not inside.all() else 0
     which = f"epoch {int(epoch[-1])}" if epoch is not None and epoch[-1] >= 0 else "the last epoch"
     when = f" at t = {float(np.asarray(t)[-1]):.3f} s" if t is not None else ""

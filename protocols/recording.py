@@ -31,7 +31,11 @@ def _first_bad(mask: NDArray[np.bool_]) -> int:
 
 def _array(name: str, value: ArrayLike, n: int | None, cols: int | None) -> NDArray[np.float64]:
     try:
-        arr = np.array(value, dtype=np.float64)
+        if isinstance(value, np.ndarray) and value.dtype == np.float64 and value.flags.owndata \
+                and not value.flags.writeable:
+            arr = value  # already frozen and nobody else's view: no copy (a reader's large arrays)
+        else:
+            arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise RecordingError(f"'{name}' must be numeric") from None
     expected = (n,) if cols is None else (n, cols)
@@ -123,7 +127,9 @@ class Recording:
             set_("joint_angles", _array("joint_angles", q, n, q.shape[1] if q.ndim == 2 else -1))
         phase = None
         if self.phase is not None:
-            phase = np.asarray(self.phase).astype(str)
+            phase = np.asarray(self.phase)
+            if not (phase.dtype.kind == "U" and phase.flags.owndata and not phase.flags.writeable):
+                phase = phase.astype(str)  # a copy, unless the array is already frozen and nobody's view
             if phase.shape != (n,):
                 raise RecordingError(f"'phase' must have shape ({n},), but got {phase.shape}")
             phase.setflags(write=False)

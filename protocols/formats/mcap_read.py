@@ -39,7 +39,7 @@ from ..metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from ..recording import Recording
 from .tf import TF_TYPE, TransformBuffer
-from .streams import Streams, assemble, select_topic, topics_text
+from .streams import GrowingArray, Streams, assemble, select_topic, topics_text
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
 
 __all__ = ["read_mcap", "TIME_SOURCES", "METADATA_NAME"]
@@ -70,22 +70,71 @@ def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic
 
 
 class _Streams:
-    """Per-channel decoded arrays, accumulated chunk by chunk."""
+    """Per-channel decoded columns, appended chunk by chunk into buffers that grow in place.
 
-    def __init__(self, source: str) -> None:
-        self.parts: dict[int, list[tuple]] = {}
+    Only what the Recording needs is kept: one time base (header stamps or log
+    times), x and y (z too for a force that TF will rotate), and the running
+    range of the handle's z for the planarity check.
+    """
+
+    def __init__(self, source: str, *, pick: int = 0, force_width: int = 2,
+                 counts: dict[int, int] | None = None) -> None:
+        self.times: dict[int, GrowingArray] = {}
+        self.values: dict[int, GrowingArray] = {}
+        self.columns: dict[int, tuple[GrowingArray, GrowingArray]] = {}
+        self.z_range: dict[int, tuple[float, float]] = {}
         self.frames: dict[int, str] = {}  # each stamped channel's header.frame_id (its first message's)
         self.transforms = TransformBuffer(source)
+        self.pick, self.force_width, self.counts = pick, force_width, counts or {}
 
-    def add(self, cid: int, *arrays) -> None:
-        self.parts.setdefault(cid, []).append(arrays)
+    def add(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray, width: int | None = None) -> None:
+        width = values.shape[1] if width is None else width
+        if cid not in self.times:
+            hint = self.counts.get(cid, 0)
+            self.times[cid] = GrowingArray(np.int64, 0, hint)
+            self.values[cid] = GrowingArray(np.float64, width, hint)
+        self.times[cid].append(stamps if self.pick == 0 else log_t)
+        self.values[cid].append(values[:, :width])
 
-    def get(self, ids: list[int], width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        parts = [p for cid in ids for p in self.parts.get(cid, [])]
-        if not parts:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, width))
-        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
-                np.concatenate([p[2] for p in parts]))
+    def add_pose(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray) -> None:
+        """x and y kept as two columns (interpolated one at a time), z as its range."""
+        if values.shape[0]:
+            lo, hi = float(values[:, 2].min()), float(values[:, 2].max())
+            old = self.z_range.get(cid, (lo, hi))
+            self.z_range[cid] = (min(lo, old[0]), max(hi, old[1]))
+        if cid not in self.times:
+            hint = self.counts.get(cid, 0)
+            self.times[cid] = GrowingArray(np.int64, 0, hint)
+            self.columns[cid] = (GrowingArray(np.float64, 0, hint), GrowingArray(np.float64, 0, hint))
+        self.times[cid].append(stamps if self.pick == 0 else log_t)
+        for k, col in enumerate(self.columns[cid]):
+            col.append(values[:, k])
+
+    def get_columns(self, ids: list[int]) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(times ns, [x, y]) of the pose channels `ids`."""
+        ids = [cid for cid in ids if cid in self.times]
+        if not ids:
+            return np.zeros(0, np.int64), [np.zeros(0), np.zeros(0)]
+        times = [self.times.pop(cid).take() for cid in ids]
+        cols = [[c.take() for c in self.columns.pop(cid)] for cid in ids]
+        if len(ids) == 1:
+            return times[0], cols[0]
+        return np.concatenate(times), [np.concatenate([c[k] for c in cols]) for k in range(2)]
+
+    def get(self, ids: list[int], width: int) -> tuple[np.ndarray, np.ndarray]:
+        """(times ns, values) of the channels `ids`, in their order (the buffers are handed over, not copied)."""
+        ids = [cid for cid in ids if cid in self.times]
+        if not ids:
+            return np.zeros(0, np.int64), np.zeros((0, width))
+        times = [self.times.pop(cid).take() for cid in ids]
+        values = [self.values.pop(cid).take() for cid in ids]
+        if len(ids) == 1:
+            return times[0], values[0]
+        return np.concatenate(times), np.concatenate(values)
+
+    def z_of(self, ids: list[int]) -> tuple[float, float] | None:
+        ranges = [self.z_range[cid] for cid in ids if cid in self.z_range]
+        return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else None
 
 
 def _generic_decoder(schema):
@@ -109,8 +158,10 @@ def _tf_channels(idx: McapIndex) -> list[int]:
             if c.schema_id in idx.schemas and idx.schemas[c.schema_id].name == TF_TYPE]
 
 
-def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False) -> tuple[_Streams, dict[int, list]]:
-    streams, strings = _Streams(str(idx.path)), {}
+def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False, *, pick: int = 0,
+                 force_width: int = 2) -> tuple[_Streams, dict[int, list]]:
+    counts = idx.channel_counts if log_range is None else None  # exact sizes for a whole-file read
+    streams, strings = _Streams(str(idx.path), pick=pick, force_width=force_width, counts=counts), {}
     decoders: dict[int, Any] = {}
     for chunk in iter_chunks(idx, log_range if "tf" not in want.values() else None):
         for cid, offs in chunk.offsets.items():
@@ -141,7 +192,10 @@ def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = Fal
                         vec = msg.wrench.force if role == "force" else (
                             msg.pose.position if hasattr(msg, "pose") else msg.point)
                         values[i] = (vec.x, vec.y, vec.z)
-                streams.add(cid, stamps, log_t, values)
+                if role == "force":
+                    streams.add(cid, stamps, log_t, values, force_width)
+                else:
+                    streams.add_pose(cid, stamps, log_t, values)
             elif role == "joint":
                 fixed = decode_joint_state_fixed(chunk.buf, data, size)
                 if fixed is None:
@@ -304,17 +358,20 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
     if pose_frame is not None and is_json:
         raise RecordingError(f"{source}: --pose-frame reads /tf, which JSON-channel files do not have")
     required = ("force",) if pose_frame is not None else ("force", "pose")
+    pick = 0 if time_source == "header" else 1
+    force_width = 3 if pose_frame is not None else 2  # a force that TF rotates keeps its z
     if idx.indexed and not is_json:
         roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic, required)
         want = {cid: role for role, ids in roles.items() for cid in ids}
         if pose_frame is not None:
             want.update({cid: "tf" for cid in _tf_channels(idx)})
-        streams, strings = _decode_ros2(idx, want, log_range)
+        streams, strings = _decode_ros2(idx, want, log_range, pick=pick, force_width=force_width)
     elif idx.indexed:
         json_msgs = _decode_json(idx, log_range, columns or {})
     else:  # scan: decode every candidate channel, choose topics afterwards
         want: dict[int, str] = {}
-        streams, strings = _decode_ros2(idx, want, None, tf=pose_frame is not None)
+        streams, strings = _decode_ros2(idx, want, None, tf=pose_frame is not None, pick=pick,
+                                        force_width=force_width)
         is_json = any(c.message_encoding == "json" for c in idx.channels.values())
         if is_json:
             json_msgs = _decode_json(idx, None, columns or {})
@@ -332,17 +389,16 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
                                                                          use_log=time_source == "log")
         return Streams(source=source, force_t=stamps_f, force=force, pose_t=stamps_p, pose=pos, joints=joints,
                        markers=markers, meta=meta, t0=t0, time_source="json", declared_units={})
-    pick = 0 if time_source == "header" else 1
-    f_stamp, f_log, force = streams.get(roles["force"], 3)
-    out = Streams(source=source, force_t=f_stamp if pick == 0 else f_log, force=force, meta=meta, t0=t0,
+    f_t, force = streams.get(roles["force"], force_width)
+    out = Streams(source=source, force_t=f_t, force=force, meta=meta, t0=t0,
                   time_source=time_source, markers=[m for cid in roles["phase"] for m in strings.get(cid, [])])
     if roles["pose"] and pose_frame is None:
-        p_stamp, p_log, pos = streams.get(roles["pose"], 3)
-        out.pose_t, out.pose = (p_stamp if pick == 0 else p_log), pos
+        out.pose_z_range = streams.z_of(roles["pose"])
+        out.pose_t, out.pose = streams.get_columns(roles["pose"])
     if roles["joint"]:
-        j_stamp, j_log, q = streams.get(roles["joint"], 0)
+        j_t, q = streams.get(roles["joint"], 0)
         if q.size:
-            out.joints = (j_stamp if pick == 0 else j_log, q)
+            out.joints = (j_t, q)
     if pose_frame is not None:
         out.transforms = streams.transforms
         out.force_frame = streams.frames.get(roles["force"][0], "") if roles["force"] else ""

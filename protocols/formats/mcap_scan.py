@@ -63,6 +63,7 @@ class McapIndex:
     indexed: bool = False
     start_log_ns: int | None = None
     message_count: int | None = None
+    channel_counts: dict[int, int] | None = None  # messages per channel (Statistics), bounded by the chunks' sizes
     truncated: str | None = None  # a description when the file ended early
     validate_crcs: bool = True  # check each whole chunk's uncompressed CRC-32 (when the writer stored one)
 
@@ -163,6 +164,9 @@ def open_index(path: str | os.PathLike) -> McapIndex:
             if summary.statistics is not None:
                 idx.start_log_ns = int(summary.statistics.message_start_time)
                 idx.message_count = int(summary.statistics.message_count)
+                most = sum(int(c.uncompressed_size) for c in idx.chunk_indexes) // 31  # a Message record is >= 31 B
+                idx.channel_counts = {int(k): min(int(v), most)
+                                      for k, v in summary.statistics.channel_message_counts.items()}
             else:
                 idx.start_log_ns = min(int(c.message_start_time) for c in idx.chunk_indexes)
             try:

@@ -26,7 +26,44 @@ from ..errors import DataWarning, RecordingError, plain
 from ..recording import Recording
 from . import units as _units
 
-__all__ = ["Streams", "assemble", "select_topic", "topics_text", "clean_times", "merge_streams"]
+__all__ = ["GrowingArray", "Streams", "assemble", "select_topic", "topics_text", "clean_times", "merge_streams"]
+
+
+class GrowingArray:
+    """An array of shape (n,) or (n, width) appended to in place.
+
+    Its capacity grows by half through ``ndarray.resize`` (a realloc, which for
+    large blocks remaps pages instead of copying), so a read never holds two
+    copies of a stream, as joining per-chunk pieces with ``np.concatenate`` did.
+    `take` trims the buffer and hands it over.
+    """
+
+    def __init__(self, dtype, width: int, capacity: int = 0) -> None:
+        self.dtype, self.width, self.n = np.dtype(dtype), width, 0
+        self._a: np.ndarray | None = None
+        self._capacity = max(int(capacity), 0)
+
+    def _shape(self, rows: int, width: int) -> tuple[int, ...]:
+        return (rows,) if width == 0 else (rows, width)
+
+    def append(self, values: np.ndarray) -> None:
+        k = values.shape[0]
+        if self._a is None:
+            width = values.shape[1] if values.ndim == 2 else 0
+            self.width = width if self.width == 0 and values.ndim == 2 else self.width
+            self._a = np.empty(self._shape(max(self._capacity, k, 16), self.width), self.dtype)
+        if self.n + k > self._a.shape[0]:
+            self._a.resize(self._shape(max(self.n + k, self._a.shape[0] * 3 // 2), self.width), refcheck=False)
+        self._a[self.n : self.n + k] = values
+        self.n += k
+
+    def take(self) -> np.ndarray:
+        if self._a is None:
+            return np.zeros(self._shape(0, self.width), self.dtype)
+        a, self._a = self._a, None
+        if a.shape[0] != self.n:
+            a.resize(self._shape(self.n, self.width), refcheck=False)
+        return a
 
 
 @dataclass
@@ -37,7 +74,8 @@ class Streams:
     force_t: np.ndarray  # int64 ns
     force: np.ndarray  # (n, 3) N, in force_frame
     pose_t: np.ndarray | None = None  # None when the position comes from TF
-    pose: np.ndarray | None = None  # (m, 3) m
+    pose: np.ndarray | list | None = None  # (m, 3) m, or the columns [x, y] with the z range in pose_z_range
+    pose_z_range: tuple[float, float] | None = None  # (min, max) z of a pose stream kept as x, y only
     joints: tuple[np.ndarray, np.ndarray] | None = None  # (stamps ns, (k, n_joints) rad)
     markers: list[tuple[int, str]] = field(default_factory=list)  # (ns, phase)
     force_frame: str = ""
@@ -80,7 +118,12 @@ def select_topic(table: dict[int, tuple[str, str]], source: str, role: str, type
 
 
 def clean_times(name: str, t: np.ndarray, *rest: np.ndarray, source: str):
-    """Sort by time; drop exact duplicates with a warning (an error when more than 1 % are duplicated)."""
+    """Sort by time; drop exact duplicates with a warning (an error when more than 1 % are duplicated).
+
+    Already increasing times (the usual case) are returned as they are, without copies.
+    """
+    if t.size < 2 or bool(np.all(t[1:] > t[:-1])):
+        return (t, *rest)
     order = np.argsort(t, kind="stable")
     backward = int(np.sum(np.diff(t) < 0))
     t = t[order]
@@ -97,6 +140,11 @@ def clean_times(name: str, t: np.ndarray, *rest: np.ndarray, source: str):
     return (t, *rest)
 
 
+def _pose_columns(pose: np.ndarray | list) -> list[np.ndarray]:
+    """The columns [x, y(, z)] of a pose stream held as an (m, k) array or as columns."""
+    return [pose[:, k] for k in range(pose.shape[1])] if isinstance(pose, np.ndarray) else list(pose)
+
+
 def merge_streams(parts: list[Streams], source: str) -> Streams:
     """One Streams from the files of a split log, in order; t = 0 and metadata come from the first."""
     first = parts[0]
@@ -107,7 +155,10 @@ def merge_streams(parts: list[Streams], source: str) -> Streams:
                   markers=[m for p in parts for m in p.markers], transforms=first.transforms)
     if all(p.pose_t is not None for p in parts):
         out.pose_t = np.concatenate([p.pose_t for p in parts]).astype(np.int64)
-        out.pose = cat([p.pose for p in parts], 3)
+        cols = [_pose_columns(p.pose) for p in parts]
+        out.pose = [np.concatenate([c[k] for c in cols]) for k in range(min(len(c) for c in cols))]
+    z = [p.pose_z_range for p in parts if p.pose_z_range is not None]
+    out.pose_z_range = (min(r[0] for r in z), max(r[1] for r in z)) if z else None
     joints = [p.joints for p in parts if p.joints is not None]
     if joints:
         widths = {j[1].shape[1] for j in joints}
@@ -120,15 +171,23 @@ def merge_streams(parts: list[Streams], source: str) -> Streams:
     return out
 
 
+def _since(stamps: np.ndarray, t0: int) -> np.ndarray:
+    """ns from t0 as float: the integer difference is exact, then cast (in place when the array is ours)."""
+    if stamps.flags.writeable and stamps.flags.owndata:
+        stamps -= t0
+        return stamps.astype(float)
+    return (stamps - t0).astype(float)
+
+
 def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str) -> np.ndarray:
     markers = sorted(markers)
     labels = [m[1] for m in markers]
     bad = [x for x in labels if x not in PHASES]
     if bad:
         raise RecordingError(f"{source}: phase marker {plain(bad[0])} is not one of {', '.join(PHASES)}")
-    times = np.array([m[0] for m in markers], dtype=np.int64)
+    times = np.array([m[0] for m in markers], dtype=t_ns.dtype)
     idx = np.searchsorted(times, t_ns, side="right") - 1
-    return np.where(idx >= 0, np.array(labels + ["baseline"])[idx], "baseline")
+    return np.array(labels + ["baseline"])[idx]  # idx -1 (before the first marker) is the last: baseline
 
 
 def assemble(s: Streams, *, start: float | None = None, end: float | None = None, force_sign: float | None = None,
@@ -144,7 +203,10 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
     resolved = _units.resolve_units(units, declared, source)
     k_time, k_pos = _units.scale(resolved, "time"), _units.scale(resolved, "position")
     k_force, k_angle = _units.scale(resolved, "force"), _units.scale(resolved, "angle")
+    # The streams are consumed: each array is dropped from `s` once used, so that a long file's
+    # reading peaks below twice the finished Recording (see tests/benchmarks/bench_mcap_memory.py).
     stamps_f, force = clean_times("force", s.force_t, s.force, source=source)
+    s.force_t = s.force = None
     t0 = s.t0
     if pose_frame is not None:
         if s.transforms is None:
@@ -152,18 +214,22 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
         parent, child = pose_frame
         stamps_p = stamps_f
         pos = s.transforms.origin(parent, child, stamps_f)
+        cols = [pos[:, k] for k in range(pos.shape[1])]
+        del pos
         if s.force_frame and s.force_frame != parent:
             rot = s.transforms.rotation(parent, s.force_frame, stamps_f)
             force = np.einsum("nij,nj->ni", rot, force)
     else:
         if s.pose_t is None or s.pose_t.size == 0:
             raise RecordingError(f"{source}: the position topic has no messages{in_range}")
-        stamps_p, pos = clean_times("position", s.pose_t, s.pose, source=source)
+        cols = _pose_columns(s.pose)
+        stamps_p, *cols = clean_times("position", s.pose_t, *cols, source=source)
+        s.pose_t = s.pose = None
     if t0 is None:
         t0 = int(min(stamps_f.min(), stamps_p.min()))
-    pos = pos * k_pos
-    if pos.shape[1] > 2 and pos.shape[0]:
-        zr = float(np.ptp(pos[:, 2]))
+    z_range = (float(cols[2].min()), float(cols[2].max())) if len(cols) > 2 and cols[2].size else s.pose_z_range
+    if z_range is not None:
+        zr = k_pos * (z_range[1] - z_range[0])
         if zr > planar_tol:
             raise RecordingError(f"{source}: the handle position is not planar: z varies by {1e3 * zr:.3g} mm "
                                  f"(more than {1e3 * planar_tol:g} mm)")
@@ -172,24 +238,41 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
         keep &= stamps_f >= t0 + int(round(start * 1e9))
     if end is not None:
         keep &= stamps_f <= t0 + int(round(end * 1e9))
-    if keep.sum() < 2:
+    n_keep = int(np.count_nonzero(keep))
+    if n_keep < 2:
         raise RecordingError(f"{source}: fewer than 2 force samples overlap the position stream" +
                              (" in the time range" if start is not None or end is not None else ""))
-    stamps_f, force = stamps_f[keep], force[keep]
-    rel_f = (stamps_f - t0).astype(float)
-    rel_p = (stamps_p - t0).astype(float)
-    position = np.column_stack([np.interp(rel_f, rel_p, pos[:, k]) for k in range(2)])
+    if n_keep < keep.size:
+        stamps_f, force = stamps_f[keep], force[keep]
+    del keep
+    same = stamps_p is stamps_f
+    rel_f = _since(stamps_f, t0)
+    del stamps_f
+    rel_p = rel_f if same else _since(stamps_p, t0)
+    del stamps_p
+    xy = []
+    for k in range(2):  # one column at a time, each dropped once interpolated
+        xy.append(np.interp(rel_f, rel_p, cols[k]))
+        cols[k] = None
+    del cols, rel_p
+    position = np.column_stack(xy)
+    del xy
+    if k_pos != 1.0:
+        position *= k_pos
     _units.warn_if_mm(position, resolved, source)
     joint_angles = None
     if s.joints is not None and s.joints[1].size:
         jt, q = clean_times("joint", s.joints[0], s.joints[1], source=source)
         rel_j = (jt - t0).astype(float)
         joint_angles = k_angle * np.column_stack([np.interp(rel_f, rel_j, q[:, k]) for k in range(q.shape[1])])
-    phase = _phase_labels(stamps_f, s.markers, source) if s.markers else None
+    phase = _phase_labels(rel_f, [(float(m - t0), p) for m, p in s.markers], source) if s.markers else None
+    if k_time != 1.0:
+        rel_f *= k_time
+    rel_f /= 1e9  # now t, s (the same rounding as k_time * ns / 1e9)
     if phase is not None and start is not None:
         phase, _ = drop_leading_partial(phase)
     if phase is not None:
-        phase, _ = drop_trailing_partial(phase, source=source, t=k_time * rel_f / 1e9)
+        phase, _ = drop_trailing_partial(phase, source=source, t=rel_f)
     meta = dict(s.meta)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
@@ -199,8 +282,13 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
     if pose_frame is not None:
         meta["pose_frame"] = f"{pose_frame[0]}:{pose_frame[1]}"
         meta["force_frame"] = s.force_frame or pose_frame[0]
+    k = float(sign) * k_force
+    if k != 1.0 or force.shape[1] != 2:
+        force = k * force[:, :2]
+    for a in (rel_f, position, force, phase):
+        if a is not None and a.flags.owndata:
+            a.setflags(write=False)  # handed to the Recording without a copy
     try:
-        return Recording(t=k_time * rel_f / 1e9, position=position, force=float(sign) * k_force * force[:, :2],
-                         joint_angles=joint_angles, phase=phase, metadata=meta)
+        return Recording(t=rel_f, position=position, force=force, joint_angles=joint_angles, phase=phase, metadata=meta)
     except RecordingError as exc:
         raise RecordingError(f"{source}: {exc}") from None

@@ -330,3 +330,29 @@ def test_the_metadata_record_is_validated(tmp_path, recording):
     path = write_mcap(bad, tmp_path / "r.mcap")
     with pytest.raises(RecordingError, match=r"r.mcap \(springlike metadata record\): metadata field 'posture.q_deg'"):
         read_mcap(path)
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_reading_peaks_below_twice_the_finished_recording(tmp_path, indexed):
+    """Issue 14, item 8: the whole-file read holds no second copy of any stream (tracemalloc counts
+    numpy's buffers); bench_mcap_memory.py measures the same on a 20-minute file."""
+    import tracemalloc
+
+    from protocols import Recording
+
+    n = 200_000
+    rng = np.random.default_rng(0)
+    cycle = np.array(["ramp"] * 100 + ["hold"] * 400 + ["return"] * 100 + ["rest"] * 400)
+    rec = Recording(t=np.arange(n) / 1000.0, position=0.4 + 1e-3 * rng.standard_normal((n, 2)),
+                    force=rng.standard_normal((n, 2)), phase=np.concatenate([["baseline"] * 1000, np.resize(cycle, n - 1000)]))
+    path = write_mcap(rec, tmp_path / "r.mcap", chunk_size=1 << 20, indexed=indexed)
+    del rec
+    tracemalloc.start()
+    try:
+        back = read_mcap(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    finished = sum(a.nbytes for a in (back.t, back.position, back.force, back.phase, back.epoch))
+    assert back.n_samples == n
+    assert peak <= 2 * finished + (1 << 20), f"peak {peak / n:.0f} B/sample, finished {finished / n:.0f} B/sample"
