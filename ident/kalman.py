@@ -329,8 +329,9 @@ def fit_kalman(recording: Recording, *, process_noise: float | None = None, cuto
     """
     from .timevarying import TimeVaryingFit
 
-    if process_noise is not None and not (np.isfinite(process_noise) and process_noise > 0):
-        raise DesignError(f"invalid value for the 'process_noise' parameter: expected > 0, but got {process_noise!r}")
+    if process_noise is not None and not (np.isfinite(process_noise) and Q_FLOOR <= process_noise <= Q_CEIL):
+        raise DesignError(f"invalid value for the 'process_noise' parameter: expected in [{Q_FLOOR:g}, {Q_CEIL:g}] "
+                          f"(fractional change per sqrt(s)), but got {process_noise!r}")
     base = fit_dynamic(recording, cutoff=cutoff)
     step = max(1, int(round(recording.rate / rate)))
     trim = int(np.ceil(3.0 / cutoff * recording.rate))

@@ -133,6 +133,12 @@ def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_frac
     if short.size:
         e = epochs[short[0]]
         raise RecordingError(f"{recording.source}: epoch {e.index} has fewer than 2 samples in its hold window")
+    empty = np.flatnonzero(b1 - b0 < 1)
+    if empty.size:
+        e = epochs[empty[0]]
+        raise RecordingError(f"{recording.source}: the {baseline_window:g} s baseline window of epoch {e.index} "
+                             f"holds no sample (the samples are {1 / recording.rate:g} s apart); "
+                             "widen --baseline-window")
     data = np.column_stack([recording.position, recording.force])
     cs = np.vstack([np.zeros(4), np.cumsum(data - data[0], axis=0)])
     base = (cs[b1] - cs[b0]) / (b1 - b0)[:, None]

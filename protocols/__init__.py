@@ -4,6 +4,7 @@ Depends on nothing else of springlike.
 """
 
 from .atomic import atomic_path, check_writable, write_text
+from .budget import BudgetError
 from .metadata import validate_metadata
 from .version import SPRINGLIKE_VERSION
 from .formats.csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
@@ -46,6 +47,6 @@ __all__ = [
     "read_bag", "read_c3d", "write_c3d", "read_kinarm_zip", "read_mat", "write_mat", "parse_units", "parse_pose_frame",
     "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",
     "SPRINGLIKE_VERSION", "validate_metadata", "atomic_path", "check_writable", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
-    "SpringlikeError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",
+    "SpringlikeError", "BudgetError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",
     "OutputExistsError", "SpringlikeWarning", "ConditioningWarning", "TruncatedFileWarning", "DataWarning",
 ]

@@ -7,6 +7,8 @@ stderr), 1 on an internal error.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import sys
@@ -18,6 +20,8 @@ import numpy as np
 
 from ident import DYNAMIC_VARIANTS, REFLEX_NONLINEARITIES, fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
+from protocols.budget import (BYTES_PER_SAMPLE, MAX_POPULATION_SAMPLES, MAX_SIMULATION_BYTES, check_budget, check_free_space,
+                              check_simulation, simulation_bytes)
 from protocols import (
     SPRINGLIKE_VERSION,
     PROFILES,
@@ -182,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
-    p.add_argument("--cutoff", type=_positive, default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
+    p.add_argument("--cutoff", type=_number(0.1, 500, unit="Hz"), default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
     p.add_argument("--delay", type=_number(-1, 1, unit="s"), default=0.0, help="dynamic: force lags position by this much, s")
     p.add_argument("--cov", choices=["robust", "classical"], default="robust",
                    help="static: CR2 sandwich over epochs with Bell-McCaffrey df (default) or Sigma (x) (D^T D)^-1")
@@ -205,14 +209,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cascade: the reflex delay, s (default: profile likelihood over 10-100 ms)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
-    p.add_argument("--process-noise", type=_positive, help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
+    p.add_argument("--process-noise", type=_number(1e-4, 3), help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
     p.add_argument("--joint-space", action="store_true",
                    help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
     p.add_argument("--json", dest="json_out", help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
     p.add_argument("--alpha", type=_fraction, default=0.05, help="level of the curl test (default 0.05)")
     p.add_argument("--min-ratio", type=_number(0, 10), default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
-    p.add_argument("--baseline-window", type=_positive, default=0.2, help="s before each onset (default 0.2)")
+    p.add_argument("--baseline-window", type=_number(0.001, 60, unit="s"), default=0.2, help="s before each onset (default 0.2)")
     p.add_argument("--hold-fraction", type=_number(0, 1, lo_open=True), default=0.5, help="trailing fraction of the hold (default 0.5)")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
     p.add_argument("--report", metavar="DIR", help="also write DIR/report.html with the figures and the summary")
@@ -265,8 +269,8 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("reader options")
     g.add_argument("--columns", help="column/field mapping, e.g. t=time_s,x=HandX,y=HandY,fx=Fx,fy=Fy")
     g.add_argument("--force-sign", type=float, choices=[1.0, -1.0], help="-1 if the sensor reports the force on the hand")
-    g.add_argument("--start", type=float, help="read from this time, s")
-    g.add_argument("--end", type=float, help="read up to this time, s")
+    g.add_argument("--start", type=_number(0, 1e7, unit="s"), help="read from this time, s")
+    g.add_argument("--end", type=_number(0, 1e7, lo_open=True, unit="s"), help="read up to this time, s")
     g.add_argument("--force-topic", help="MCAP: the WrenchStamped topic")
     g.add_argument("--pose-topic", help="MCAP: the PoseStamped/PointStamped topic")
     g.add_argument("--joint-topic", help="MCAP: the JointState topic")
@@ -346,8 +350,15 @@ def _cmd_population(args) -> int:
             raise UsageError(f"{args.spread}: no such file") from None
         except (OSError, UnicodeDecodeError, _json.JSONDecodeError) as exc:
             raise UsageError(f"{args.spread}: not a valid spread JSON file ({exc})") from None
-    subjects = draw_population(spread, args.n, seed=args.seed)
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
+    n_samples = len(schedule.t)
+    check_simulation(n_samples, 1, "use a shorter --protocol")
+    fits = max(b for b in range(1, min(args.batch, args.n) + 1) if b == 1 or simulation_bytes(n_samples, b) <= MAX_SIMULATION_BYTES)
+    check_simulation(n_samples, min(args.batch, args.n), f"lower --batch (at most {fits:,} for this protocol)")
+    check_budget("samples written (--n x the protocol's samples)", n_samples * args.n, MAX_POPULATION_SAMPLES,
+                 "lower --n or use a shorter --protocol")
+    check_free_space(args.output, n_samples * args.n * BYTES_PER_SAMPLE[args.fmt], "lower --n or write elsewhere")
+    subjects = draw_population(spread, args.n, seed=args.seed)
     out = Path(args.output)
     paths = [out / f"{s.name}.{args.fmt}" for s in subjects]
     for p in paths + [out / "population.json"]:
@@ -533,36 +544,49 @@ _COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, 
              "report": _cmd_report, "design": _cmd_design}
 
 
+def _failure(exc: BaseException) -> int:
+    """The one line and the exit status of a command that raised `exc`."""
+    if isinstance(exc, SystemExit):  # --help, or argparse's own usage error
+        return int(exc.code or 0)
+    if isinstance(exc, (SpringlikeError, OSError)):
+        message, code = f"error: {exc}", 2
+    elif isinstance(exc, MemoryError):
+        message, code = "error: out of memory: the input or the options ask for more than this machine holds", 2
+    elif isinstance(exc, RecursionError):
+        message, code = "error: an input is nested too deeply to read", 2
+    elif isinstance(exc, KeyboardInterrupt):
+        message, code = "interrupted", 130
+    elif isinstance(exc, Exception):  # an internal error: say so, keep the details for a bug report
+        message, code = f"internal error: {type(exc).__name__}: {exc}", 1
+        if os.environ.get("SPRINGLIKE_DEBUG"):
+            traceback.print_exception(exc)
+    else:
+        raise exc
+    print(f"springlike: {message}", file=sys.stderr)
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    Warnings are held until the command ends: printed (before its output) when it returns, dropped
+    when it raises, so that a failing command says one line. Its standard output is held with them.
+    """
+    held: list[str] = []
+    out = io.StringIO()
     try:
         args = build_parser().parse_args(argv)
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), contextlib.redirect_stdout(out):
             warnings.simplefilter("default", SpringlikeWarning)
-            warnings.showwarning = lambda message, category, *a, **k: print(
-                f"springlike: warning: {message}", file=sys.stderr
-            )
-            return _COMMANDS[args.command](args)
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
-    except (SpringlikeError, OSError) as exc:
-        print(f"springlike: error: {exc}", file=sys.stderr)
-        return 2
-    except MemoryError:
-        print("springlike: error: out of memory: the input or the options ask for more than this machine holds",
-              file=sys.stderr)
-        return 2
-    except RecursionError:
-        print("springlike: error: an input is nested too deeply to read", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("springlike: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # an internal error: say so, keep the details for a bug report
-        print(f"springlike: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        if os.environ.get("SPRINGLIKE_DEBUG"):
-            traceback.print_exc()
-        return 1
+            warnings.showwarning = lambda message, category, *a, **k: held.append(f"springlike: warning: {message}")
+            code = _COMMANDS[args.command](args)
+    except BaseException as exc:
+        sys.stdout.write(out.getvalue())
+        return _failure(exc)
+    for line in held:
+        print(line, file=sys.stderr)
+    sys.stdout.write(out.getvalue())
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

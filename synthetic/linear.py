@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocols.budget import check_simulation
 from protocols.errors import SubjectError
 from protocols.recording import Recording
 from protocols.schedule import Schedule
@@ -223,6 +224,7 @@ class LinearSubject(Subject):
         The seed goes into the metadata, with the subject, the schedule's options
         and the ground truth.
         """
+        check_simulation(len(schedule.t), 1, "use a shorter protocol")
         rng = np.random.default_rng(seed)
         t, d = schedule.t, schedule.displacement
         v, a = schedule.derivatives()

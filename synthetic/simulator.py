@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
+from protocols.budget import check_simulation
 from protocols.errors import SubjectError
 from protocols.recording import Recording
 from protocols.schedule import Schedule, min_jerk
@@ -135,6 +136,7 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
         raise SubjectError(f"give one seed per subject: {len(subjects)} subjects, {len(seeds)} seeds")
     if not dt > 0:
         raise SubjectError(f"invalid value for the 'dt' parameter: expected > 0 s, but got {dt!r}")
+    check_simulation(len(schedule.t), len(subjects), "simulate fewer subjects at once or use a shorter protocol")
     sub = max(1, int(round(1.0 / (schedule.rate * dt))))
     h = 1.0 / (schedule.rate * sub)
     b = len(subjects)

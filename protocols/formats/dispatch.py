@@ -7,7 +7,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..errors import RecordingError
+import numpy as np
+
+from ..errors import RecordingError, plain
 from ..recording import Recording
 from .c3d import read_c3d, write_c3d
 from .csvfile import read_csv, write_csv
@@ -70,12 +72,23 @@ def _check_lfs(path: Path) -> None:
         raise RecordingError(f"{path}: a Git LFS pointer, not the recording itself; run `git lfs pull` to fetch it")
 
 
+def _check_range(start, end) -> None:
+    """`start` and `end` (s from the file's start): finite, start >= 0 and before end."""
+    for name, value in (("start", start), ("end", end)):
+        if value is not None and not (isinstance(value, (int, float)) and np.isfinite(value) and 0 <= value <= 1e7):
+            raise RecordingError(f"invalid value for the '{name}' parameter: expected seconds in [0, 1e7], "
+                                 f"but got {plain(value)}")
+    if start is not None and end is not None and not start < end:
+        raise RecordingError(f"the time range is empty: --start {start:g} s is not before --end {end:g} s")
+
+
 def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     """Read a recording with the reader its suffix names (see `READERS`; a folder is a rosbag2 bag).
 
     Options that are None are ignored; an option the reader does not take is an error. ``units`` and
     ``pose_frame`` may be given as their command-line strings (``"position=mm"``, ``"base_link:tool0"``).
     """
+    _check_range(options.get("start"), options.get("end"))
     path = Path(path)
     suffix = _suffix(path)
     if suffix not in READERS:

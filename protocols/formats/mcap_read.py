@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 
-from ..errors import RecordingError, TruncatedFileWarning
+from ..errors import DataWarning, RecordingError, TruncatedFileWarning
 from ..metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from ..recording import Recording
@@ -381,6 +381,9 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
             roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic, required)
         meta = _read_metadata(idx)
         t0 = meta.get("start_time_ns", t0)
+    if idx.damaged_summary:
+        warnings.warn(f"{source}: {idx.damaged_summary}; read the file by a linear scan instead", DataWarning,
+                      stacklevel=3)
     if idx.truncated:
         warnings.warn(f"{source}: file is truncated ({idx.truncated}); recovered the messages before the cut",
                       TruncatedFileWarning, stacklevel=3)

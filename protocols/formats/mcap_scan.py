@@ -37,10 +37,11 @@ from mcap.records import Channel, Metadata, Schema
 
 from ..errors import RecordingError
 
-__all__ = ["MAGIC", "McapIndex", "ChunkData", "open_index", "iter_chunks", "message_fields"]
+__all__ = ["MAGIC", "MAX_CHUNK_BYTES", "McapIndex", "ChunkData", "open_index", "iter_chunks", "message_fields"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _PSEUDO_CHUNK_BYTES = 4 << 20
+MAX_CHUNK_BYTES = 1 << 30  # a larger (uncompressed) chunk is a damaged header; recorders write 1-100 MiB
 
 
 @dataclass
@@ -65,7 +66,15 @@ class McapIndex:
     message_count: int | None = None
     channel_counts: dict[int, int] | None = None  # messages per channel (Statistics), bounded by the chunks' sizes
     truncated: str | None = None  # a description when the file ended early
+    damaged_summary: str | None = None  # a description when the summary was unusable and the file was scanned
     validate_crcs: bool = True  # check each whole chunk's uncompressed CRC-32 (when the writer stored one)
+
+
+def _check_size(idx: McapIndex, size: int, pos: int) -> None:
+    """Refuse, before any allocation, a chunk whose header claims more than `MAX_CHUNK_BYTES` uncompressed."""
+    if size > MAX_CHUNK_BYTES:
+        raise RecordingError(f"{idx.path}: corrupt chunk at byte {pos} (it declares {size:,} bytes uncompressed, "
+                             f"more than the {MAX_CHUNK_BYTES:,} a recorder writes)")
 
 
 def _decompress(compression: str, data: bytes, size: int, *, partial: bool = False) -> bytes:
@@ -158,6 +167,14 @@ def open_index(path: str | os.PathLike) -> McapIndex:
                 return idx
             if summary is None or not summary.chunk_indexes:
                 return idx  # unindexed or unchunked: scan
+            bad = next((c for c in summary.chunk_indexes
+                        if c.chunk_start_offset + c.chunk_length + c.message_index_length > size
+                        or c.uncompressed_size > MAX_CHUNK_BYTES), None)
+            if bad is not None:  # a damaged summary: the records themselves may be sound, so scan them
+                idx.damaged_summary = (f"its summary's index of the chunk at byte {bad.chunk_start_offset} claims "
+                                       f"{bad.chunk_length:,} bytes ({bad.uncompressed_size:,} uncompressed) in a "
+                                       f"file of {size:,}")
+                return idx
             idx.schemas, idx.channels = dict(summary.schemas), dict(summary.channels)
             idx.chunk_indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
             idx.indexed = True
@@ -196,6 +213,7 @@ def _iter_indexed(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator
             body = raw[9 : 9 + length]
             compression, usize, roff, rlen = _chunk_header(body)
             try:
+                _check_size(idx, usize, ci.chunk_start_offset)
                 buf = _decompress(compression, body[roff : roff + rlen], usize)
             except RecordingError:
                 raise
@@ -230,6 +248,7 @@ def _iter_scan(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator[Ch
         pending, pending_offsets = bytearray(), {}
 
     with open(idx.path, "rb") as f:
+        file_size = os.fstat(f.fileno()).st_size
         f.seek(8)
         while True:
             pos = f.tell()
@@ -243,7 +262,7 @@ def _iter_scan(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator[Ch
             op, length = struct.unpack("<BQ", head)
             if length > 1 << 34:
                 raise RecordingError(f"{idx.path}: corrupt record at byte {pos} (length {length})")
-            body = f.read(length)
+            body = f.read(min(length, file_size - pos - 9))  # a damaged length cannot make a huge allocation
             cut = len(body) < length
             if op == Opcode.FOOTER and not cut:
                 break
@@ -254,6 +273,7 @@ def _iter_scan(idx: McapIndex, log_range: tuple[int, int] | None) -> Iterator[Ch
                     break
                 compression, usize, roff, rlen = _chunk_header(body)
                 data = body[roff : roff + rlen]
+                _check_size(idx, usize, pos)
                 try:
                     buf = _decompress(compression, data, usize, partial=cut)
                 except RecordingError:

@@ -356,3 +356,47 @@ def test_reading_peaks_below_twice_the_finished_recording(tmp_path, indexed):
     finished = sum(a.nbytes for a in (back.t, back.position, back.force, back.phase, back.epoch))
     assert back.n_samples == n
     assert peak <= 2 * finished + (1 << 20), f"peak {peak / n:.0f} B/sample, finished {finished / n:.0f} B/sample"
+
+
+def _chunk_index_offsets(data: bytes) -> list[int]:
+    import struct
+
+    (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)
+    pos, out = summary_start, []
+    while pos < len(data) - 8 - 29:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == 0x08:  # ChunkIndex
+            out.append(pos)
+        pos += 9 + length
+    return out
+
+
+def test_a_summary_claiming_a_huge_chunk_is_scanned_instead(tmp_path, recording):
+    """Issue 14, item 2: a chunk index with chunk_length 2^62 was an out-of-memory error."""
+    import struct
+
+    path = write_mcap(recording, tmp_path / "r.mcap", chunk_size=1 << 16)
+    data = bytearray(path.read_bytes())
+    offsets = _chunk_index_offsets(bytes(data))
+    assert offsets
+    struct.pack_into("<Q", data, offsets[0] + 9 + 24, 2**62)  # chunk_length
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.warns(DataWarning, match="claims 4,611,686,018,427,387,904 bytes .* read the file by a linear scan"):
+        back = read_mcap(bad)
+    np.testing.assert_array_equal(back.force, recording.force)
+
+
+def test_a_chunk_header_claiming_a_huge_size_is_refused_before_allocating(tmp_path, recording):
+    import struct
+
+    path = write_mcap(recording, tmp_path / "r.mcap", chunk_size=1 << 16, indexed=False)
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while data[pos] != 0x06:  # the first Chunk record
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    struct.pack_into("<Q", data, pos + 9 + 16, 2**62)  # uncompressed_size
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match=r"corrupt chunk at byte \d+ \(it declares 4,611,686,018,427,387,904 bytes"):
+        read_mcap(bad)

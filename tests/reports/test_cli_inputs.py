@@ -54,6 +54,11 @@ def test_design_of_a_zero_stiffness_is_a_clear_error(tmp_path, capsys):
     (["--method", "dynamic", "--delay", "nan"], "--delay: expected a number in [-1, 1] s"),
     (["--handle-mass", "0.3"], "--handle-mass applies to the dynamic and frf methods"),
     (["--method", "frf", "--band", "5,1"], "--band: expected LO,HI in Hz"),
+    (["--baseline-window", "1e-12"], "--baseline-window: expected a number in [0.001, 60] s"),
+    (["--start", "nan"], "--start: expected a number in [0, 1e+07] s"),
+    (["--start", "1e300"], "--start: expected a number in [0, 1e+07] s"),
+    (["--method", "dynamic", "--cutoff", "1e-300"], "--cutoff: expected a number in [0.1, 500] Hz"),
+    (["--method", "timevarying", "--process-noise", "1e300"], "--process-noise: expected a number in [0.0001, 3]"),
 ])
 def test_fit_options_are_validated(tmp_path, capsys, argv, match):
     assert main(["fit", str(tmp_path / "missing.csv")] + argv) == 2
@@ -71,3 +76,65 @@ def test_conflicting_or_ignored_options_are_refused(tmp_path, capsys, argv, matc
     assert main(argv + (["-o", str(out)] if argv[0] == "synth" else ["--out", str(out)])) == 2
     _one_line_error(capsys, match)
     assert not out.exists()  # nothing left behind
+
+
+def test_an_empty_time_range_is_refused_before_reading(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "missing.csv"), "--start", "5", "--end", "1"]) == 2
+    _one_line_error(capsys, "the time range is empty: --start 5 s is not before --end 1 s")
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--n", "100000"], "samples written (--n x the protocol's samples): 4,850,000,000 is more than the limit"),
+    (["--n", "1000", "--batch", "1000"], "lower --batch (at most 550 for this protocol)"),
+])
+def test_a_population_over_its_size_budget_is_refused_before_anything_is_made(tmp_path, capsys, argv, match):
+    """Issue 14, item 2: 100,000 subjects of the standard protocol would be 4.85e9 samples (about 500 GB
+    of CSV); 1000 simulated together would take about 750 GiB of memory."""
+    out = tmp_path / "pop"
+    assert main(["synth", "population", "-o", str(out)] + argv) == 2
+    _one_line_error(capsys, match)
+    assert not out.exists()
+
+
+def test_the_output_must_fit_on_the_disk(tmp_path, monkeypatch, capsys):
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 10**6, 10**6))  # 1 MB free
+    out = tmp_path / "pop"
+    assert main(["synth", "population", "--n", "3", "-o", str(out)]) == 2
+    _one_line_error(capsys, "the output would take about 0.0 GiB and the disk has 0.0 GiB free; lower --n")
+    assert not out.exists()
+
+
+def test_a_simulation_over_its_memory_budget_is_refused():
+    from protocols import BudgetError
+    from protocols.budget import MAX_SIMULATION_BYTES, check_simulation, simulation_bytes
+
+    n = int(MAX_SIMULATION_BYTES / 320 / 4)  # the largest single-subject simulation
+    check_simulation(n, 1, "")
+    with pytest.raises(BudgetError, match="more than the limit of 8 GiB; shorten it"):
+        check_simulation(n + 1000, 1, "shorten it")
+    assert simulation_bytes(48_500, 50) == pytest.approx(320 * 48_500 * 53)
+
+
+def test_a_failing_command_says_one_line_even_after_a_warning(tmp_path, capsys):
+    """Issue 14, item 10: the warning (the last epoch was cut) is dropped when the command then fails;
+    when it succeeds, the warning is printed."""
+    import pandas as pd
+
+    from protocols import ramp_and_hold, write_csv
+    from synthetic import LinearSubject
+
+    rec = LinearSubject(K=[[300, 0], [0, 200]]).simulate(ramp_and_hold(directions=4, repetitions=1, seed=0), seed=0)
+    path = write_csv(rec, tmp_path / "r.csv")
+    frame = pd.read_csv(path)
+    last = rec.epochs[-1]
+    frame[frame["t"] < 0.5 * (last.hold_start + last.hold_end)].to_csv(path, index=False)  # cut in the last hold
+    assert main(["fit", str(path), "--baseline-window", "59"]) == 2
+    _one_line_error(capsys, "no epochs with a full baseline window")
+    assert main(["fit", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert "springlike: warning:" in captured.err and "dropped that epoch" in captured.err
+    assert "springlike static fit" in captured.out
