@@ -207,15 +207,28 @@ def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se
     return min(1.0, upper + (lower if np.isfinite(lower) else 0.0))
 
 
-def min_detectable_ratio(design: StaticDesign, *, alpha: float = 0.05, target: float = 0.8) -> float:
-    """Smallest antisym_ratio detected with probability `target` at level `alpha`."""
-    f = lambda r: design.power(r, alpha) - target  # noqa: E731
+def _smallest_ratio(f) -> float:
+    """Smallest r >= 0 with f(r) >= 0, for f(r) = power(r) - target increasing in r (inf beyond r = 1000)."""
+    if f(0.0) >= 0:
+        return 0.0
     hi = 1e-3
     while f(hi) < 0:
         hi *= 2
         if hi > 1e3:
             return float("inf")
     return float(optimize.brentq(f, 0.0, hi, xtol=1e-6))
+
+
+def _check_target(alpha: float, target: float) -> None:
+    if not 0 < alpha < target < 1:
+        raise DesignError(f"the wanted power ({target:g}) must lie between the test's level ({alpha:g}) and 1: "
+                          "a test detects no effect with probability alpha")
+
+
+def min_detectable_ratio(design: StaticDesign, *, alpha: float = 0.05, target: float = 0.8) -> float:
+    """Smallest antisym_ratio detected with probability `target` at level `alpha`."""
+    _check_target(alpha, target)
+    return _smallest_ratio(lambda r: design.power(r, alpha) - target)
 
 
 def repetitions_needed(make_schedule, K: ArrayLike, noise: NoiseModel, *, ratio: float, alpha: float = 0.05,
@@ -318,6 +331,7 @@ def compare_protocols(schedules: dict[str, Schedule], K: ArrayLike, noise: Noise
     """One row per named schedule: epochs, duration, predicted SEs, power at `ratio`, and the minimum
     detectable ratio at `target` power. Ramp-and-hold schedules get the static prediction; stochastic and
     multisine ones (one long epoch) the dynamic one, with `B` and `M` (default the demo arm's)."""
+    _check_target(alpha, target)
     rows = []
     for name, sched in schedules.items():
         if sched.options.get("protocol") in ("stochastic", "multisine"):
@@ -341,13 +355,10 @@ def _dynamic_row(name, sched, K, noise, ratio, alpha, target, B, M) -> dict[str,
     delta = float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(K).Ks))
     big = 10_000.0  # the dynamic fit's degrees of freedom are in the thousands: a normal reference
     f = lambda r: power(np.sqrt(2.0) * r * np.linalg.norm(Stiffness(K).Ks), pred["curl_se"], big, alpha) - target  # noqa: E731
-    hi = 1e-3
-    while f(hi) < 0 and hi < 1e3:
-        hi *= 2
     return {"protocol": name, "n_epochs": len(sched.epochs), "duration_s": sched.duration,
             "K_se_mean": float(pred["K_se"].mean()), "curl_se": pred["curl_se"], "curl_df": big,
             "power": power(delta, pred["curl_se"], big, alpha),
-            "min_detectable_ratio": float(optimize.brentq(f, 0.0, hi, xtol=1e-6)) if f(hi) >= 0 else float("inf"),
+            "min_detectable_ratio": _smallest_ratio(f),
             "estimate": "dynamic"}
 
 

@@ -118,6 +118,7 @@ def _as_angles(directions: int | ArrayLike, start_deg: float) -> NDArray[np.floa
 MAX_SCHEDULE_SAMPLES = 36_000_000
 #: Largest ramp-and-hold amplitude, m: stiffness perturbations are a few millimetres.
 MAX_AMPLITUDE_M = 0.1
+MIN_AMPLITUDE_M = 1e-6  # below an encoder's resolution: nothing to identify
 
 
 def check_samples(n: float, what: str) -> None:
@@ -194,9 +195,9 @@ def ramp_and_hold(
         raise ScheduleError(f"invalid value for the 'start_deg' parameter: expected a finite angle, but got {start_deg!r}")
     angles = _as_angles(directions, start_deg)
     amps = np.atleast_1d(np.asarray(amplitude, dtype=float)).ravel()
-    if amps.size == 0 or not np.all(np.isfinite(amps)) or np.any(amps <= 0) or np.any(amps > MAX_AMPLITUDE_M):
+    if amps.size == 0 or not np.all(np.isfinite(amps)) or np.any(amps < MIN_AMPLITUDE_M) or np.any(amps > MAX_AMPLITUDE_M):
         raise ScheduleError(
-            f"invalid value for the 'amplitude' parameter: expected positive metres up to {MAX_AMPLITUDE_M:g}, "
+            f"invalid value for the 'amplitude' parameter: expected metres in [{MIN_AMPLITUDE_M:g}, {MAX_AMPLITUDE_M:g}], "
             f"but got {amplitude!r}"
         )
     if int(repetitions) != repetitions or repetitions < 1:

@@ -97,7 +97,12 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
             from .plots import plot_stiffness_ellipse
 
             fig = Figure(figsize=(2.4, 2.4), layout="constrained")
-            plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
+            if method in ("frf", "irf"):  # the nonparametric estimate itself: |Z| or h of the diagonal
+                from .plots_impedance import plot_compact
+
+                plot_compact(fit, fig.add_subplot())
+            else:
+                plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
             row["thumbnail"] = figure_data_uri(fig, dpi=60)
     except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else ""

@@ -134,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     rh = psub.add_parser("ramp-hold", help="ramp-and-hold steps in several directions")
     rh.add_argument("--directions", type=_number(1, 360, integer=True), default=8, help="number of directions, evenly spaced (default 8)")
     rh.add_argument("--start-deg", type=_number(-360, 360, unit="deg"), default=0.0, help="angle of the first direction, deg")
-    rh.add_argument("--amplitude", type=_number(0, 0.1, lo_open=True, unit="m"), default=0.008, help="step amplitude, m (default 0.008)")
+    rh.add_argument("--amplitude", type=_number(1e-6, 0.1, unit="m"), default=0.008, help="step amplitude, m (default 0.008)")
     rh.add_argument("--ramp", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="ramp duration, s")
     rh.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="hold duration, s")
     rh.add_argument("--return-time", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="return duration, s")
@@ -149,11 +149,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = psub.add_parser("stochastic", help="band-limited Gaussian noise or PRBS, independent x and y")
     st.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian")
-    st.add_argument("--rms", type=_number(0, 0.05, lo_open=True, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    st.add_argument("--rms", type=_number(1e-6, 0.05, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
     st.add_argument("--bandwidth", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=10.0, help="low-pass corner, Hz (default 10)")
     st.add_argument("--duration", type=_number(0, 36000, lo_open=True, unit="s"), default=30.0, help="full-strength duration, s (default 30)")
     ms = psub.add_parser("multisine", help="random-phase multisine, x on odd and y on even harmonics")
-    ms.add_argument("--rms", type=_number(0, 0.05, lo_open=True, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
+    ms.add_argument("--rms", type=_number(1e-6, 0.05, unit="m"), default=0.002, help="RMS displacement per axis, m (default 0.002)")
     ms.add_argument("--f-min", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=0.5, help="lowest frequency, Hz (default 0.5)")
     ms.add_argument("--f-max", type=_number(0, 1e4, lo_open=True, unit="Hz"), default=10.0, help="highest frequency, Hz (default 10)")
     ms.add_argument("--period", type=_number(0, 3600, lo_open=True, unit="s"), default=10.0, help="period, s (default 10)")
@@ -240,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
     p.add_argument("--protocol", help="a ramp-and-hold schedule file (default: compare candidate protocols)")
     p.add_argument("--directions", type=_number(2, 360, integer=True), help="build the protocol: number of directions")
-    p.add_argument("--amplitude", type=_number(0, 0.1, lo_open=True, unit="m"), help="build the protocol: amplitude, m (default 0.008)")
+    p.add_argument("--amplitude", type=_number(1e-6, 0.1, unit="m"), help="build the protocol: amplitude, m (default 0.008)")
     p.add_argument("--repetitions", type=_number(1, 1000, integer=True), help="build the protocol: repetitions (default 5)")
     p.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), help="build the protocol: hold duration, s (default 0.5)")
     p.add_argument("--stiffness", help="JSON with K (N/m), or a subject file (its true K); default the demo arm's K")
@@ -254,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--optimal", type=_number(2, 200, integer=True), metavar="N", help="also print D- and curl-optimal directions for N epochs")
     g = p.add_argument_group("cascade design (--cascade: a stochastic protocol, intrinsic and reflex pathways)")
     g.add_argument("--cascade", action="store_true", help="predict the reflex K's SE and the bandwidth that separates a 25-40 ms reflex")
-    g.add_argument("--rms", type=_number(0, 0.1, lo_open=True, unit="m"), default=0.003, help="cascade: perturbation RMS per axis, m (default 0.003)")
+    g.add_argument("--rms", type=_number(1e-6, 0.1, unit="m"), default=0.003, help="cascade: perturbation RMS per axis, m (default 0.003)")
     g.add_argument("--bandwidth", type=_number(0, 200, lo_open=True, unit="Hz"), default=15.0, help="cascade: perturbation bandwidth, Hz (default 15)")
     g.add_argument("--duration", type=_number(0, 3600, lo_open=True, unit="s"), default=30.0, help="cascade: record length, s (default 30)")
     g.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian", help="cascade: the perturbation (default gaussian)")
@@ -455,8 +455,6 @@ def _cmd_fit(args) -> int:
         raise UsageError("--calibration applies to the static, dynamic and frf methods")
     if args.handle_mass is not None and args.method not in ("dynamic", "frf"):
         raise UsageError(f"--handle-mass applies to the dynamic and frf methods (the {args.method} fit has no M)")
-    if args.report and args.method in ("frf", "irf"):
-        raise UsageError("--report does not draw frequency responses yet; use --json and plot frequencies_hz, impedance")
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
         raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
     # every output is checked before any work, so a refused command leaves nothing behind

@@ -80,6 +80,9 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
 
 
 def run_design(args) -> int:
+    if not args.alpha < args.power:
+        raise SpringlikeError(f"--power {args.power:g} must be above --alpha {args.alpha:g}: a test detects no "
+                              "effect with probability alpha, so a smaller power asks for nothing")
     K = load_stiffness(args.stiffness)
     if not np.linalg.norm((K + K.T) / 2) > 0:
         raise SpringlikeError(f"{args.stiffness or 'the stiffness'}: K's symmetric part is zero; the curl ratio to "

@@ -12,6 +12,7 @@ from ident import (fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit
 
 from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
+from .plots_impedance import plot_frf, plot_irf
 from .plots_limb import plot_cascade, plot_postures, plot_residuals, plot_stiffness_timecourse
 
 __all__ = ["run_fit", "fit_figures", "write_fit_report"]
@@ -61,6 +62,13 @@ def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
         figs.append(("Stiffness ellipse on the arm at the recorded posture", plot_postures(chain, [q], [k])))
     if fit.method == "static":
         figs.append(("Residual diagnostics", plot_residuals(fit)))
+    if fit.method == "frf":
+        figs.insert(0, (f"Impedance Z(jw) = -F(jw) D(jw)^-1 ({fit.instrument} instrument): magnitude and phase of each "
+                        f"element with {100 * (1 - alpha):g}% bands and the fitted K, B, M model (dashed), and each "
+                        "force row's multiple coherence; the fitting band is shaded", plot_frf(fit, alpha=alpha)))
+    if fit.method == "irf":
+        figs.insert(0, (f"Two-sided impulse response of the impedance with {100 * (1 - alpha):g}% bounds",
+                        plot_irf(fit, alpha=alpha)))
     if fit.method == "cascade":
         figs.insert(0, ("The two pathways: stiffness ellipses and curls, and force impulse responses (filtered at the "
                         f"fit's {fit.cutoff:g} Hz cutoff)", plot_cascade(fit, alpha=alpha)))

@@ -110,7 +110,9 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
             i = int(np.flatnonzero(bad.to_numpy())[0])
             raise RecordingError(f"{source}: column 'epoch' must be integers, but row {i} is {plain(frame['epoch'].iloc[i])}")
         epoch = ep.fillna(-1).to_numpy(np.int64)
-    phase = frame["phase"].fillna("rest").astype(str).to_numpy() if "phase" in frame.columns else None
+    phase = None
+    if "phase" in frame.columns:  # an empty cell is rest (the column may even be all empty, hence float)
+        phase = np.where(frame["phase"].isna().to_numpy(), "rest", frame["phase"].astype(str).to_numpy())
     if ranged and phase is not None:
         phase, epoch = drop_leading_partial(phase, epoch)
     if phase is not None:

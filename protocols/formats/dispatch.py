@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RecordingError, plain
+from ..quality import warn_on_damage
 from ..recording import Recording
 from .c3d import read_c3d, write_c3d
 from .csvfile import read_csv, write_csv
@@ -108,7 +109,9 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     if extra:
         what = "folders" if suffix == "rosbag2 folder" else f"{suffix} files"
         raise RecordingError(f"{path}: option(s) {', '.join(extra)} do not apply to {what}")
-    return reader(path, **given)
+    recording = reader(path, **given)
+    warn_on_damage(recording, str(path))
+    return recording
 
 
 def write_recording(recording: Recording, path: str | os.PathLike, **options: Any) -> Path:

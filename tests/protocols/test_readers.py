@@ -95,3 +95,26 @@ def test_paths_that_are_not_files_are_one_line(tmp_path):
                         ("pipe.c3d", "a FIFO, not a recording file"), ("none.csv", "no such file")]:
         with pytest.raises(RecordingError, match=match):
             read_recording(tmp_path / name)
+
+
+def test_a_spike_or_a_gap_in_a_valid_file_is_named_in_a_warning(tmp_path):
+    """Issue 14, item 1: a flipped digit (one force sample 40 N off) and a lost stretch of messages are
+    valid files that fit silently to a K many SEs off; the fuzzing found both. Each is now a DataWarning."""
+    from protocols import DataWarning, write_csv
+
+    rec = LinearSubject(K=[[300, 10], [10, 200]]).simulate(ramp_and_hold(directions=4, repetitions=2, seed=1), seed=3)
+    force = rec.force.copy()
+    i = int(np.flatnonzero(rec.phase == "hold")[100])
+    force[i, 1] += 40.0
+    spiky = Recording(t=rec.t, position=rec.position, force=force, phase=rec.phase, metadata=rec.metadata)
+    with pytest.warns(DataWarning, match=rf"force y has 1 isolated spike\(s\), the largest 4\d(\.\d)? N at t = {rec.t[i]:.3f} s"):
+        read_recording(write_csv(spiky, tmp_path / "spike.csv"))
+    keep = np.ones(rec.n_samples, bool)
+    rest = np.flatnonzero(rec.phase == "rest")
+    run = rest[: np.flatnonzero(np.diff(rest) > 1)[0] + 1]  # the first rest between epochs
+    keep[run[len(run) // 5 : 4 * len(run) // 5]] = False  # a stretch of it lost
+    lost = rec.t[run[4 * len(run) // 5]] - rec.t[run[len(run) // 5 - 1]]
+    holey = Recording(t=rec.t[keep], position=rec.position[keep], force=rec.force[keep], phase=rec.phase[keep],
+                      metadata=rec.metadata)
+    with pytest.warns(DataWarning, match=rf"the time base has 1 gap\(s\) longer than 5 samples, the longest {lost:.3g} s"):
+        read_recording(write_csv(holey, tmp_path / "gap.csv"))

@@ -64,7 +64,8 @@ def test_bad_options(kwargs, match):
 
 @pytest.mark.parametrize("make, match", [
     (lambda: ramp_and_hold(start_deg=float("nan")), "'start_deg'"),
-    (lambda: ramp_and_hold(amplitude=1e300), "'amplitude'.*up to 0.1"),
+    (lambda: ramp_and_hold(amplitude=1e300), r"'amplitude'.*in \[1e-06, 0.1\]"),
+    (lambda: ramp_and_hold(amplitude=1e-300), r"'amplitude'.*in \[1e-06, 0.1\]"),
     (lambda: ramp_and_hold(repetitions=10**8), r"ramp-and-hold protocol would make .* samples, more than the limit"),
     (lambda: ramp_and_hold(rate=1e9), "more than the limit"),
 ])

@@ -90,3 +90,74 @@ def test_figures_render_without_warnings(tmp_path):
         assert isinstance(f, Figure)
         f.savefig(tmp_path / f"f{i}.png")
     assert not any(isinstance(c, QuadMesh) for c in figs[1].axes[0].collections)
+
+
+@pytest.fixture(scope="module")
+def multisine_fit():
+    from ident import fit_frf
+    from protocols import multisine
+
+    rec = LinearSubject(K=[[300, -40], [-20, 210]], B=[[8, 1], [1, 6]], M=[[1.5, -0.3], [-0.3, 1.1]]).simulate(
+        multisine(0.002, 0.2, 12.0, period=10.0, periods=4, seed=1), seed=2)
+    return fit_frf(rec, band=(0.5, 10.0))
+
+
+def test_frf_figure_draws_the_estimate_its_bands_the_model_and_the_coherence(multisine_fit):
+    """Issue 12, item 6: |Z| and phase of each element, bands, the K, B, M model, the coherence below."""
+    from reports.plots_impedance import plot_frf
+
+    fit = multisine_fit
+    fig = plot_frf(fit)
+    assert len(fig.axes) == 9  # 4 magnitude, 4 phase, 1 coherence
+    f = fit.frequencies_hz
+    keep = (f > 0) & (f <= 2 * fit.band_hz[1])
+    w = 2 * np.pi * f[keep]
+    for i in range(2):
+        for j in range(2):
+            mag, phase = fig.axes[4 * i + 2 * j], fig.axes[4 * i + 2 * j + 1]
+            estimate, model = mag.lines[0], mag.lines[1]
+            np.testing.assert_allclose(estimate.get_xdata(), f[keep])
+            np.testing.assert_allclose(estimate.get_ydata(), np.abs(fit.impedance[keep, i, j]))
+            z = fit.K[i, j] + 1j * w * fit.B[i, j] - w**2 * fit.M[i, j]  # the model, written out here
+            np.testing.assert_allclose(model.get_ydata(), np.abs(z), rtol=1e-12)
+            np.testing.assert_allclose(phase.lines[1].get_ydata(), np.degrees(np.angle(z)), atol=1e-9)
+            band = [c for c in mag.collections if isinstance(c, PolyCollection)]
+            assert band, "no confidence band"
+            top = band[0].get_paths()[0].vertices[:, 1].max()
+            assert top == pytest.approx(fit.bands()[1][keep, i, j].max())
+    coherence = fig.axes[8]
+    np.testing.assert_allclose(coherence.lines[0].get_ydata(), fit.coherence[keep, 0])
+    np.testing.assert_allclose(coherence.lines[1].get_ydata(), fit.coherence[keep, 1])
+
+
+def test_irf_figure_draws_each_element_with_its_bounds():
+    from ident import fit_irf
+    from reports.plots_impedance import plot_irf
+
+    rec = LinearSubject(K=[[300, -40], [-20, 210]]).simulate(stochastic(duration=20.0, seed=3), seed=4)
+    fit = fit_irf(rec)
+    fig = plot_irf(fit)
+    assert len(fig.axes) == 4
+    lo, hi = fit.bounds()
+    for i in range(2):
+        for j in range(2):
+            ax = fig.axes[2 * i + j]
+            np.testing.assert_allclose(ax.lines[0].get_xdata(), 1e3 * fit.lags_s)
+            np.testing.assert_allclose(ax.lines[0].get_ydata(), fit.h[:, i, j])
+            v = [c for c in ax.collections if isinstance(c, PolyCollection)][0].get_paths()[0].vertices[:, 1]
+            assert v.max() == pytest.approx(hi[:, i, j].max()) and v.min() == pytest.approx(lo[:, i, j].min())
+
+
+@pytest.mark.parametrize("method", ["frf", "irf"])
+def test_fit_report_and_batch_report_carry_the_nonparametric_figures(tmp_path, method):
+    from protocols import write_recording
+    from reports import main
+
+    rec = LinearSubject(K=[[300, -40], [-20, 210]]).simulate(stochastic(duration=20.0, seed=3), seed=4)
+    path = write_recording(rec, tmp_path / "r.csv")
+    assert main(["fit", str(path), "--method", method, "--report", str(tmp_path / "one")]) == 0
+    html = (tmp_path / "one" / "report.html").read_text()
+    caption = {"frf": "Impedance Z(jw)", "irf": "Two-sided impulse response"}[method]
+    assert caption in html and html.count("data:image/png;base64") >= 2
+    assert main(["report", str(path), "--method", method, "--out", str(tmp_path / "batch"), "--workers", "1"]) == 0
+    assert "data:image/png;base64" in (tmp_path / "batch" / "report.html").read_text()

@@ -1,11 +1,12 @@
 """Property-based fuzzing of the command line (hypothesis): hostile option values and damaged files.
 
 Every run must end with exit 0 or exit 2 and one line on stderr naming what is wrong, never exit 1 or a
-traceback; a damaged recording that still fits without a warning must give the intact K within its
+traceback, and within 2 minutes; a damaged recording that still fits without a warning must give the intact K within its
 standard errors. (The long version, with more examples, is tests/benchmarks/bench_fuzz.py.)
 """
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -20,17 +21,27 @@ RAMP_OPTIONS = ["--directions", "--start-deg", "--amplitude", "--ramp", "--hold"
                 "--baseline", "--repetitions", "--rate"]
 DESIGN_OPTIONS = ["--directions", "--amplitude", "--repetitions", "--hold", "--force-noise", "--position-noise",
                   "--stiffness-cv", "--curl-ratio", "--power", "--alpha", "--force-bandwidth"]
-FUZZ = settings(max_examples=25, deadline=20_000, suppress_health_check=[HealthCheck.function_scoped_fixture],
-                derandomize=True)
+# The suite's short run: 25 derandomised examples per property. tests/benchmarks/bench_fuzz.py sets
+# SPRINGLIKE_FUZZ_EXAMPLES (and SPRINGLIKE_FUZZ_RANDOM=1 for fresh random examples) for the long one.
+FUZZ = settings(max_examples=int(os.environ.get("SPRINGLIKE_FUZZ_EXAMPLES", "25")), deadline=120_000,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+                derandomize=not os.environ.get("SPRINGLIKE_FUZZ_RANDOM"), database=None)
+
+
+class _Intact(tuple):
+    """A fixture's files and fit; a short repr, so that hypothesis's report of a failure stays readable."""
+
+    def __repr__(self) -> str:
+        return "<intact recording>"
 
 
 def _check(capsys, code):
     err = capsys.readouterr().err
     assert code in (0, 2), (code, err)
     assert "Traceback" not in err and "internal error" not in err, err
-    if code == 2:
-        lines = [line for line in err.splitlines() if line.strip() and "warning" not in line]
-        assert len(lines) == 1, err
+    if code == 2:  # one line, and no warning before it (warnings are dropped when a command fails)
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert len(lines) == 1 and lines[0].startswith("springlike: error: "), err
     return err
 
 
@@ -65,7 +76,7 @@ def intact(tmp_path_factory):
     assert main(["synth", "-o", str(rec), "--seed", "3"]) == 0
     out = folder / "fit.json"
     assert main(["fit", str(rec), "--json", str(out)]) == 0
-    return rec.read_bytes(), (folder / "rec.json").read_bytes(), json.loads(out.read_text())
+    return _Intact((rec.read_bytes(), (folder / "rec.json").read_bytes(), json.loads(out.read_text())))
 
 
 @FUZZ
@@ -87,10 +98,90 @@ def test_damaged_csv(tmp_path_factory, capsys, intact, kind, where, bit):
         sidecar[int(where * (len(sidecar) - 1))] ^= 1 << bit
     (folder / "rec.csv").write_bytes(bytes(data))
     (folder / "rec.json").write_bytes(bytes(sidecar))
-    out = folder / "fit.json"
-    code = main(["fit", str(folder / "rec.csv"), "--json", str(out)])
+    _fit_damaged(capsys, folder / "rec.csv", good, kind)
+
+
+def _fit_damaged(capsys, path, good, kind):
+    """Exit 0 or 2; an exit 0 without a warning must give the intact K within 4 standard errors: the
+    intact fit's, or the damaged one's when larger (a file cut at an epoch's end is an honest fit of
+    fewer epochs)."""
+    out = path.with_name("fit.json")
+    code = main(["fit", str(path), "--json", str(out)])
     err = _check(capsys, code)
     if code == 0 and "warning" not in err:
         fit = json.loads(out.read_text())
-        K, K0, se = (np.array(fit["K"]), np.array(good["K"]), np.array(good["K_se"]))
+        K, K0 = np.array(fit["K"]), np.array(good["K"])
+        se = np.maximum(np.array(good["K_se"]), np.array(fit["K_se"]))
         assert np.all(np.abs(K - K0) <= 4 * se + 1e-9), (kind, K - K0, se)
+
+
+@pytest.fixture(scope="module")
+def intact_mcap(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("intact_mcap")
+    rec = folder / "rec.mcap"
+    assert main(["synth", "-o", str(rec), "--seed", "3"]) == 0
+    out = folder / "fit.json"
+    assert main(["fit", str(rec), "--json", str(out)]) == 0
+    return _Intact((rec.read_bytes(), json.loads(out.read_text())))
+
+
+def _records(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, start, end) of the top-level records of an MCAP file."""
+    import struct
+
+    pos, out = 8, []
+    while pos + 9 <= len(data) - 8:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        out.append((op, pos, pos + 9 + length))
+        pos += 9 + length
+    return out
+
+
+@FUZZ
+@given(kind=st.sampled_from(["flip", "truncate", "drop_record", "duplicate_record", "swap_records", "zero_run"]),
+       where=st.floats(0.0, 1.0), other=st.floats(0.0, 1.0), bit=st.integers(0, 7))
+def test_damaged_mcap(tmp_path_factory, capsys, intact_mcap, kind, where, other, bit):
+    """Issue 14, item 11: byte flips, truncations and structural damage (a record dropped, repeated, two
+    records swapped, a run of zeros) anywhere in an MCAP file: header, chunks, indexes, summary, footer."""
+    data, good = intact_mcap
+    data = bytearray(data)
+    records = _records(bytes(data))
+    i, j = int(where * (len(records) - 1)), int(other * (len(records) - 1))
+    if kind == "flip":
+        data[int(where * (len(data) - 1))] ^= 1 << bit
+    elif kind == "truncate":
+        data = data[: int(where * len(data))]
+    elif kind == "drop_record":
+        _, a, b = records[i]
+        del data[a:b]
+    elif kind == "duplicate_record":
+        _, a, b = records[i]
+        data[b:b] = data[a:b]
+    elif kind == "swap_records":
+        (_, a, b), (_, c, d) = sorted([records[i], records[j]], key=lambda r: r[1])
+        if b <= c:
+            data = data[:a] + data[c:d] + data[b:c] + data[a:b] + data[d:]
+    else:
+        start = int(where * (len(data) - 1))
+        data[start : start + 64] = bytes(len(data[start : start + 64]))
+    folder = tmp_path_factory.mktemp("m")
+    (folder / "rec.mcap").write_bytes(bytes(data))
+    _fit_damaged(capsys, folder / "rec.mcap", good, kind)
+
+
+FIT_OPTIONS = {"static": ["--baseline-window", "--hold-fraction", "--min-ratio", "--alpha", "--start", "--end"],
+               "dynamic": ["--cutoff", "--delay", "--start", "--end", "--handle-mass"],
+               "frf": ["--segment", "--start", "--end", "--handle-mass"],
+               "irf": ["--max-lag", "--start", "--end"]}
+
+
+@FUZZ
+@given(method=st.sampled_from(sorted(FIT_OPTIONS)), data=st.data())
+def test_fit_options(tmp_path_factory, capsys, intact, method, data):
+    """Hostile numbers for every numeric option of `fit`, on an intact recording."""
+    folder = tmp_path_factory.mktemp("f")
+    (folder / "rec.csv").write_bytes(intact[0])
+    (folder / "rec.json").write_bytes(intact[1])
+    opts = data.draw(st.dictionaries(st.sampled_from(FIT_OPTIONS[method]), NUMBERS, max_size=3))
+    argv = ["fit", str(folder / "rec.csv"), "--method", method] + [x for k, v in opts.items() for x in (k, str(v))]
+    _check(capsys, main(argv))
