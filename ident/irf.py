@@ -11,7 +11,9 @@ Rissanen's MDL, n log(RSS_r / n) + r log n, summed over both force rows (the row
 Directions of the design that the perturbation does not excite (frequencies above its band) are left
 out, which is what keeps the estimate from amplifying noise there.
 
-Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2. Standard
+Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2; K and B
+are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
+(the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
 errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
 (`ident.hac.hac_auto`), as in the dynamic fit; bounds on h are +/- t quantiles at its df. `vaf`: the
 variance of the (filtered) force accounted for by the IRF, %.
@@ -128,6 +130,15 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0)
     h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k)
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(2, 2, lags.size).transpose(2, 0, 1)
     tau = lags * dt
+    # K and B come from the moments of the full-rank least-squares IRF: the rank truncation that cleans h
+    # biases its low-frequency moments (K's diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full
+    # rank: -0.4 to -0.5). M stays with the MDL-rank IRF: its second moment weighs the long lags, where
+    # the full-rank IRF carries the unexcited high frequencies, attenuated by encoder noise (+1.2 to +1.4 SE).
+    coef_full = (Vt.T @ (proj / s[:, None])) / scale[:, None]
+    resid_full = y_c - Xs @ (Vt.T @ (proj / s[:, None]))
+    scores_full = np.hstack([U * resid_full[:, [0]], U * resid_full[:, [1]]])
+    A_full = np.kron(np.eye(2), Vt.T / s)
+    cov_full = (A_full @ hac_auto(scores_full).meat @ A_full.T * m / (m - p)) * np.outer(unscale, unscale)
     # moments: linear in coef; rows of L map vec(coef) (per force row: k-major, lags) to (K, B, M)_ik
     mom = {"K": -np.ones_like(tau), "B": tau, "M": -(tau**2) / 2}  # times coef (note h dt = -coef)
     est, se = {}, {}
@@ -136,8 +147,9 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0)
         for i in range(2):
             for k in range(2):
                 L[2 * i + k, i * p + k * lags.size : i * p + (k + 1) * lags.size] = wts
-        vals = L @ coef.T.reshape(-1)
-        cv = L @ cov @ L.T
+        c_use, cov_use = (coef, cov) if name == "M" else (coef_full, cov_full)
+        vals = L @ c_use.T.reshape(-1)
+        cv = L @ cov_use @ L.T
         est[name], se[name] = vals.reshape(2, 2), np.sqrt(np.clip(np.diag(cv), 0.0, None)).reshape(2, 2)
         if name == "K":
             c = np.array([0.0, -1.0, 1.0, 0.0])

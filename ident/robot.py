@@ -36,6 +36,7 @@ def subtract_calibration(fit, empty):
     """
     from .dynamic import DynamicFit
     from .frf import FrfFit
+    from .irf import IrfFit
     from .static import StaticFit
 
     if type(fit) is not type(empty):
@@ -67,13 +68,29 @@ def subtract_calibration(fit, empty):
             dof=dof, K=fit.K - empty.K, K_se=np.hypot(fit.K_se, empty.K_se), B=fit.B - empty.B,
             B_se=np.hypot(fit.B_se, empty.B_se), M=fit.M - empty.M, M_se=np.hypot(fit.M_se, empty.M_se),
             curl_se=float(np.hypot(fit.curl_se, empty.curl_se)), param_df=pdf, metadata=meta)
+    if isinstance(fit, IrfFit):
+        if fit.lags_s.shape != empty.lags_s.shape or not np.allclose(fit.lags_s, empty.lags_s):
+            raise DesignError("the calibration's lags differ from the subject's; use the same --max-lag and "
+                              "sampling rate")
+        df = float(satterthwaite_sum_df(fit.curl_se**2, fit.df, empty.curl_se**2, empty.df))
+        return dataclasses.replace(
+            fit, h=fit.h - empty.h, h_se=np.hypot(fit.h_se, empty.h_se), df=df, K=fit.K - empty.K,
+            K_se=np.hypot(fit.K_se, empty.K_se), B=fit.B - empty.B, B_se=np.hypot(fit.B_se, empty.B_se),
+            M=fit.M - empty.M, M_se=np.hypot(fit.M_se, empty.M_se),
+            curl_se=float(np.hypot(fit.curl_se, empty.curl_se)), metadata=meta)
     raise DesignError(f"a calibration cannot be subtracted from a {getattr(fit, 'method', type(fit).__name__)} fit")
 
 
 def remove_handle_mass(fit, mass: float):
-    """`fit` with a handle of `mass` kg (between the force sensor and the hand) removed from its M."""
+    """`fit` with a handle of `mass` kg (between the force sensor and the hand) removed from its M.
+
+    For the impulse response only M (from the IRF's second moment) is corrected: the handle adds
+    m delta''(tau) to h, which a band-limited IRF of finite rank represents only approximately, so h
+    itself is left as estimated (hand plus handle).
+    """
     from .dynamic import DynamicFit
     from .frf import FrfFit
+    from .irf import IrfFit
 
     if not (np.isfinite(mass) and 0 <= mass <= 100):
         raise DesignError(f"invalid value for the 'handle_mass' parameter: expected 0 to 100 kg, but got {mass!r}")
@@ -86,6 +103,8 @@ def remove_handle_mass(fit, mass: float):
         w2 = (2 * np.pi * fit.frequencies_hz) ** 2
         return dataclasses.replace(fit, M=fit.M - mass * np.eye(2), metadata=meta,
                                    impedance=fit.impedance + w2[:, None, None] * mass * np.eye(2))
+    if isinstance(fit, IrfFit):  # M from the second moment; h keeps the handle's m delta'' (see the docstring)
+        return dataclasses.replace(fit, M=fit.M - mass * np.eye(2), metadata=meta)
     if getattr(fit, "method", None) in ("static", "timevarying"):  # no acceleration term: nothing to remove
         return dataclasses.replace(fit, metadata=meta)
     raise DesignError(f"the handle's mass cannot be removed from a {getattr(fit, 'method', type(fit).__name__)} fit")

@@ -196,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--calibration", metavar="FILE",
                    help="an empty-handle recording with the same protocol: its fit is subtracted, covariances added")
     p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
-                   help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf)")
+                   help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf, irf)")
     p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
                    help="frf: frequencies over which K, B, M are fitted, Hz (default 0.5,10)")
     p.add_argument("--max-lag", type=_number(0.001, 1.0, unit="s"), default=0.05,
@@ -451,10 +451,10 @@ def _cmd_fit(args) -> int:
         raise UsageError("--reflex-nonlinearity and --reflex-delay apply to --method cascade only")
     if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
         raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
-    if args.calibration and args.method in ("timevarying", "irf"):
-        raise UsageError("--calibration applies to the static, dynamic and frf methods")
-    if args.handle_mass is not None and args.method not in ("dynamic", "frf"):
-        raise UsageError(f"--handle-mass applies to the dynamic and frf methods (the {args.method} fit has no M)")
+    if args.calibration and args.method == "timevarying":
+        raise UsageError("--calibration applies to the static, dynamic, frf and irf methods")
+    if args.handle_mass is not None and args.method not in ("dynamic", "frf", "irf"):
+        raise UsageError(f"--handle-mass applies to the dynamic, frf and irf methods (the {args.method} fit has no M)")
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
         raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
     # every output is checked before any work, so a refused command leaves nothing behind

@@ -49,5 +49,9 @@ def test_bad_options():
         fit_irf(rec, max_lag=0.0)
     with pytest.raises(RecordingError, match="too few"):
         fit_irf(rec, max_lag=0.9)
-    with pytest.raises(DesignError, match="cannot be removed from a irf fit"):
-        remove_handle_mass(fit_irf(rec), 0.2)
+    fit = fit_irf(rec)
+    hand = remove_handle_mass(fit, 0.2)  # M from the second moment loses the handle; h and K are as fitted
+    np.testing.assert_allclose(hand.M, fit.M - 0.2 * np.eye(2))
+    np.testing.assert_array_equal(hand.K, fit.K)
+    np.testing.assert_array_equal(hand.h, fit.h)
+    assert hand.metadata["handle_mass_kg"] == 0.2

@@ -4,7 +4,7 @@ covariances of both recordings added."""
 import numpy as np
 import pytest
 
-from ident import fit_dynamic, fit_frf, fit_static, subtract_calibration
+from ident import fit_dynamic, fit_frf, fit_irf, fit_static, subtract_calibration
 from ident.robot import satterthwaite_sum_df
 from protocols import DesignError, ramp_and_hold, stochastic
 from synthetic import LinearSubject, Noise
@@ -27,7 +27,7 @@ def test_satterthwaite_of_a_sum():
     assert satterthwaite_sum_df(1.0, 10.0, 0.0, 5.0) == pytest.approx(10.0)
 
 
-@pytest.mark.parametrize("method", ["static", "dynamic", "frf"])
+@pytest.mark.parametrize("method", ["static", "dynamic", "frf", "irf"])
 def test_the_hands_stiffness_comes_back(method):
     zs = []
     for seed in range(8):
@@ -36,8 +36,10 @@ def test_the_hands_stiffness_comes_back(method):
             fit, cal = fit_static(total), fit_static(empty)
         else:
             total, empty = _pair(stochastic(rms=0.002, bandwidth=10.0, duration=40.0, seed=seed), 10 * seed)
-            f = fit_dynamic if method == "dynamic" else fit_frf
+            f = {"dynamic": fit_dynamic, "frf": fit_frf, "irf": fit_irf}[method]
             fit, cal = f(total), f(empty)
+            if method == "irf":
+                np.testing.assert_allclose(subtract_calibration(fit, cal).h, fit.h - cal.h)
         hand = subtract_calibration(fit, cal)
         np.testing.assert_allclose(hand.K, fit.K - cal.K)
         np.testing.assert_allclose(hand.K_se, np.hypot(fit.K_se, cal.K_se), rtol=1e-9)

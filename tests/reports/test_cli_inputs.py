@@ -52,7 +52,7 @@ def test_design_of_a_zero_stiffness_is_a_clear_error(tmp_path, capsys):
     (["--min-ratio", "-1"], "--min-ratio: expected a number in [0, 10]"),
     (["--min-ratio", "inf"], "--min-ratio: expected a number in [0, 10]"),
     (["--method", "dynamic", "--delay", "nan"], "--delay: expected a number in [-1, 1] s"),
-    (["--handle-mass", "0.3"], "--handle-mass applies to the dynamic and frf methods"),
+    (["--handle-mass", "0.3"], "--handle-mass applies to the dynamic, frf and irf methods"),
     (["--method", "frf", "--band", "5,1"], "--band: expected LO,HI in Hz"),
     (["--baseline-window", "1e-12"], "--baseline-window: expected a number in [0.001, 60] s"),
     (["--start", "nan"], "--start: expected a number in [0, 1e+07] s"),
