@@ -43,8 +43,8 @@ def _spikes(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     peak = np.ones(a.size, bool)  # a spike's neighbours have half its second difference: count the spike once
     peak[1:] &= a[1:] >= a[:-1]
     peak[:-1] &= a[:-1] >= a[1:]
-    idx = np.flatnonzero((a > limit) & peak) + 1
-    return idx, x[idx] - 0.5 * (x[idx - 1] + x[idx + 1])
+    hit = np.flatnonzero((a > limit) & peak)
+    return hit + 1, s[hit]
 
 
 def warn_on_damage(recording, source: str) -> None:

@@ -70,31 +70,30 @@ def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic
 
 
 class _Streams:
-    """Per-channel decoded columns, appended chunk by chunk into buffers that grow in place.
+    """Per-channel decoded values, appended chunk by chunk into buffers that grow in place.
 
     Only what the Recording needs is kept: one time base (header stamps or log
     times), x and y (z too for a force that TF will rotate), and the running
     range of the handle's z for the planarity check.
     """
 
-    def __init__(self, source: str, *, pick: int = 0, force_width: int = 2,
-                 counts: dict[int, int] | None = None) -> None:
+    def __init__(self, source: str, *, pick: int = 0, counts: dict[int, int] | None = None) -> None:
         self.times: dict[int, GrowingArray] = {}
-        self.values: dict[int, GrowingArray] = {}
-        self.columns: dict[int, tuple[GrowingArray, GrowingArray]] = {}
+        self.values: dict[int, list[GrowingArray]] = {}  # per channel, one buffer per part that `add` is given
         self.z_range: dict[int, tuple[float, float]] = {}
         self.frames: dict[int, str] = {}  # each stamped channel's header.frame_id (its first message's)
         self.transforms = TransformBuffer(source)
-        self.pick, self.force_width, self.counts = pick, force_width, counts or {}
+        self.pick, self.counts = pick, counts or {}
 
-    def add(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray, width: int | None = None) -> None:
-        width = values.shape[1] if width is None else width
+    def add(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, *parts: np.ndarray) -> None:
+        """Append one chunk's messages of channel `cid`: the chosen time base and each part's values."""
         if cid not in self.times:
             hint = self.counts.get(cid, 0)
             self.times[cid] = GrowingArray(np.int64, 0, hint)
-            self.values[cid] = GrowingArray(np.float64, width, hint)
+            self.values[cid] = [GrowingArray(np.float64, 0, hint) for _ in parts]
         self.times[cid].append(stamps if self.pick == 0 else log_t)
-        self.values[cid].append(values[:, :width])
+        for buf, part in zip(self.values[cid], parts):
+            buf.append(part)
 
     def add_pose(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray) -> None:
         """x and y kept as two columns (interpolated one at a time), z as its range."""
@@ -102,35 +101,19 @@ class _Streams:
             lo, hi = float(values[:, 2].min()), float(values[:, 2].max())
             old = self.z_range.get(cid, (lo, hi))
             self.z_range[cid] = (min(lo, old[0]), max(hi, old[1]))
-        if cid not in self.times:
-            hint = self.counts.get(cid, 0)
-            self.times[cid] = GrowingArray(np.int64, 0, hint)
-            self.columns[cid] = (GrowingArray(np.float64, 0, hint), GrowingArray(np.float64, 0, hint))
-        self.times[cid].append(stamps if self.pick == 0 else log_t)
-        for k, col in enumerate(self.columns[cid]):
-            col.append(values[:, k])
+        self.add(cid, stamps, log_t, values[:, 0], values[:, 1])
 
-    def get_columns(self, ids: list[int]) -> tuple[np.ndarray, list[np.ndarray]]:
-        """(times ns, [x, y]) of the pose channels `ids`."""
+    def get(self, ids: list[int], *empty: tuple[int, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
+        """(times ns, [values of each part]) of the channels `ids`, in their order; the buffers are handed
+        over, not copied, when there is one channel. `empty`: each part's shape when no message came."""
         ids = [cid for cid in ids if cid in self.times]
         if not ids:
-            return np.zeros(0, np.int64), [np.zeros(0), np.zeros(0)]
+            return np.zeros(0, np.int64), [np.zeros(shape) for shape in empty]
         times = [self.times.pop(cid).take() for cid in ids]
-        cols = [[c.take() for c in self.columns.pop(cid)] for cid in ids]
+        parts = [[buf.take() for buf in self.values.pop(cid)] for cid in ids]
         if len(ids) == 1:
-            return times[0], cols[0]
-        return np.concatenate(times), [np.concatenate([c[k] for c in cols]) for k in range(2)]
-
-    def get(self, ids: list[int], width: int) -> tuple[np.ndarray, np.ndarray]:
-        """(times ns, values) of the channels `ids`, in their order (the buffers are handed over, not copied)."""
-        ids = [cid for cid in ids if cid in self.times]
-        if not ids:
-            return np.zeros(0, np.int64), np.zeros((0, width))
-        times = [self.times.pop(cid).take() for cid in ids]
-        values = [self.values.pop(cid).take() for cid in ids]
-        if len(ids) == 1:
-            return times[0], values[0]
-        return np.concatenate(times), np.concatenate(values)
+            return times[0], parts[0]
+        return np.concatenate(times), [np.concatenate([p[k] for p in parts]) for k in range(len(empty))]
 
     def z_of(self, ids: list[int]) -> tuple[float, float] | None:
         ranges = [self.z_range[cid] for cid in ids if cid in self.z_range]
@@ -161,7 +144,7 @@ def _tf_channels(idx: McapIndex) -> list[int]:
 def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False, *, pick: int = 0,
                  force_width: int = 2) -> tuple[_Streams, dict[int, list]]:
     counts = idx.channel_counts if log_range is None else None  # exact sizes for a whole-file read
-    streams, strings = _Streams(str(idx.path), pick=pick, force_width=force_width, counts=counts), {}
+    streams, strings = _Streams(str(idx.path), pick=pick, counts=counts), {}
     decoders: dict[int, Any] = {}
     for chunk in iter_chunks(idx, log_range if "tf" not in want.values() else None):
         for cid, offs in chunk.offsets.items():
@@ -193,7 +176,7 @@ def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = Fal
                             msg.pose.position if hasattr(msg, "pose") else msg.point)
                         values[i] = (vec.x, vec.y, vec.z)
                 if role == "force":
-                    streams.add(cid, stamps, log_t, values, force_width)
+                    streams.add(cid, stamps, log_t, values[:, :force_width])
                 else:
                     streams.add_pose(cid, stamps, log_t, values)
             elif role == "joint":
@@ -206,7 +189,7 @@ def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = Fal
                     if len(k) != 1:
                         raise RecordingError(f"{idx.path}: JointState messages carry different numbers of joints {sorted(k)}")
                     fixed = (stamps, np.array([list(m.position) for m in msgs], dtype=float))
-                streams.add(cid, fixed[0], log_t, fixed[1])
+                streams.add(cid, fixed[0], log_t, fixed[1])  # (messages, joints)
             else:  # phase markers: few messages
                 for d, s, lt in zip(data, size, log_t):
                     raw = chunk.buf[d : d + s].tobytes()
@@ -392,14 +375,14 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
                                                                          use_log=time_source == "log")
         return Streams(source=source, force_t=stamps_f, force=force, pose_t=stamps_p, pose=pos, joints=joints,
                        markers=markers, meta=meta, t0=t0, time_source="json", declared_units={})
-    f_t, force = streams.get(roles["force"], force_width)
+    f_t, (force,) = streams.get(roles["force"], (0, force_width))
     out = Streams(source=source, force_t=f_t, force=force, meta=meta, t0=t0,
                   time_source=time_source, markers=[m for cid in roles["phase"] for m in strings.get(cid, [])])
     if roles["pose"] and pose_frame is None:
         out.pose_z_range = streams.z_of(roles["pose"])
-        out.pose_t, out.pose = streams.get_columns(roles["pose"])
+        out.pose_t, out.pose = streams.get(roles["pose"], (0,), (0,))
     if roles["joint"]:
-        j_t, q = streams.get(roles["joint"], 0)
+        j_t, (q,) = streams.get(roles["joint"], (0, 0))
         if q.size:
             out.joints = (j_t, q)
     if pose_frame is not None:

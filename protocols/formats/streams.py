@@ -38,7 +38,7 @@ class GrowingArray:
     `take` trims the buffer and hands it over.
     """
 
-    def __init__(self, dtype, width: int, capacity: int = 0) -> None:
+    def __init__(self, dtype, width: int = 0, capacity: int = 0) -> None:
         self.dtype, self.width, self.n = np.dtype(dtype), width, 0
         self._a: np.ndarray | None = None
         self._capacity = max(int(capacity), 0)
@@ -49,8 +49,8 @@ class GrowingArray:
     def append(self, values: np.ndarray) -> None:
         k = values.shape[0]
         if self._a is None:
-            width = values.shape[1] if values.ndim == 2 else 0
-            self.width = width if self.width == 0 and values.ndim == 2 else self.width
+            if self.width == 0 and values.ndim == 2:  # the width comes with the first values
+                self.width = values.shape[1]
             self._a = np.empty(self._shape(max(self._capacity, k, 16), self.width), self.dtype)
         if self.n + k > self._a.shape[0]:
             self._a.resize(self._shape(max(self.n + k, self._a.shape[0] * 3 // 2), self.width), refcheck=False)
