@@ -80,6 +80,23 @@ class IrfFit(KbmFitMixin):
         return "\n".join(lines + self._kbm_lines(alpha))
 
 
+def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
+    """The rank-`rank` pseudo-inverse solution on the scaled design: (coef, covariance of vec(coef) with row
+    x's coefficients first, residuals, the HAC), coefficients and covariance back in the design's units.
+
+    Sandwich: coef = A y with A = V_r S^-1 U_r^T; the scores are U_r[t] times each row's residual.
+    """
+    m = y_c.shape[0]
+    pinv_rows = Vt[:rank].T / s[:rank]  # (p, r): coef = pinv_rows @ (U_r^T y)
+    coef_s = pinv_rows @ proj[:rank]  # (p, 2)
+    resid = y_c - Xs @ coef_s
+    hac = hac_auto(np.hstack([U[:, :rank] * resid[:, [0]], U[:, :rank] * resid[:, [1]]]))  # (m, 2r)
+    A = np.kron(np.eye(2), pinv_rows)  # (2p, 2r) acting on [row x; row y]
+    unscale = np.tile(1.0 / scale, 2)
+    cov = (A @ hac.meat @ A.T * m / (m - rank)) * np.outer(unscale, unscale)
+    return coef_s / scale[:, None], cov, resid, hac
+
+
 def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0) -> IrfFit:
     """Two-sided 2x2 IRF of the impedance, lags -`max_lag`..`max_lag` s at `rate` Hz (module docstring)."""
     check_excitation(recording)
@@ -114,31 +131,16 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0)
     proj = U.T @ y_c  # (p, 2)
     rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
     r = mdl_rank(rss, 2 * m)
-    V_r, s_r = Vt[:r].T, s[:r]
-    coef_s = V_r @ (proj[:r] / s_r[:, None])  # (p, 2) on the scaled design
-    resid = y_c - Xs @ coef_s
-    # sandwich: coef = A y with A = V_r S^-1 U_r^T; scores g_t = (U_r[t] / s) for each row's residual
-    pinv_rows = V_r / s_r  # (p, r): coef = pinv_rows @ (U_r^T y)
-    scores = np.hstack([U[:, :r] * resid[:, [0]], U[:, :r] * resid[:, [1]]])  # (m, 2r)
-    hac = hac_auto(scores)
-    A = np.kron(np.eye(2), pinv_rows)  # (2p, 2r) acting on [row x; row y]
-    cov_s = A @ hac.meat @ A.T * m / (m - r)  # covariance of vec(coef_s) (row x's p, then row y's)
-    unscale = np.tile(1.0 / scale, 2)
-    cov = cov_s * np.outer(unscale, unscale)
-    coef = coef_s / scale[:, None]  # F_i = -sum h d dt: h = -coef / dt
+    coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
+    coef_full, cov_full, _, _ = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, p)
     dt = 1.0 / fs
-    h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k)
+    h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(2, 2, lags.size).transpose(2, 0, 1)
     tau = lags * dt
     # K and B come from the moments of the full-rank least-squares IRF: the rank truncation that cleans h
     # biases its low-frequency moments (K's diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full
     # rank: -0.4 to -0.5). M stays with the MDL-rank IRF: its second moment weighs the long lags, where
     # the full-rank IRF carries the unexcited high frequencies, attenuated by encoder noise (+1.2 to +1.4 SE).
-    coef_full = (Vt.T @ (proj / s[:, None])) / scale[:, None]
-    resid_full = y_c - Xs @ (Vt.T @ (proj / s[:, None]))
-    scores_full = np.hstack([U * resid_full[:, [0]], U * resid_full[:, [1]]])
-    A_full = np.kron(np.eye(2), Vt.T / s)
-    cov_full = (A_full @ hac_auto(scores_full).meat @ A_full.T * m / (m - p)) * np.outer(unscale, unscale)
     # moments: linear in coef; rows of L map vec(coef) (per force row: k-major, lags) to (K, B, M)_ik
     mom = {"K": -np.ones_like(tau), "B": tau, "M": -(tau**2) / 2}  # times coef (note h dt = -coef)
     est, se = {}, {}

@@ -26,6 +26,15 @@ def satterthwaite_sum_df(v1, df1, v2, df2):
     return np.where(den > 0, (v1 + v2) ** 2 / np.where(den > 0, den, 1.0), np.minimum(df1, df2))
 
 
+def _kbm_minus(fit, empty) -> dict:
+    """K, B, M of a `KbmFitMixin` fit minus the calibration's, and their SEs (and the curl's) in quadrature."""
+    out = {"curl_se": float(np.hypot(fit.curl_se, empty.curl_se))}
+    for name in ("K", "B", "M"):
+        out[name] = getattr(fit, name) - getattr(empty, name)
+        out[f"{name}_se"] = np.hypot(getattr(fit, f"{name}_se"), getattr(empty, f"{name}_se"))
+    return out
+
+
 def subtract_calibration(fit, empty):
     """The subject's fit: `fit` minus `empty`, the same method's fit of an empty-handle recording made
     with the same protocol (the robot's own stiffness, viscosity, mass and sensor offset).
@@ -65,19 +74,14 @@ def subtract_calibration(fit, empty):
         pdf = float(satterthwaite_sum_df(fit.curl_se**2, fit.param_df, empty.curl_se**2, empty.param_df))
         return dataclasses.replace(
             fit, impedance=fit.impedance - empty.impedance, impedance_var=fit.impedance_var + empty.impedance_var,
-            dof=dof, K=fit.K - empty.K, K_se=np.hypot(fit.K_se, empty.K_se), B=fit.B - empty.B,
-            B_se=np.hypot(fit.B_se, empty.B_se), M=fit.M - empty.M, M_se=np.hypot(fit.M_se, empty.M_se),
-            curl_se=float(np.hypot(fit.curl_se, empty.curl_se)), param_df=pdf, metadata=meta)
+            dof=dof, param_df=pdf, metadata=meta, **_kbm_minus(fit, empty))
     if isinstance(fit, IrfFit):
         if fit.lags_s.shape != empty.lags_s.shape or not np.allclose(fit.lags_s, empty.lags_s):
             raise DesignError("the calibration's lags differ from the subject's; use the same --max-lag and "
                               "sampling rate")
         df = float(satterthwaite_sum_df(fit.curl_se**2, fit.df, empty.curl_se**2, empty.df))
-        return dataclasses.replace(
-            fit, h=fit.h - empty.h, h_se=np.hypot(fit.h_se, empty.h_se), df=df, K=fit.K - empty.K,
-            K_se=np.hypot(fit.K_se, empty.K_se), B=fit.B - empty.B, B_se=np.hypot(fit.B_se, empty.B_se),
-            M=fit.M - empty.M, M_se=np.hypot(fit.M_se, empty.M_se),
-            curl_se=float(np.hypot(fit.curl_se, empty.curl_se)), metadata=meta)
+        return dataclasses.replace(fit, h=fit.h - empty.h, h_se=np.hypot(fit.h_se, empty.h_se), df=df,
+                                   metadata=meta, **_kbm_minus(fit, empty))
     raise DesignError(f"a calibration cannot be subtracted from a {getattr(fit, 'method', type(fit).__name__)} fit")
 
 
