@@ -26,7 +26,7 @@ from pathlib import Path
 from .errors import SpringlikeError
 
 __all__ = ["BudgetError", "MAX_SIMULATION_BYTES", "MAX_POPULATION_SAMPLES", "BYTES_PER_SAMPLE", "check_budget",
-           "check_free_space", "check_simulation", "simulation_bytes"]
+           "check_free_space", "check_simulation", "largest_batch", "simulation_bytes"]
 
 MAX_SIMULATION_BYTES = 8 << 30
 MAX_POPULATION_SAMPLES = 1_000_000_000
@@ -46,6 +46,11 @@ def check_budget(what: str, amount: float, limit: float, hint: str) -> None:
 def simulation_bytes(n_samples: int, n_subjects: int) -> float:
     """Estimated peak memory of simulating `n_subjects` together over `n_samples` schedule samples."""
     return 320.0 * n_samples * (n_subjects + 3)
+
+
+def largest_batch(n_samples: int) -> int:
+    """The most subjects `simulation_bytes` lets one simulation over `n_samples` take (at least 1)."""
+    return max(1, int(MAX_SIMULATION_BYTES // (320.0 * n_samples)) - 3)
 
 
 def check_simulation(n_samples: int, n_subjects: int, hint: str) -> None:

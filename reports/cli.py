@@ -20,8 +20,8 @@ import numpy as np
 
 from ident import DYNAMIC_VARIANTS, REFLEX_NONLINEARITIES, fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
-from protocols.budget import (BYTES_PER_SAMPLE, MAX_POPULATION_SAMPLES, MAX_SIMULATION_BYTES, check_budget, check_free_space,
-                              check_simulation, simulation_bytes)
+from protocols.budget import (BYTES_PER_SAMPLE, MAX_POPULATION_SAMPLES, check_budget, check_free_space, check_simulation,
+                              largest_batch)
 from protocols import (
     SPRINGLIKE_VERSION,
     PROFILES,
@@ -353,8 +353,8 @@ def _cmd_population(args) -> int:
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
     n_samples = len(schedule.t)
     check_simulation(n_samples, 1, "use a shorter --protocol")
-    fits = max(b for b in range(1, min(args.batch, args.n) + 1) if b == 1 or simulation_bytes(n_samples, b) <= MAX_SIMULATION_BYTES)
-    check_simulation(n_samples, min(args.batch, args.n), f"lower --batch (at most {fits:,} for this protocol)")
+    check_simulation(n_samples, min(args.batch, args.n),
+                     f"lower --batch (at most {largest_batch(n_samples):,} for this protocol)")
     check_budget("samples written (--n x the protocol's samples)", n_samples * args.n, MAX_POPULATION_SAMPLES,
                  "lower --n or use a shorter --protocol")
     check_free_space(args.output, n_samples * args.n * BYTES_PER_SAMPLE[args.fmt], "lower --n or write elsewhere")
