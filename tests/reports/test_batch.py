@@ -11,7 +11,7 @@ import pytest
 from protocols import ramp_and_hold, write_recording
 from reports import main
 from reports.batch import COLUMNS, holm, run_batch
-from synthetic import ArmSubject, LinearSubject, Reflex
+from synthetic import LinearSubject
 
 SCHED = ramp_and_hold(repetitions=2, seed=1)
 

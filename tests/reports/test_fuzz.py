@@ -69,14 +69,20 @@ def test_design_options(capsys, opts):
     _check(capsys, main(argv))
 
 
-@pytest.fixture(scope="module")
-def intact(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("intact")
-    rec = folder / "rec.csv"
+def _synth_and_fit(folder, name):
+    """An intact synthetic recording `folder/name` and its fit's JSON."""
+    rec = folder / name
     assert main(["synth", "-o", str(rec), "--seed", "3"]) == 0
     out = folder / "fit.json"
     assert main(["fit", str(rec), "--json", str(out)]) == 0
-    return _Intact((rec.read_bytes(), (folder / "rec.json").read_bytes(), json.loads(out.read_text())))
+    return rec, json.loads(out.read_text())
+
+
+@pytest.fixture(scope="module")
+def intact(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("intact")
+    rec, fit = _synth_and_fit(folder, "rec.csv")
+    return _Intact((rec.read_bytes(), (folder / "rec.json").read_bytes(), fit))
 
 
 @FUZZ
@@ -117,12 +123,8 @@ def _fit_damaged(capsys, path, good, kind):
 
 @pytest.fixture(scope="module")
 def intact_mcap(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("intact_mcap")
-    rec = folder / "rec.mcap"
-    assert main(["synth", "-o", str(rec), "--seed", "3"]) == 0
-    out = folder / "fit.json"
-    assert main(["fit", str(rec), "--json", str(out)]) == 0
-    return _Intact((rec.read_bytes(), json.loads(out.read_text())))
+    rec, fit = _synth_and_fit(tmp_path_factory.mktemp("intact_mcap"), "rec.mcap")
+    return _Intact((rec.read_bytes(), fit))
 
 
 def _records(data: bytes) -> list[tuple[int, int, int]]:
