@@ -21,17 +21,18 @@ baseline window = 0.2 s before onset (n_b samples):
    is Sigma (x) C, the estimator's own formula). The curl's standard error is
    sqrt(c^T Cov c) for c picking Kyx - Kxy.
 5. The estimator's own (robust, CR2) variance of the curl, V = sum_i (a_i^T e^_i)^2
-   with a_i = u_i / sqrt(1 - h_i) (`ident.robust`), has the exact expectation
-   E V = sum_i a_i^T [sum_j (I - P)_ij^2 Omega_j] a_i. It equals the true
-   variance when the epochs share one Omega, and exceeds it under trial-to-trial
-   variability in small protocols (residual leakage: at 8 epochs and cv 0.1 the
-   reported SE is about 1.8 times the true SD, at 40 epochs 1.16). The design
-   reports both (`curl_se`, the true SD; `reported_se`, sqrt(E V)).
+   with a_i = A_i^T u_i (`ident.robust`), has the exact expectation
+   E V = sum_i a_i^T [sum_j (I - P)_ij^2 Omega_j] a_i. With the adjustments A_i
+   made from the true Omega_j, as the estimator makes them from its REML working
+   model (noise plus gain variability), E V is the true variance; with the
+   common-covariance adjustment 1 / sqrt(1 - h_i) it was up to 1.8 times larger
+   under trial-to-trial variability at 8 epochs. The design reports both the true
+   SD (`curl_se`) and sqrt(E V) (`reported_se`).
 6. Power of the two-sided t-test at level alpha for a true curl of size delta:
    T = c^ / sqrt(V) with c^ ~ N(delta, se^2) and V ~ E V chi2_nu / nu, nu the
    Bell-McCaffrey df under the true Omega_j; the test compares |T| with the
-   t quantile at the estimator's df (Bell-McCaffrey under its pooled working
-   model). So P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)),
+   t quantile at the estimator's df (Bell-McCaffrey under its working model,
+   here nu). So P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)),
    t' noncentral. A curl of antisym_ratio r on a given Ks is
    delta = sqrt(2) r ||Ks||_F (since ||Ka||_F = sqrt(2) |ka| and curl = -2 ka).
 
@@ -59,7 +60,7 @@ from scipy import optimize, stats
 from protocols.errors import DesignError
 from protocols.schedule import Schedule, ramp_and_hold
 
-from .robust import _adjust, bm_df
+from .robust import _adjustments, bm_df
 from .stiffness import Stiffness
 
 __all__ = ["NoiseModel", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
@@ -178,12 +179,12 @@ def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseMo
     cov = bread @ meat @ bread
     curl_se = float(np.sqrt(_C @ cov @ _C))
     omegas = np.array(omegas)
-    resid_maker = np.eye(n) - d @ c @ d.T
+    # the estimator's CR2 adjustments, made with its working model (here the true one, which REML estimates)
+    resid_maker, adj = _adjustments(d, c, omegas)
     leaked = np.einsum("ij,jrs->irs", resid_maker**2, omegas)  # E[e^_i e^_i^T]
-    a = (d @ c @ _C.reshape(2, 2).T) * _adjust(1.0 - np.diag(resid_maker))[:, None]
+    a = np.einsum("isr,is->ir", adj, d @ c @ _C.reshape(2, 2).T)
     reported = float(np.sqrt(np.einsum("ir,irs,is->", a, leaked, a)))
-    df_est = bm_df(d, _C, leaked.sum(axis=0) / (n - 2))  # the estimator's df, from its pooled Sigma-hat
-    df_v = bm_df(d, _C, omegas)
+    df_est = df_v = bm_df(d, _C, omegas)
     return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df_est, n_epochs=n, K=K,
                         protocol=dict(schedule.options), reported_se=reported, variance_df=df_v)
 

@@ -2,29 +2,49 @@
 
 The static fit is the multivariate regression f_i = -K d_i + e_i over epochs
 i = 1..n, both force rows on the same design D (n x 2), optionally with fixed
-epoch weights w_i (the Huber variant's final weights). With
-D~ = W^1/2 D, C = (D~^T D~)^-1 and the hat matrix P = D~ C D~^T (n x n), an
-epoch's two observations have the leverage matrix h_i I_2, h_i = P_ii, so the
-bias-reduced linearisation of Bell & McCaffrey (2002) (CR2; Pustejovsky &
-Tipton 2018) scales each epoch's residual by (1 - h_i)^-1/2:
+epoch weights w_i (the Huber variant's final weights; below, D, e and the
+working covariances are then those of the weighted regression, w_i^1/2 d_i,
+w_i^1/2 e_i and the covariance of w_i^1/2 eps_i).
+With C = (D^T D)^-1 and the hat matrix P = D C D^T (n x n), epoch i's residual
+is e_i = sum_j (I - P)_ij eps_j, so under a working model in which epoch j's
+error has covariance Omega_j,
 
-    Cov(vec K) = (I_2 (x) C) [sum_i w_i^2 e_i e_i^T / (1 - h_i) (x) d_i d_i^T] (I_2 (x) C),
+    E[e_i e_i^T] = M_i = sum_j (I - P)_ij^2 Omega_j.
 
-vec K = (Kxx, Kxy, Kyx, Kyy). It is exactly unbiased when the epochs share one
-residual covariance Sigma, and stays consistent when they do not: trial-to-
-trial variability of the stiffness makes epoch i's residual covariance
-Sigma + cv^2 (K d_i)(K d_i)^T, which the classical Sigma-hat (x) (D^T D)^-1
-misattributes (3-4 times too large a curl SE at cv 0.03-0.1).
+The bias-reduced linearisation (CR2; Bell & McCaffrey 2002, with a working
+model as in Pustejovsky & Tipton 2018) replaces e_i by A_i e_i with
+A_i = S_i (S_i M_i S_i)^-1/2 S_i, S_i = Omega_i^1/2, so that E[A_i e_i e_i^T A_i]
+= Omega_i exactly, and
+
+    Cov(vec K) = (I_2 (x) C) [sum_i (A_i e_i)(A_i e_i)^T (x) d_i d_i^T] (I_2 (x) C),
+
+vec K = (Kxx, Kxy, Kyx, Kyy), is unbiased when the working model holds and
+consistent when it does not. With one Omega for every epoch, A_i = I / (1 - h_i)^1/2,
+h_i = P_ii, whatever Omega is.
+
+The working model (`working_model`) is the one of real subjects: force and
+encoder noise common to the epochs, plus trial-to-trial variability of the
+stiffness gain (a factor of mean 1 and variance v on K in epoch i):
+
+    Omega_i = Sigma + v (K d_i)(K d_i)^T.
+
+Sigma (3 numbers) and v (1), with K = K-hat, are fitted by restricted maximum
+likelihood (REML: the Gaussian likelihood of the n - 2 error contrasts per force
+row, Patterson & Thompson 1971), by Fisher scoring; v >= 0 and Sigma positive
+definite. Above REML_MAX_EPOCHS epochs, the method of moments (least squares
+of the residuals' outer products on their expectations M_i) replaces it. The moment estimate alone is too
+noisy at 8-16 epochs: Sigma is small beside the gain term, and the fits that
+lost v to Sigma still gave 1.2-1.4 times the true SD.
+Without the gain term the CR2 SE leaks: the large rank-one variance of the
+epochs with the largest K d_i spreads through (I - P) into the others' residuals,
+and at 8 epochs and cv 0.03-0.1 the reported curl SE was 1.6-1.8 times the true SD.
 
 Degrees of freedom of a contrast c^T vec K (Bell & McCaffrey 2002; Imbens &
-Kolesar 2016): the CR2 variance is e^T G G^T e with G's column i equal to
-(I - P) restricted to epoch i's rows times a_i = (1 - h_i)^-1/2 u_i,
-u_i,r = w_i^1/2 d_i^T C c_r (c_r: c's entries on force row r). Under a working
-model in which epoch j's residual has covariance Omega_j, the n x n matrix
-M_ik = sum_j (I - P)_ij (I - P)_kj a_i^T Omega_j a_k gives the Satterthwaite
-df (tr M)^2 / tr(M^2). The estimator takes Omega_j = Sigma-hat for every epoch
-(anisotropic and cross-correlated noise are thus in the working model); the
-design tool (`ident.design`) passes the predicted Omega_j.
+Kolesar 2016): the CR2 variance is sum_i (a_i^T e_i)^2, a_i = A_i^T u_i,
+u_i,r = d_i^T C c_r (c_r: c's entries on force row r). With
+M_ik = sum_j (I - P)_ij (I - P)_kj a_i^T Omega_j a_k the Satterthwaite df is
+(tr M)^2 / tr(M^2), computed under the same working model (the design tool,
+`ident.design`, passes the predicted Omega_j).
 """
 
 from __future__ import annotations
@@ -32,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["cr2_cov", "bm_df", "leverages"]
+__all__ = ["cr2_cov", "bm_df", "leverages", "working_model"]
 
 
 def _weighted(d: NDArray, w: NDArray | None):
@@ -48,18 +68,142 @@ def _adjust(h: NDArray) -> NDArray:
     return np.where(room > 1e-10, 1.0 / np.sqrt(np.clip(room, 1e-10, None)), 0.0)
 
 
+def _sym_power(a: NDArray, power: float) -> NDArray:
+    """a^power for a stack of symmetric PSD 2 x 2 matrices; eigenvalues below 1e-12 of the largest count as 0."""
+    lam, vec = np.linalg.eigh(a)
+    top = lam.max(axis=-1, keepdims=True)
+    keep = lam > 1e-12 * np.maximum(top, np.finfo(float).tiny)
+    lam_p = np.where(keep, np.clip(lam, np.finfo(float).tiny, None) ** power, 0.0)
+    return np.einsum("...ij,...j,...kj->...ik", vec, lam_p, vec)
+
+
+def _adjustments(dw: NDArray, c: NDArray, omega_w: NDArray | None) -> tuple[NDArray, NDArray]:
+    """(I - P) and the CR2 matrices A_i (n, 2, 2) for the working covariances `omega_w` (n, 2, 2; None: common)."""
+    n = dw.shape[0]
+    resid_maker = np.eye(n) - dw @ c @ dw.T
+    if omega_w is None:
+        a = _adjust(1.0 - np.diag(resid_maker))[:, None, None] * np.eye(2)
+        return resid_maker, a
+    m = ((resid_maker**2) @ omega_w.reshape(n, 4)).reshape(n, 2, 2)
+    s = _sym_power(omega_w, 0.5)
+    inner = _sym_power(s @ m @ s, -0.5)
+    return resid_maker, s @ inner @ s
+
+
+def _per_epoch(omega: NDArray, n: int) -> NDArray:
+    omega = np.asarray(omega, dtype=float)
+    return np.broadcast_to(omega, (n, 2, 2)) if omega.ndim == 2 else omega
+
+
 def leverages(d: NDArray, w: NDArray | None = None) -> NDArray:
     """h_i = P_ii of the (weighted) displacement design."""
     _, dw, c = _weighted(d, w)
     return np.einsum("ij,jk,ik->i", dw, c, dw)
 
 
-def cr2_cov(d: NDArray, resid: NDArray, w: NDArray | None = None) -> NDArray:
-    """CR2 covariance (4 x 4) of vec K from the design `d` (n, 2; m), the residuals `resid` (n, 2; N) and weights."""
+#: Epochs up to which the working model is fitted by REML (dense 2(n - 2) covariance); beyond, by moments
+#: (the leakage that the gain term corrects falls as 1 / n, and REML's cost as n^3).
+REML_MAX_EPOCHS = 150
+_SYM_BASIS = (np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 1.0]]))
+
+
+def _psd(theta: NDArray) -> NDArray:
+    """theta (Sigma_xx, Sigma_xy, Sigma_yy, v) with Sigma's eigenvalues floored at 1e-6 of its largest and v >= 0."""
+    lam, vec = np.linalg.eigh(np.array([[theta[0], theta[1]], [theta[1], theta[2]]]))
+    lam = np.clip(lam, 1e-6 * max(lam.max(), np.finfo(float).tiny), None)
+    s = (vec * lam) @ vec.T
+    return np.array([s[0, 0], s[0, 1], s[1, 1], max(theta[3], 0.0)])
+
+
+def _moments(q: NDArray, gg: NDArray, obs: NDArray) -> NDArray:
+    """(Sigma, v) by least squares of the residuals' outer products on their expectations a_i Sigma + v G_i."""
+    n = q.shape[0]
+    a = q.sum(axis=1)  # 1 - h_i
+    big_g = (q @ gg.reshape(n, 4)).reshape(n, 2, 2)
+    scale = np.array([1.0, np.sqrt(2.0), 1.0])  # the off-diagonal entry counts twice in the Frobenius norm
+    lhs = np.zeros((n, 3, 4))
+    for e_, (r, s_) in enumerate([(0, 0), (0, 1), (1, 1)]):
+        lhs[:, e_, e_] = a * scale[e_]
+        lhs[:, e_, 3] = big_g[:, r, s_] * scale[e_]
+    rhs = np.stack([obs[:, 0, 0], obs[:, 0, 1], obs[:, 1, 1]], axis=1) * scale
+    sol, *_ = np.linalg.lstsq(lhs.reshape(3 * n, 4), rhs.ravel(), rcond=None)
+    return sol
+
+
+def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, iterations: int = 100) -> NDArray:
+    """(Sigma, v) by REML, Fisher scoring on the error contrasts z = N^T e (N: orthonormal basis of D's null space).
+
+    Cov(vec z) = I_(n-2) (x) Sigma + v W W^T, W's column j = N_j (x) K d_j; the covariance is linear in theta,
+    so a scoring step solves F theta = q, F_kl = tr(V^-1 V_k V^-1 V_l), q_k = z^T V^-1 V_k V^-1 z (Harville
+    1977). Steps are halved until the restricted likelihood rises (a full step can overshoot near v = 0).
+    """
+    n, m = null_basis.shape
+    z = (null_basis.T @ resid).ravel()  # (contrast, force row)
+    w = (null_basis[:, :, None] * g[:, None, :]).transpose(1, 2, 0).reshape(2 * m, n)
+    parts = [np.kron(np.eye(m), e) for e in _SYM_BASIS] + [w @ w.T]
+
+    def evaluate(theta):
+        try:
+            chol = np.linalg.cholesky(sum(t * p for t, p in zip(theta, parts)))
+        except np.linalg.LinAlgError:
+            return -np.inf, None
+        half = np.linalg.solve(chol, z)
+        return -np.sum(np.log(np.diag(chol))) - 0.5 * half @ half, chol
+
+    theta = start
+    loglik, chol = evaluate(theta)
+    for _ in range(iterations):
+        if chol is None:
+            break
+        inv_chol = np.linalg.inv(chol)
+        vinv = inv_chol.T @ inv_chol
+        vp = [vinv @ p for p in parts]
+        y = vinv @ z
+        f = np.array([[np.sum(a * b.T) for b in vp] for a in vp])
+        target = np.linalg.lstsq(f, np.array([y @ p @ y for p in parts]), rcond=None)[0]
+        for halving in range(30):
+            trial = _psd(theta + 0.5**halving * (target - theta))
+            ll_trial, chol_trial = evaluate(trial)
+            if ll_trial >= loglik:
+                break
+        else:
+            break
+        step = np.max(np.abs(trial - theta)) / max(np.max(np.abs(theta)), np.finfo(float).tiny)
+        theta, gain, loglik, chol = trial, ll_trial - loglik, ll_trial, chol_trial
+        if step < 1e-7 or gain < 1e-10 * max(abs(loglik), 1.0):
+            break
+    return theta
+
+
+def working_model(d: NDArray, resid: NDArray, k: NDArray) -> NDArray:
+    """Omega_i = Sigma + v (K d_i)(K d_i)^T (n, 2, 2) of an unweighted fit, fitted to its residuals (module docstring)."""
+    n = d.shape[0]
+    resid_maker = np.eye(n) - d @ np.linalg.inv(d.T @ d) @ d.T
+    g = d @ np.asarray(k, dtype=float).T  # K d_j
+    gg = np.einsum("jr,js->jrs", g, g)
+    obs = np.einsum("ir,is->irs", resid, resid)
+    pooled = obs.sum(axis=0) / (n - 2)  # Sigma-hat = E^T E / (n - 2), the v = 0 solution
+    if not np.all(np.linalg.eigvalsh(pooled) > 0):
+        return np.broadcast_to(pooled, (n, 2, 2))  # residuals on one line: no model to fit
+    if n <= REML_MAX_EPOCHS:
+        # the null-space basis from D's full SVD; started inside the cone, near the v = 0 solution
+        null_basis = np.linalg.svd(d, full_matrices=True)[0][:, 2:]
+        v0 = 1e-3 * np.trace(pooled) / np.mean(np.sum(g**2, axis=1))
+        theta = _reml(null_basis, resid, g, np.array([*(0.9 * pooled[[0, 0, 1], [0, 1, 1]]), v0]))
+    else:
+        theta = _psd(_moments(resid_maker**2, gg, obs))
+    sigma = np.array([[theta[0], theta[1]], [theta[1], theta[2]]])
+    return sigma[None, :, :] + theta[3] * gg
+
+
+def cr2_cov(d: NDArray, resid: NDArray, w: NDArray | None = None, omega: NDArray | None = None) -> NDArray:
+    """CR2 covariance (4 x 4) of vec K from the design `d` (n, 2; m), the residuals `resid` (n, 2; N), weights
+    and the working covariances `omega` ((n, 2, 2) or (2, 2); None: one common to all epochs)."""
     sw, dw, c = _weighted(d, w)
-    h = np.einsum("ij,jk,ik->i", dw, c, dw)
-    e = resid * (sw * _adjust(h))[:, None]
-    g = (e[:, :, None] * dw[:, None, :]).reshape(d.shape[0], 4)
+    n = d.shape[0]
+    _, adj = _adjustments(dw, c, None if omega is None else _per_epoch(omega, n))
+    e = np.einsum("irs,is->ir", adj, resid * sw[:, None])
+    g = (e[:, :, None] * dw[:, None, :]).reshape(n, 4)
     bread = np.kron(np.eye(2), c)
     return bread @ (g.T @ g) @ bread
 
@@ -68,24 +212,22 @@ def bm_df(d: NDArray, contrast: NDArray, omega: NDArray, w: NDArray | None = Non
     """Bell-McCaffrey df of the CR2 variance of ``contrast @ vec K``.
 
     `omega` is the working residual covariance of the epochs: one (2, 2) matrix
-    for all, or (n, 2, 2), one per epoch (N^2).
+    for all, or (n, 2, 2), one per epoch (N^2). The CR2 adjustment is the one
+    `cr2_cov` makes with the same `omega` (for one common matrix, 1 / sqrt(1 - h_i)).
     """
     sw, dw, c = _weighted(d, w)
     n = d.shape[0]
-    p = dw @ c @ dw.T
-    resid_maker = np.eye(n) - p
+    omega = np.asarray(omega, dtype=float)
+    resid_maker, adj = _adjustments(dw, c, omega if omega.ndim == 3 else None)
     cvec = np.asarray(contrast, dtype=float).reshape(2, 2)  # [force row, displacement column]
     u = dw @ c @ cvec.T  # u[i, r] = d~_i^T C c_r
-    a = u * _adjust(np.diag(p))[:, None]
-    omega = np.asarray(omega, dtype=float)
-    if omega.ndim == 2:
-        m = resid_maker * (a @ omega @ a.T)
-    else:
-        # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: four BLAS products, not an n^3 einsum
-        m = np.zeros((n, n))
-        for r in range(2):
-            for s_ in range(2):
-                m += np.outer(a[:, s_], a[:, r]) * ((resid_maker * omega[:, r, s_]) @ resid_maker.T)
+    a = np.einsum("isr,is->ir", adj, u)  # A_i^T u_i
+    omega_w = _per_epoch(omega, n)
+    # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: four BLAS products, not an n^3 einsum
+    m = np.zeros((n, n))
+    for r in range(2):
+        for s_ in range(2):
+            m += np.outer(a[:, s_], a[:, r]) * ((resid_maker * omega_w[:, r, s_]) @ resid_maker.T)
     num = np.trace(m) ** 2
     den = float(np.sum(m * m.T))
     return float(num / den) if den > 0 else float(n - 2)

@@ -9,10 +9,14 @@ least-squares fit on the same design D, vec K = (Kxx, Kxy, Kyx, Kyy).
 Covariance (``cov``):
 
 - ``robust`` (the default): the CR2 sandwich over epochs with Bell-McCaffrey
-  degrees of freedom for every entry and for the curl (`ident.robust`). It
-  holds under trial-to-trial stiffness variability (heteroskedastic epochs)
-  and anisotropic, cross-correlated force noise, and is exactly unbiased when
-  the epochs share one residual covariance.
+  degrees of freedom for every entry and for the curl (`ident.robust`), both
+  under a working model fitted by REML to the residuals: a common noise
+  covariance plus trial-to-trial variability of the stiffness gain,
+  Omega_i = Sigma + v (K d_i)(K d_i)^T. It holds under that variability
+  (heteroskedastic epochs) and anisotropic, cross-correlated force noise, is
+  exactly unbiased when the working model is right, and stays consistent when
+  it is not. The Huber variant adjusts with one common covariance of its
+  weighted residuals.
 - ``classical``: Sigma-hat (x) (D^T D)^-1 with Sigma-hat = E^T E / (n - 2) and
   Satterthwaite degrees of freedom for the curl (`ident.inference`); entries
   take t(n - 2). Right only when every epoch has the same residual covariance.
@@ -43,7 +47,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .inference import satterthwaite_df, t_test
-from .robust import bm_df, cr2_cov, leverages
+from .robust import bm_df, cr2_cov, leverages, working_model
 from .stiffness import Stiffness
 
 __all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS", "COV_TYPES"]
@@ -386,7 +390,9 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         work = sigma
     r_fit = f + d @ k.T
     if cov == "robust":
-        cov_unc = cr2_cov(d, r_fit, weights)
+        if weights is None:  # noise plus trial-to-trial gain variability (`ident.robust`)
+            work = working_model(d, r_fit, k)
+        cov_unc = cr2_cov(d, r_fit, weights, None if weights is not None else work)
         curl_df = bm_df(d, _C_CURL, work, weights)
         k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
     else:

@@ -11,10 +11,14 @@ its reported SE, for the robust (default) and the classical covariance.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests.ident, when run as a script
 
 
 def main() -> None:

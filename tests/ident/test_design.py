@@ -35,8 +35,10 @@ def test_white_noise_prediction_is_the_estimators_formula():
     np.testing.assert_allclose(des.cov, expected, rtol=1e-3, atol=1e-9 * np.abs(expected).max())  # zeros: round-off
     # isotropic, balanced: no leakage, the robust SE's expectation is the SE; the df is the estimator's
     assert des.reported_se == pytest.approx(des.curl_se, rel=1e-9)
-    fit = fit_static(LinearSubject(K=KS, noise=Noise(0.1, 0.0)).simulate(sched, seed=3))
-    assert des.curl_df == pytest.approx(fit.curl_df, rel=0.1)
+    # the estimator's df is Bell-McCaffrey under its estimated working model, so it varies from fit to fit
+    # (11-15 here); its median is the design's, computed under the true one
+    dfs = [fit_static(LinearSubject(K=KS, noise=Noise(0.1, 0.0)).simulate(sched, seed=s)).curl_df for s in range(20)]
+    assert des.curl_df == pytest.approx(np.median(dfs), rel=0.1)
     assert sched.n_epochs - 2 < des.curl_df < 2 * (sched.n_epochs - 2)
 
 
@@ -101,7 +103,7 @@ def test_design_command(tmp_path, capsys):
     assert main(["design", "--stiffness", str(tmp_path / "nope.json")]) == 2
 
 
-@pytest.mark.parametrize("ratio, cv", [(0.01, 0.0), (0.005, 0.0), (0.02, 0.03)])
+@pytest.mark.parametrize("ratio, cv", [(0.01, 0.0), (0.005, 0.0), (0.01, 0.03)])
 def test_repetitions_needed_by_bisection_equals_the_linear_search(ratio, cv):
     from ident.design import NoiseModel, predict_static, repetitions_needed
     from protocols import ramp_and_hold

@@ -48,18 +48,23 @@ def test_classical_covariance_is_calibrated_when_epochs_are_homoskedastic():
     assert np.all(np.abs(out.cover.mean(axis=0) - 0.95) <= 0.023), out.cover.mean(axis=0)
 
 
-def test_reported_se_under_trial_to_trial_variability_is_the_designs_prediction():
-    """Stiffness CV 0.1, 16 epochs: the classical SE is about 3.8 times the true SD, the robust (CR2) one about
-    1.4 times (residual leakage, `ident.design`); both the true SD and the reported SE match the design's
-    prediction, so its power is the estimator's."""
+@pytest.mark.parametrize("condition, n_epochs, seed0, tol", [("cv 0.03", 8, 71_000, 0.2), ("cv 0.1", 16, 70_000, 0.1)])
+def test_robust_se_under_trial_to_trial_variability_is_the_true_sd(condition, n_epochs, seed0, tol):
+    """Stiffness CV 0.03-0.1: the RMS of the reported curl SE is the true SD (at 16 epochs within 10 %, 3 SD of
+    the ratio at 400 fits; at 8 it is 5-15 % above: the working model's 4 parameters come from 12 error
+    contrasts), and the SD is the design's prediction. Fails with the classical covariance (SE 3.1-3.8 times
+    the SD) and with the CR2 adjustment of a common covariance (1.4 times at 16 epochs, 1.6 at 8: the gain
+    variance leaking through the hat matrix)."""
     from ident.design import NoiseModel, predict_static
 
-    out = cal.run("cv 0.1", 16, 400, seed0=70_000)
-    des = predict_static(cal.schedule(16), cal.KS, NoiseModel(0.1, None, 20e-6, 0.1))
+    cv = cal.CONDITIONS[condition][3]
+    out = cal.run(condition, n_epochs, 400, seed0=seed0)
+    des = predict_static(cal.schedule(n_epochs), cal.KS, NoiseModel(0.1, None, 20e-6, cv))
     assert out.curl.std(ddof=1) / des.curl_se == pytest.approx(1.0, abs=0.1)
-    assert np.sqrt(np.mean(out.curl_se**2)) / des.reported_se == pytest.approx(1.0, abs=0.08)
-    assert 1.2 < des.reported_se / des.curl_se < 1.6
-    assert out.size <= 0.02  # conservative, as predicted (the design's power includes it)
+    assert np.sqrt(np.mean(out.curl_se**2)) / des.curl_se == pytest.approx(1.0, abs=tol)
+    assert des.reported_se / des.curl_se == pytest.approx(1.0, abs=1e-6)
+    # the test keeps its level (it is conservative here: 0.02-0.04, see the README's calibration table)
+    assert out.size <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 400), out.size
 
 
 def test_classical_f_test_rejects_at_about_alpha():
