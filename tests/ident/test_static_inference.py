@@ -119,6 +119,62 @@ def test_cr2_blocks_are_statsmodels_hc2():
         np.testing.assert_allclose(cov[2 * row : 2 * row + 2, 2 * row : 2 * row + 2], ref, rtol=1e-10)
 
 
+def _gain_epochs(n, seed, v=0.01, sigma=np.diag([1e-4, 4e-4])):
+    """Epoch means of a subject whose stiffness gain varies with variance v, 8 mm in 8 directions."""
+    rng = np.random.default_rng(seed)
+    ang = np.arange(n) * 2 * np.pi / 8
+    d = 0.008 * np.column_stack([np.cos(ang), np.sin(ang)])
+    gain = 1 + np.sqrt(v) * rng.standard_normal(n)
+    f = -gain[:, None] * (d @ KS.T) + rng.multivariate_normal([0, 0], sigma, n)
+    k = np.linalg.lstsq(d, -f, rcond=None)[0].T
+    return d, f + d @ k.T, k
+
+
+@pytest.mark.parametrize("n", [40, 160])
+def test_working_model_recovers_the_gain_variance(n):
+    """v = 0.01 (CV 0.1): the mean of v-hat over 50 draws within 3 SE (SD 0.0024 at 40 epochs by REML, 0.0015
+    at 160 by moments); at 40 the REML Sigma-hat too, within 20 %."""
+    from ident.robust import REML_MAX_EPOCHS, working_model
+
+    assert (n <= REML_MAX_EPOCHS) == (n == 40)
+    vs, sig = [], []
+    for seed in range(50):
+        d, resid, k = _gain_epochs(n, seed)
+        om = working_model(d, resid, k)
+        g = d @ k.T
+        dg = np.outer(g[0], g[0]) - np.outer(g[2], g[2])  # Omega_0 - Omega_2 = v (g_0 g_0^T - g_2 g_2^T)
+        vs.append(np.sum((om[0] - om[2]) * dg) / np.sum(dg * dg))
+        sig.append(np.diag(om[0] - vs[-1] * np.outer(g[0], g[0])))
+    sd = 0.0024 if n == 40 else 0.0015
+    assert abs(np.mean(vs) - 0.01) < 3 * sd / np.sqrt(50), np.mean(vs)
+    if n == 40:
+        np.testing.assert_allclose(np.mean(sig, axis=0), [1e-4, 4e-4], rtol=0.2)
+
+
+def test_cr2_is_unbiased_under_its_working_model():
+    """E[CR2] = (I (x) C) [sum Omega_i (x) d_i d_i^T] (I (x) C) exactly when the adjustment uses the true Omega_i
+    (the expectation of a quadratic form, no simulation), while the common-covariance adjustment exceeds it."""
+    from ident.robust import _adjustments
+
+    d, _, _ = _gain_epochs(8, 0)
+    g = d @ KS.T
+    omega = 1e-4 * np.eye(2) + 0.01 * np.einsum("jr,js->jrs", g, g)
+    c = np.linalg.inv(d.T @ d)
+    bread = np.kron(np.eye(2), c)
+    truth = bread @ sum(np.kron(o, np.outer(x, x)) for o, x in zip(omega, d)) @ bread
+    for om, expect_equal in ((omega, True), (None, False)):
+        resid_maker, adj = _adjustments(d, c, om)
+        leaked = np.einsum("ij,jrs->irs", resid_maker**2, omega)  # E[e_i e_i^T]
+        meat_i = np.einsum("irs,ist,iut->iru", adj, leaked, adj)  # E[(A_i e_i)(A_i e_i)^T]
+        expected = bread @ sum(np.kron(m, np.outer(x, x)) for m, x in zip(meat_i, d)) @ bread
+        curl = np.array([0.0, -1.0, 1.0, 0.0])
+        ratio = (curl @ expected @ curl) / (curl @ truth @ curl)
+        if expect_equal:
+            np.testing.assert_allclose(expected, truth, rtol=1e-9, atol=1e-12 * np.abs(truth).max())
+        else:
+            assert ratio > 1.3, ratio
+
+
 def test_json_names_the_covariance_and_the_df():
     fit = fit_static(cal.recording("isotropic", 16, 1))
     out = fit.to_dict()
