@@ -30,10 +30,21 @@ between force and command (an approximation; the instrument's efficiency
 enters through it).
 
 Parametric fit: each element Z_ik = K_ik + jw B_ik - w^2 M_ik over the band
-(`band`, Hz) by weighted least squares on the real and imaginary parts (each of
-variance Var/2), on every third frequency of the band, where Hann-windowed
-bins are practically uncorrelated (correlation 2/3 at one bin, 1/6 at two, 0
-at three), so the standard errors of (XT W X)^-1 hold. `vaf`: variance of the
+(`band`, Hz) by weighted least squares on the real and imaginary parts
+(weights 2 / Var), on every third frequency of the band (n_b bins), where
+Hann-windowed bins are practically uncorrelated (correlation 2/3 at one bin,
+1/6 at two, 0 at three). K and M come from the real parts and B from the
+imaginary ones. The errors are not the circular ones the bands assume: on the
+diagonal the real parts carry 1.1-1.2 and the imaginary parts 0.6 of Var/2
+(measured over 30-40 records, with force or with encoder noise alone; the
+window's leakage, random with the input spectrum's local slope, is in phase
+with -w^2 M there). K's and M's covariance is (X^T W X)^-1, with the bands'
+df (`param_df`, the curl test's); B's is scaled by the imaginary parts'
+weighted residual variance, s^2 = sum w r^2 / (n_b - 1), with n_b - 1 df
+(`B_df`): with Var alone the diagonal B's SEs were 1.4-1.6 times its
+errors' SD. (Scaling the real parts too gave K's diagonal an RMS standardised
+error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let the direct closed-loop
+fit's misfit hide its bias in its own SE.) `vaf`: variance of the
 force (low-passed at 1.5 x the band's top) accounted for by F0 - K d - B d' - M d''.
 """
 
@@ -95,6 +106,7 @@ class FrfFit(KbmFitMixin):
     vaf: float
     n_averages: float
     metadata: dict[str, Any] = field(default_factory=dict)
+    B_df: float = float("inf")  # df of B's SEs (n_b - 1; module docstring)
 
     method = "frf"
 
@@ -117,7 +129,7 @@ class FrfFit(KbmFitMixin):
             "frequencies_hz": self.frequencies_hz.tolist(),
             "impedance": {"re": self.impedance.real.tolist(), "im": self.impedance.imag.tolist()},
             "impedance_lo": lo.tolist(), "impedance_hi": hi.tolist(), "coherence": self.coherence.tolist(),
-            "band_hz": list(self.band_hz), "vaf": self.vaf,
+            "band_hz": list(self.band_hz), "vaf": self.vaf, "B_df": self.B_df,
         }
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
@@ -244,14 +256,18 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
             xtw = X.T * wt
             c = np.linalg.inv(xtw @ X)
             est[:, i, k] = c @ (xtw @ y)
-            cov[:, :, i, k] = c
+            # B (the imaginary parts alone): its variance scaled by the parts' weighted residual variance
+            r_im = (wt * (y - X @ est[:, i, k]) ** 2)[f_b.size :]
+            scale = np.array([1.0, np.sqrt(r_im.sum() / (f_b.size - 1)), 1.0])
+            cov[:, :, i, k] = c * np.outer(scale, scale)
     K, B, M = est
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
     curl_se = float(np.sqrt(cov[0, 0, 1, 0] + cov[0, 0, 0, 1]))  # the rows' estimates are independent here
     vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * hi_hz, 0.45 * fs))
     return FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
                   band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_se=curl_se,
-                  param_df=dof, instrument=use, vaf=vaf, source=src, n_averages=float(n_d),
+                  param_df=dof, B_df=float(f_b.size - 1), instrument=use, vaf=vaf, source=src,
+                  n_averages=float(n_d),
                   metadata=dict(recording.metadata))
 
 

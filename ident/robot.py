@@ -72,9 +72,10 @@ def subtract_calibration(fit, empty):
         dof = float(satterthwaite_sum_df(np.median(fit.impedance_var), fit.dof, np.median(empty.impedance_var),
                                          empty.dof))
         pdf = float(satterthwaite_sum_df(fit.curl_se**2, fit.param_df, empty.curl_se**2, empty.param_df))
+        bdf = float(satterthwaite_sum_df(np.median(fit.B_se**2), fit.B_df, np.median(empty.B_se**2), empty.B_df))
         return dataclasses.replace(
             fit, impedance=fit.impedance - empty.impedance, impedance_var=fit.impedance_var + empty.impedance_var,
-            dof=dof, param_df=pdf, metadata=meta, **_kbm_minus(fit, empty))
+            dof=dof, param_df=pdf, B_df=bdf, metadata=meta, **_kbm_minus(fit, empty))
     if isinstance(fit, IrfFit):
         if fit.lags_s.shape != empty.lags_s.shape or not np.allclose(fit.lags_s, empty.lags_s):
             raise DesignError("the calibration's lags differ from the subject's; use the same --max-lag and "

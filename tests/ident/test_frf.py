@@ -57,12 +57,20 @@ def open_loop_fits():
 
 def test_parametric_standard_errors_are_calibrated(open_loop_fits):
     """30 records: the standardised errors of K and M have RMS 1 (0.85-1.2 over 120 entry-records)
-    and no bias; fitting every bin instead of every third (correlated bins) fails this."""
+    and no bias; fitting every bin instead of every third (correlated bins) fails this. B's SEs, scaled
+    by the imaginary parts' residual variance, give the RMS of a t(B_df = 12), sqrt(12 / 10) = 1.1, within
+    0.85-1.35 on the diagonal too, and t intervals that cover 0.90-0.99; with the bands' variance alone
+    the diagonal B's RMS was 0.6-0.7 (the imaginary parts carry 0.6 of Var/2 there)."""
     for name, truth in (("K", K), ("M", M)):
         z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in open_loop_fits])
         rms = np.sqrt(np.mean(z**2))
         assert 0.85 <= rms <= 1.2, (name, rms)
         assert abs(z.mean()) < 0.25, (name, z.mean())
+    z = np.array([(f.B - B) / f.B_se for f in open_loop_fits])
+    assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.35 and 0.85 <= np.sqrt(np.mean(z[:, [0, 1], [0, 1]] ** 2)) <= 1.35
+    q = np.array([stats.t.ppf(0.975, f.B_df) for f in open_loop_fits])[:, None, None]
+    assert 0.90 <= np.mean(np.abs(z) <= q) <= 0.99, np.mean(np.abs(z) <= q)
+    assert abs(z.mean()) < 0.25, z.mean()
 
 
 def test_impedance_discs_cover_95_percent(open_loop_fits):
