@@ -17,7 +17,10 @@ inertial force there is some 30 times the elastic one that error alone biased
 K by 0.5 % in our tests. The first and
 last 3/cutoff seconds (filter transients) are dropped, and the series is
 thinned to about 5 x cutoff samples per second, which loses nothing a
-cutoff-limited signal holds.
+cutoff-limited signal holds. With the command as instrument the corner is at
+most the command's band (`instrument_band`): above it the measured
+kinematics carry only encoder noise, which the instrumented estimate ignores
+but the HAC covariance does not.
 
 Solving: columns (1, dx, dy, vx, vy, ax, ay) are scaled to unit RMS, both force
 rows are fitted by least squares on the same design. The residuals are
@@ -48,7 +51,7 @@ from .inference import fit_json
 from .stiffness import Stiffness
 
 __all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics", "filtered_noise_gain",
-           "encoder_noise_sd", "MIN_SAMPLES"]
+           "encoder_noise_sd", "instrument_band", "MIN_SAMPLES"]
 
 DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
 _NAMES = ("F0", "K", "B", "M")
@@ -60,6 +63,30 @@ MIN_SAMPLES = 350
 #: Largest share of a regressor's filtered variance that encoder noise may make up before the
 #: errors-in-variables correction is refused.
 MAX_NOISE_SHARE = 0.5
+
+
+#: Share of the command's acceleration power below the instrumented fit's filter corner (`instrument_band`).
+INSTRUMENT_BAND_SHARE = 0.99
+
+
+def instrument_band(command: NDArray[np.float64], rate: float) -> float:
+    """Frequency (Hz) below which `INSTRUMENT_BAND_SHARE` of the command's acceleration power lies.
+
+    With the command as instrument the estimate uses only what the command excites; above its band the
+    measured kinematics carry encoder noise alone (twice differentiated, so it grows as f^2). That noise
+    does not bias the instrumented estimate, but its product with the band-limited instruments has a
+    long-run variance far below its variance, which the HAC's short automatic bandwidth overstates (with
+    0.4 N of force noise on x and 0.05 N on y, the y row's SEs were 3 times its errors' SD at a 30 Hz
+    cutoff, 1.1-1.2 times at the command's band). So the instrumented fit filters at this band when it
+    lies below --cutoff. A ramp-and-hold command's steps are broadband, and leave the cutoff alone.
+    """
+    d = command - command.mean(axis=0)
+    power = np.sum(np.abs(np.fft.rfft(d, axis=0)) ** 2, axis=1)
+    f = np.fft.rfftfreq(d.shape[0], 1.0 / rate)
+    cum = np.cumsum(power * f**4)
+    if not cum[-1] > 0:
+        return rate / 2
+    return float(f[min(int(np.searchsorted(cum, INSTRUMENT_BAND_SHARE * cum[-1])), f.size - 1)])
 
 
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2
@@ -276,7 +303,9 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     recording : Recording
     variant : {'unconstrained', 'constrained', 'robust'}
     cutoff : float
-        Low-pass corner applied to position and force alike, Hz (default 30).
+        Low-pass corner applied to position and force alike, Hz (default 30). With the command
+        as instrument, at most the command's band (`instrument_band`); the JSON's `cutoff_hz`
+        is the corner used.
     delay : float
         Force lags position by this much, s (default 0); rounded to samples.
     hac_lags : int, optional
@@ -327,6 +356,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         cmd = None if cmd is None else cmd[:-lag]
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
+    if use_iv:
+        cutoff = min(cutoff, instrument_band(cmd, rate))
     trim = max(2, int(np.ceil(3.0 / cutoff * rate)))
     keep = np.zeros(t.size, dtype=bool)
     keep[trim : t.size - trim] = True

@@ -3,7 +3,7 @@ import pytest
 from scipy import signal
 
 from ident import fit_dynamic
-from protocols import ConditioningWarning, DesignError, Recording, RecordingError, multisine, ramp_and_hold
+from protocols import DesignError, Recording, RecordingError, multisine, ramp_and_hold
 from synthetic import LinearSubject, Noise
 
 K = np.array([[320.0, -40.0], [-20.0, 210.0]])
@@ -190,6 +190,31 @@ def test_uncorrected_encoder_noise_warns_with_the_bias_in_se():
     with pytest.warns(DataWarning, match=r"would bias [KBM][xy][xy] by \d+\.\d SE at a 60 Hz cutoff; the estimate is corrected"):
         fit = fit_dynamic(rec, cutoff=60.0, instrument="none")
     assert fit.to_dict()["instrument"] == "none" and "errors-in-variables" in fit.cov_type
+
+
+def test_instrumented_fit_filters_at_the_commands_band():
+    """0.4 N of force noise on x, 0.05 N on y, 8 Hz perturbation, 20 um encoder noise, 30 records: each force
+    row's standardised K errors have RMS 0.75-1.25. At the default 30 Hz corner the encoder noise above the
+    command's band dominated row y's residual (0.11 N against 0.015 N of force noise) and the HAC overstated
+    its long-run variance: RMS 0.3. The corner used is the command's band, in the JSON."""
+    import sys
+    from pathlib import Path
+
+    from ident.dynamic import instrument_band
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from kalman_cases import recording
+
+    z, corners = [], []
+    for seed in range(30):
+        rec, subject = recording("anisotropic", seed, 20.0)
+        fit = fit_dynamic(rec)
+        z.append((fit.K - subject.K) / fit.K_se)
+        corners.append(fit.to_dict()["cutoff_hz"])
+        assert corners[-1] == pytest.approx(instrument_band(rec.commanded, rec.rate))
+    rms = np.sqrt(np.mean(np.array(z) ** 2, axis=(0, 2)))
+    assert np.all((0.75 <= rms) & (rms <= 1.25)), rms
+    assert 9.0 < np.median(corners) < 14.0  # 99 % of an 8 Hz Gaussian command's acceleration power
 
 
 def test_hac_intervals_cover_under_coloured_force_noise():
