@@ -32,9 +32,11 @@ Sigma (3 numbers) and v (1), with K = K-hat, are fitted by restricted maximum
 likelihood (REML: the Gaussian likelihood of the n - 2 error contrasts per force
 row, Patterson & Thompson 1971), by Fisher scoring; v >= 0 and Sigma positive
 definite. Above REML_MAX_EPOCHS epochs, the method of moments (least squares
-of the residuals' outer products on their expectations M_i) replaces it. The moment estimate alone is too
-noisy at 8-16 epochs: Sigma is small beside the gain term, and the fits that
-lost v to Sigma still gave 1.2-1.4 times the true SD.
+of the residuals' outer products on their expectations M_i) replaces it. The
+moment estimate alone is too noisy at 8-16 epochs: Sigma is small beside the
+gain term, and the fits that lost v to Sigma still gave 1.2-1.4 times the
+true SD.
+
 Without the gain term the CR2 SE leaks: the large rank-one variance of the
 epochs with the largest K d_i spreads through (I - P) into the others' residuals,
 and at 8 epochs and cv 0.03-0.1 the reported curl SE was 1.6-1.8 times the true SD.
@@ -104,7 +106,8 @@ def leverages(d: NDArray, w: NDArray | None = None) -> NDArray:
 #: Epochs up to which the working model is fitted by REML (dense 2(n - 2) covariance); beyond, by moments
 #: (the leakage that the gain term corrects falls as 1 / n, and REML's cost as n^3).
 REML_MAX_EPOCHS = 150
-_SYM_BASIS = (np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 1.0]]))
+_SYM_BASIS = (np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]),
+              np.array([[0.0, 0.0], [0.0, 1.0]]))
 
 
 def _psd(theta: NDArray) -> NDArray:
@@ -176,7 +179,7 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
 
 
 def working_model(d: NDArray, resid: NDArray, k: NDArray) -> NDArray:
-    """Omega_i = Sigma + v (K d_i)(K d_i)^T (n, 2, 2) of an unweighted fit, fitted to its residuals (module docstring)."""
+    """Omega_i = Sigma + v (K d_i)(K d_i)^T (n, 2, 2) of an unweighted fit, from its residuals (module docstring)."""
     n = d.shape[0]
     resid_maker = np.eye(n) - d @ np.linalg.inv(d.T @ d) @ d.T
     g = d @ np.asarray(k, dtype=float).T  # K d_j
