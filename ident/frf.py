@@ -3,8 +3,10 @@
 Sign: Z(jw) = -F(jw) D(jw)^-1, so Z = K + jwB - w^2 M for a linear subject
 (F the force the hand exerts, D the displacement).
 
-Spectra (Welch, scipy.signal.csd; Hann window, 50 % overlap, `segment` s
-segments, linear detrending of each segment): with G_ab[j, i] = csd(a_j, b_i)
+Spectra (Welch, as scipy.signal.csd computes them: Hann window, 50 % overlap,
+`segment` s segments, linear detrending of each segment; each channel's
+segments are transformed once and every cross-spectrum averaged from them,
+`_cross_spectra`): with G_ab[j, i] = csd(a_j, b_i)
 (= E[conj(A_j) B_i]), the direct estimate is Z^T = -G_dd^-1 G_df and, with an
 instrument r (the commanded displacement, `instrument="command"`), Z^T =
 -G_rd^-1 G_rf: the command is independent of the force noise that a compliant
@@ -142,15 +144,28 @@ class FrfFit(KbmFitMixin):
         return "\n".join(lines + self._kbm_lines(alpha))
 
 
-def _spectra(a: NDArray, b: NDArray, fs: float, nperseg: int, noverlap: int, window: str):
-    """G[f, j, i] = csd(a_j, b_i) for the columns of a (n, p) and b (n, q)."""
-    f, _ = signal.csd(a[:, 0], b[:, 0], fs=fs, nperseg=nperseg, noverlap=noverlap, window=window, detrend="linear")
-    out = np.empty((f.size, a.shape[1], b.shape[1]), dtype=complex)
-    for j in range(a.shape[1]):
-        for i in range(b.shape[1]):
-            out[:, j, i] = signal.csd(a[:, j], b[:, i], fs=fs, nperseg=nperseg, noverlap=noverlap, window=window,
-                                      detrend="linear")[1]
-    return f, out
+#: Welch segments transformed together: bounds the working memory to a few times this many segments' samples.
+_SEGMENT_BLOCK = 32
+
+
+def _cross_spectra(x: NDArray, fs: float, nperseg: int, noverlap: int, window: str):
+    """Every cross-spectrum of the columns of x (n, c): (frequencies, G (n_f, c, c)), G[f, j, i] =
+    scipy.signal.csd(x_j, x_i)'s one-sided density (Welch: linear detrending, the window, mean over segments).
+    Each channel's segments are transformed once, a block of segments at a time, where a csd call per pair
+    transforms both of its channels again."""
+    win = signal.get_window(window, nperseg)
+    step = nperseg - noverlap
+    segs = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=0)[::step]  # (n_seg, c, nperseg), a view
+    weight = np.full(nperseg // 2 + 1, 2.0)  # one-sided: every bin but 0 (and Nyquist, for an even length) twice
+    weight[0] = 1.0
+    if nperseg % 2 == 0:
+        weight[-1] = 1.0
+    scale = weight / (fs * np.sum(win**2) * segs.shape[0])
+    total = np.zeros((weight.size, x.shape[1], x.shape[1]), dtype=complex)
+    for lo in range(0, segs.shape[0], _SEGMENT_BLOCK):
+        spec = np.fft.rfft(signal.detrend(segs[lo:lo + _SEGMENT_BLOCK], type="linear", axis=-1) * win, axis=-1)
+        total += np.einsum("sjf,sif->fji", spec.conj(), spec)
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), total * scale[:, None, None]
 
 
 def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5, window: str = "hann",
@@ -193,20 +208,16 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     noverlap = int(round(overlap * nperseg))
     d = recording.position - recording.position.mean(axis=0)
     f_force = recording.force
-    freqs, G_dd = _spectra(d, d, fs, nperseg, noverlap, window)
-    _, G_df = _spectra(d, f_force, fs, nperseg, noverlap, window)
-    _, G_ff = _spectra(f_force, f_force, fs, nperseg, noverlap, window)
+    channels = [d, f_force] + ([recording.commanded - recording.commanded.mean(axis=0)] if use == "command" else [])
+    freqs, G = _cross_spectra(np.hstack(channels), fs, nperseg, noverlap, window)  # d 0:2, f 2:4, command 4:6
+    G_dd, G_df, G_ff = G[:, 0:2, 0:2], G[:, 0:2, 2:4], G[:, 2:4, 2:4]
     keep = freqs > 0
     freqs, G_dd, G_df, G_ff = freqs[keep], G_dd[keep], G_df[keep], G_ff[keep]
     step = nperseg - noverlap
     n_seg = 1 + (n - nperseg) // step
     n_d = welch_dof(signal.get_window(window, nperseg), step, n_seg)
     if use == "command":
-        r = recording.commanded - recording.commanded.mean(axis=0)
-        _, G_rd = _spectra(r, d, fs, nperseg, noverlap, window)
-        _, G_rf = _spectra(r, f_force, fs, nperseg, noverlap, window)
-        _, G_rr = _spectra(r, r, fs, nperseg, noverlap, window)
-        G_rd, G_rf, G_rr = G_rd[keep], G_rf[keep], G_rr[keep]
+        G_rd, G_rf, G_rr = G[keep, 4:6, 0:2], G[keep, 4:6, 2:4], G[keep, 4:6, 4:6]
         Zt = -np.linalg.solve(G_rd, G_rf)
         ref, cross = G_rr, G_rf
         # Var of the IV estimate: residual force power times [G_rd^-1 G_rr G_rd^-H]_kk / (n_d - q)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy import signal
 
 KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 

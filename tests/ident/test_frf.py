@@ -33,6 +33,24 @@ def test_window_constants():
     assert welch_dof(w, 2000, 29) == pytest.approx(29 / (1 + 2 * (28 / 29) / 36), rel=1e-3)
 
 
+@pytest.mark.parametrize("nperseg, noverlap", [(1000, 500), (999, 300), (256, 0)])
+def test_cross_spectra_are_scipy_csd(nperseg, noverlap):
+    """Every pair of `_cross_spectra` equals scipy.signal.csd's (one call per pair) to 1e-13, odd and even
+    segment lengths, with and without overlap, more segments than one block."""
+    from ident.frf import _SEGMENT_BLOCK, _cross_spectra
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((40011, 3)).cumsum(axis=0) * 0.01 + rng.standard_normal((40011, 3))
+    f, G = _cross_spectra(x, 1000.0, nperseg, noverlap, "hann")
+    assert (40011 - nperseg) // (nperseg - noverlap) + 1 > _SEGMENT_BLOCK
+    for j in range(3):
+        for i in range(3):
+            ff, ref = signal.csd(x[:, j], x[:, i], fs=1000.0, nperseg=nperseg, noverlap=noverlap, window="hann",
+                                 detrend="linear")
+            np.testing.assert_allclose(f, ff)
+            np.testing.assert_allclose(G[:, j, i], ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
 def test_noise_free_recovery_and_the_sign_convention():
     """Z = K + jwB - w^2 M: without noise the fitted K, B, M are within 1 % (the first-order smoothing
     correction leaves 0.1-0.9 %), and the raw Z within 2 % of its largest value at 1-8 Hz (it carries the
