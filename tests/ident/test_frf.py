@@ -123,6 +123,35 @@ def test_the_command_as_instrument_removes_the_closed_loop_bias(seed):
         assert np.all(np.abs(z) < 3), (name, z)
 
 
+def test_coherence_follows_theory_and_the_parameters_agree_with_the_dynamic_fit():
+    """60 s records at 0.2, 1 and 3 N of white force noise: the multiple coherence is the theory's,
+    S / (S + 2 sigma^2 / fs) with S the noise-free force spectrum (median difference in the band under 0.02;
+    near 2 Hz, where Kxx - w^2 Mxx crosses zero, leakage lowers it by up to 0.14), above 0.95 at 0.2 N and
+    falling with the noise; and K, B, M from the frequency response agree with the time-domain dynamic fit of
+    the same record within 2 of the frf SEs (the issue's target)."""
+    from ident import fit_dynamic
+    from ident.frf import _cross_spectra
+
+    sched = stochastic(rms=0.002, bandwidth=10.0, duration=60.0, seed=3)
+    clean = LinearSubject(K=K, B=B, M=M, noise=Noise(0.0, 0.0)).simulate(sched, seed=103)
+    means = []
+    for noise in (0.2, 1.0, 3.0):
+        rec = LinearSubject(K=K, B=B, M=M, noise=Noise(noise, 20e-6)).simulate(sched, seed=103)
+        fit = fit_frf(rec)
+        _, G = _cross_spectra(clean.force, rec.rate, 4000, 2000, "hann")
+        signal_power = np.einsum("fii->fi", G).real[1:]
+        theory = signal_power / (signal_power + 2 * noise**2 / rec.rate)
+        sel = (fit.frequencies_hz >= 0.5) & (fit.frequencies_hz <= 10.0)
+        assert np.median(np.abs(fit.coherence[sel] - theory[sel])) < 0.02, noise
+        means.append(fit.coherence[sel].mean())
+        if noise == 0.2:
+            dyn = fit_dynamic(rec)
+            for name in ("K", "B", "M"):
+                z = (getattr(fit, name) - getattr(dyn, name)) / getattr(fit, f"{name}_se")
+                assert np.all(np.abs(z) < 2), (name, z)
+    assert means[0] > 0.95 and means[0] > means[1] > means[2], means
+
+
 def test_bad_options_and_short_records():
     rec = _open_loop(0, duration=60.0)
     with pytest.raises(DesignError, match="'band'"):
