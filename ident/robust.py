@@ -80,10 +80,11 @@ def _sym_power(a: NDArray, power: float) -> NDArray:
 
 
 def _adjustments(dw: NDArray, c: NDArray, omega_w: NDArray | None) -> tuple[NDArray, NDArray]:
-    """(I - P) and the CR2 matrices A_i (n, 2, 2) for the working covariances `omega_w` (n, 2, 2; None: common)."""
+    """(I - P) and the CR2 matrices A_i (n, 2, 2) for the working covariances `omega_w`: (n, 2, 2), one per
+    epoch; (2, 2) or None, one common to all, whose adjustment is 1 / sqrt(1 - h_i) whatever it is."""
     n = dw.shape[0]
     resid_maker = np.eye(n) - dw @ c @ dw.T
-    if omega_w is None:
+    if omega_w is None or np.ndim(omega_w) == 2:
         a = _adjust(1.0 - np.diag(resid_maker))[:, None, None] * np.eye(2)
         return resid_maker, a
     m = ((resid_maker**2) @ omega_w.reshape(n, 4)).reshape(n, 2, 2)
@@ -201,10 +202,10 @@ def working_model(d: NDArray, resid: NDArray, k: NDArray) -> NDArray:
 
 def cr2_cov(d: NDArray, resid: NDArray, w: NDArray | None = None, omega: NDArray | None = None) -> NDArray:
     """CR2 covariance (4 x 4) of vec K from the design `d` (n, 2; m), the residuals `resid` (n, 2; N), weights
-    and the working covariances `omega` ((n, 2, 2) or (2, 2); None: one common to all epochs)."""
+    and the working covariances `omega` ((n, 2, 2), one per epoch; (2, 2) or None, one common to all)."""
     sw, dw, c = _weighted(d, w)
     n = d.shape[0]
-    _, adj = _adjustments(dw, c, None if omega is None else _per_epoch(omega, n))
+    _, adj = _adjustments(dw, c, omega)
     e = np.einsum("irs,is->ir", adj, resid * sw[:, None])
     g = (e[:, :, None] * dw[:, None, :]).reshape(n, 4)
     bread = np.kron(np.eye(2), c)
@@ -221,7 +222,7 @@ def bm_df(d: NDArray, contrast: NDArray, omega: NDArray, w: NDArray | None = Non
     sw, dw, c = _weighted(d, w)
     n = d.shape[0]
     omega = np.asarray(omega, dtype=float)
-    resid_maker, adj = _adjustments(dw, c, omega if omega.ndim == 3 else None)
+    resid_maker, adj = _adjustments(dw, c, omega)
     cvec = np.asarray(contrast, dtype=float).reshape(2, 2)  # [force row, displacement column]
     u = dw @ c @ cvec.T  # u[i, r] = d~_i^T C c_r
     a = np.einsum("isr,is->ir", adj, u)  # A_i^T u_i

@@ -392,7 +392,7 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     if cov == "robust":
         if weights is None:  # noise plus trial-to-trial gain variability (`ident.robust`)
             work = working_model(d, r_fit, k)
-        cov_unc = cr2_cov(d, r_fit, weights, None if weights is not None else work)
+        cov_unc = cr2_cov(d, r_fit, weights, work)
         curl_df = bm_df(d, _C_CURL, work, weights)
         k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
     else:
