@@ -20,6 +20,22 @@ S = (I - sum A_k)^-1 S* (I - sum A_k)^-T. Its tests take t quantiles with the eq
 degrees of freedom of a Bartlett spectral estimate at frequency zero,
 nu = 1.5 T / b (Priestley 1981; the fixed-b approximation of Kiefer & Vogelsang).
 
+`conditional_hac` is what the dynamic fit uses when the noise is independent of the instruments
+(the force noise of a perturbation experiment is: the robot, not the subject, chooses the displacement).
+Then, conditional on the instruments z_t,
+
+    S = Cov(sum_t e_t (x) z_t) = sum_l Gamma_e(l) (x) C_z(l),  C_z(l) = sum_t z_t z_{t-l}^T,
+
+(Hannan 1963; Robinson 1998), so only the residuals' 2 x 2 autocovariances Gamma_e(l) are estimated,
+not the scores' long-run covariance: the products C_z(l) are known exactly. The sum runs over
+|l| <= L, L twice the first lag at which every residual autocorrelation is inside +/- 2 / sqrt(n)
+(at least 10, at most n / 4), with flat weights (a taper would shrink the true autocovariances of
+coloured noise within L). Its tests take t quantiles with the residuals' equivalent number of
+independent samples less the regressors, nu = n / (1 + 2 sum_(l=1..L) rho(l)^2) - p (Bartlett 1946's
+variance of an autocovariance), the smaller of the rows'.
+Prewhitened HAC of the scores covered K and M 0.97-0.99 under 5 and 1 Hz coloured force noise
+(SE 1.1-1.4 times the SD; the scores oscillate in the perturbation band, and a VAR(1) misreads them).
+
 `newey_west` computes S in one pass from moving sums of the scores,
 S = sum_t G_t G_t^T / (L + 1) with G_t = g_t + ... + g_{t+L}: the Bartlett
 kernel exactly, except that the L windows running off the end of the series
@@ -34,7 +50,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "HacResult", "MAX_VAR_EIGENVALUE"]
+__all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE"]
 
 #: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
 MAX_VAR_EIGENVALUE = 0.97
@@ -146,3 +162,40 @@ def hac_auto(scores: NDArray[np.float64], max_order: int = 1) -> HacResult:
     recolour = np.linalg.inv(np.eye(q) - sum(mats))
     meat = recolour @ s_star @ recolour.T * (n / v.shape[0])
     return HacResult(meat=meat, bandwidth=b, df=float(max(1.5 * n / np.ceil(b), 1.0)))
+
+
+def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int | None = None) -> HacResult:
+    """Long-run covariance of the scores e_t (x) z_t (equation-major) for noise e (n, k) independent of the
+    instruments z (n, p): sum_l Gamma_e(l) (x) C_z(l) over |l| <= L (module docstring); `bandwidth` is L."""
+    n, p = z.shape
+    k = e.shape[1]
+    gamma0 = e.T @ e / n
+    sd = np.sqrt(np.maximum(np.diag(gamma0), np.finfo(float).tiny))
+    top = max(1, n // 4)
+    if max_lag is None:
+        rho = _autocovariances(e, top) / sd
+        inside = np.all(np.abs(rho) < 2.0 / np.sqrt(n), axis=1)  # lags 1..top
+        first = int(np.argmax(inside)) + 1 if inside.any() else top
+        lags = int(min(max(2 * first, 10), top))
+    else:
+        lags = int(min(max_lag, n - 1))
+    meat = np.kron(gamma0, z.T @ z)
+    rho2 = np.zeros(k)
+    for lag in range(1, lags + 1):
+        g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
+        block = np.kron(g, z[lag:].T @ z[:-lag])
+        meat += block + block.T
+        rho2 += (np.diag(g) / sd**2) ** 2
+    lam, vec = np.linalg.eigh(meat)  # flat weights need not give PSD: clip the (small) negative part
+    meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))
+    df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p, 1.0))
+    return HacResult(meat=meat, bandwidth=float(lags), df=df)
+
+
+def _autocovariances(e: NDArray[np.float64], lags: int) -> NDArray[np.float64]:
+    """Autocovariances (lags 1..lags, k) of the columns of e, by FFT."""
+    n = e.shape[0]
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = np.fft.rfft(e, size, axis=0)
+    acov = np.fft.irfft(np.abs(spec) ** 2, size, axis=0)[1 : lags + 1] / n
+    return acov

@@ -64,7 +64,10 @@ def test_constrained_enforces_spring_like_parts():
     sched = multisine(rms=0.004, f_min=0.3, f_max=12.0, period=10.0, periods=2, seed=5)
     bad_m = np.array([[1.0, 0.0], [0.0, -0.05]])  # a slightly negative apparent mass: unphysical
     rec = LinearSubject(K=K, B=B, M=bad_m, noise=Noise(0.1, 20e-6)).simulate(sched, seed=2)
-    fit = fit_dynamic(rec, variant="constrained")
+    from protocols import DataWarning
+
+    with pytest.warns(DataWarning, match="would bias Mxx"):  # the constrained fit is not instrumented
+        fit = fit_dynamic(rec, variant="constrained")
     assert np.linalg.eigvalsh(fit.M).min() > -1e-6 and np.allclose(fit.M, fit.M.T)
     assert np.linalg.eigvalsh(fit.stiffness.Ks).min() > 0
 
@@ -167,18 +170,22 @@ def _z(fits, name, truth):
 
 @pytest.mark.parametrize("instrument", ["command", "none"])
 def test_encoder_noise_does_not_bias_k_b_m_at_a_60_hz_cutoff(instrument):
-    """20 um encoder noise, cutoff 60 Hz, 40 seeds: the mean standardised error of every entry is under
+    """20 um encoder noise, cutoff 60 Hz, 100 seeds: the mean standardised error of every entry is under
     0.5 SE (uncorrected least squares: M off by about 5 %, several SE). 'command': the commanded
-    displacement instruments the measured one; 'none': the errors-in-variables correction."""
+    displacement instruments the measured one; 'none': the errors-in-variables correction, whose SEs
+    carry the correction's own fourth-moment and noise-level terms (without them Kxx's z had SD 1.4-1.5,
+    and 40 seeds could not tell its Kyx bias, -0.3 SE, from 0.5)."""
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # 'none' warns that the correction was needed
-        fits = _stochastic_fits(40, encoder=20e-6, cutoff=60.0, instrument=instrument)
+        fits = _stochastic_fits(100, encoder=20e-6, cutoff=60.0, instrument=instrument)
     assert fits[0].instrument == instrument
     for name, truth in (("K", K), ("B", B), ("M", M)):
-        bias = _z(fits, name, truth).mean(axis=0)
+        z = _z(fits, name, truth)
+        bias, rms = z.mean(axis=0), np.sqrt(np.mean(z**2))
         assert np.all(np.abs(bias) < 0.5), (name, bias)
+        assert 0.9 <= rms <= 1.1, (name, rms)
     if instrument == "none":
         assert fits[0].encoder_noise_m[0] == pytest.approx(20e-6, rel=0.1)
 
@@ -217,16 +224,18 @@ def test_instrumented_fit_filters_at_the_commands_band():
     assert 9.0 < np.median(corners) < 14.0  # 99 % of an 8 Hz Gaussian command's acceleration power
 
 
-def test_hac_intervals_cover_under_coloured_force_noise():
-    """5 Hz coloured force noise, 20 s records, 120 seeds: 95 % intervals of K, B and M cover at least 0.90
-    and the standardised errors have an SD of 0.7-1.3 (an iid covariance: about 0.5 coverage, SD over 2; an SE
-    twice too large: SD 0.5). The issue's 0.95 +/- 0.02 is not yet met in every case: see the README."""
-    fits = _stochastic_fits(120, bandwidth=5.0)
+@pytest.mark.parametrize("bandwidth, encoder", [(None, 0.0), (5.0, 0.0), (1.0, 20e-6)])
+def test_hac_intervals_cover_under_coloured_force_noise(bandwidth, encoder):
+    """White, 5 Hz and 1 Hz coloured force noise (the last with 20 um encoder noise), 20 s records, 120 seeds,
+    the command as instrument: the 95 % intervals of K, B and M cover 0.92-0.975 and the standardised errors
+    have an SD of 0.9-1.12. The prewhitened HAC of the scores that this fit used before covered K 0.98-0.99
+    with an SD of 0.72-0.89 here (conservative); an iid covariance covers about 0.5."""
+    fits = _stochastic_fits(120, bandwidth=bandwidth, encoder=encoder)
     for name, truth in (("K", K), ("B", B), ("M", M)):
         cover = np.mean([(f.conf_int()[name][..., 0] <= truth) & (truth <= f.conf_int()[name][..., 1]) for f in fits])
-        assert cover >= 0.90, (name, cover)
-        assert 0.7 <= np.std(_z(fits, name, truth)) <= 1.3, name
-    assert "Andrews bandwidth" in fits[0].cov_type and np.isfinite(fits[0].df) and fits[0].df > 50
+        sd = np.std(_z(fits, name, truth))
+        assert 0.92 <= cover <= 0.975 and 0.9 <= sd <= 1.12, (name, cover, sd)
+    assert "conditional on the instruments" in fits[0].cov_type and 50 < fits[0].df < np.inf
 
 
 def test_too_short_a_record_is_refused_with_the_minimum():
