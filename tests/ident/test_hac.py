@@ -28,3 +28,38 @@ def test_hac_is_wider_than_iid_for_coloured_residuals():
     iid = np.linalg.inv(x.T @ x) * (e**2).mean()
     assert hac[1, 1] > 5 * iid[1, 1]
     assert default_lags(100) == 4
+
+
+def test_conditional_hac_is_the_covariance_of_the_scores_given_the_instruments():
+    """Fixed band-limited instruments, AR(1) noise (rho 0.9, rows correlated 0.5) drawn 300 times: the
+    covariance of sum_t e_t (x) z_t over the draws equals the exact sum_l Gamma(l) (x) C_z(l), and the
+    estimator's mean is within 8 % of it on the diagonal (lags 0 alone, an iid covariance: a fifth)."""
+    from ident.hac import conditional_hac
+
+    rng = np.random.default_rng(5)
+    n, rho = 1500, 0.9
+    raw = rng.standard_normal((n + 200, 2))
+    kernel = np.hanning(15) / np.hanning(15).sum()
+    z = np.column_stack([np.ones(n)] + [np.convolve(raw[:, j], kernel, mode="same")[100:-100] for j in range(2)])
+    chol = np.linalg.cholesky(np.array([[1.0, 0.5], [0.5, 1.0]]))
+    gamma0 = chol @ chol.T / (1 - rho**2)
+    exact = np.kron(gamma0, z.T @ z)
+    for lag in range(1, 200):
+        block = np.kron(rho**lag * gamma0, z[lag:].T @ z[:-lag])
+        exact += block + block.T
+    sums, est, iid = [], [], []
+    for _ in range(300):
+        w = rng.standard_normal((n + 100, 2)) @ chol.T
+        e = np.zeros_like(w)
+        for t in range(1, w.shape[0]):
+            e[t] = rho * e[t - 1] + w[t]
+        e = e[100:]
+        sums.append((e[:, :, None] * z[:, None, :]).reshape(n, -1).sum(axis=0))
+        est.append(conditional_hac(z, e).meat)
+        iid.append(conditional_hac(z, e, max_lag=0).meat)
+    emp = np.cov(np.array(sums).T)
+    d = np.sqrt(np.diag(exact))
+    assert np.max(np.abs(emp - exact) / np.outer(d, d)) < 0.2  # 300 draws: the exact formula holds
+    ratio = np.diag(np.mean(est, axis=0)) / np.diag(exact)
+    assert np.all((0.92 <= ratio) & (ratio <= 1.08)), ratio
+    assert np.all(np.diag(np.mean(iid, axis=0)) / np.diag(exact) < 0.3)
