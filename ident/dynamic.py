@@ -55,7 +55,7 @@ from protocols.errors import ConditioningWarning, DataWarning, DesignError, Reco
 from protocols.recording import Recording
 
 from .checks import check_excitation
-from .hac import _bartlett_moving, conditional_hac, hac_auto
+from .hac import _bartlett_moving, conditional_hac
 from .inference import fit_json
 from .stiffness import Stiffness
 
