@@ -32,7 +32,11 @@ delay as one more parameter. With the delay fixed the model
 is linear: least squares, or with a commanded position the command's own
 filtered regressors as instruments (as in the dynamic fit), solved in one
 step, which is the fixed point the parallel cascade's alternation converges
-to. Standard errors are HAC (Bartlett kernel, bandwidth from the residuals' colour: `_hac`), t with its df.
+to. Standard errors are HAC, t with its df: with the command as instrument, conditional on the
+instruments (`ident.hac.conditional_hac`, as in the dynamic fit; under 5 Hz coloured noise with the
+delay given, z RMS 0.96-1.15 over 30 fits, against 1.02-1.22 with `_hac`), otherwise a Bartlett kernel
+whose bandwidth comes from the residuals' colour (`_hac`). The delay's variance is conditional on the
+command's regressors too when the profile is fitted on them.
 
 Separability. The reflex terms must not be linear combinations of the
 intrinsic ones: for a slowly varying d, d(t - tau) = d - tau d' + tau^2 d''/2,
@@ -56,7 +60,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .dynamic import MIN_SAMPLES, filtered_kinematics
-from .hac import HacResult, _bartlett_moving
+from .hac import HacResult, _bartlett_moving, conditional_hac
 from .inference import fit_json, format_p, t_test
 from .stiffness import Stiffness
 
@@ -399,7 +403,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     resid = y - Xs @ theta_s
     p = Xs.shape[1]
     scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(2 * p, idx.size).T  # (n, 2p)
-    hac = _hac(scores, resid)
+    hac = conditional_hac(inst, resid) if use_iv else _hac(scores, resid)
     bread = np.linalg.inv(np.kron(np.eye(2), cross))
     cov_s = bread @ hac.meat @ bread.T
     delay_var = 0.0
@@ -421,7 +425,15 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         jac[-1, : 2 * p] = np.concatenate([g[:, 0] @ R, g[:, 1] @ R])
         jac[-1, -1] = float(np.sum(g * g))
         inv = np.linalg.inv(jac)
-        delay_var = float((inv @ _hac(sc, u).meat @ inv.T)[-1, -1])  # samples^2
+        if use_iv and follows:  # the reduced form's regressors are the command's: condition on them
+            w = np.zeros((idx.size, 2, 2 * p + 1))
+            for r in range(2):
+                w[:, r, r * p : (r + 1) * p] = R
+                w[:, r, -1] = g[:, r]
+            delay_meat = conditional_hac(w, u).meat
+        else:
+            delay_meat = _hac(sc, u).meat
+        delay_var = float((inv @ delay_meat @ inv.T)[-1, -1])  # samples^2
         dtheta = (solve(lag + h)[0] - solve(lag - h)[0]).T.reshape(-1) / (2 * h)
         cov_s = cov_s + np.outer(dtheta, dtheta) * delay_var
     unscale = np.kron(np.eye(2), np.diag(1.0 / scale))
@@ -439,8 +451,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
     else:
         delay_ci = (lag / rate, lag / rate)
-    cov_type = (f"HAC (Bartlett kernel, Andrews bandwidth from the residuals' colour {hac.bandwidth:.1f} samples "
-                f"at {rate / step:g} Hz; t with {hac.df:.0f} df)" + ("; instrument: commanded displacement" if use_iv else "")
+    kind = (f"conditional on the instruments: residual autocovariances to {hac.bandwidth:.0f} lags" if use_iv else
+            f"Bartlett kernel, Andrews bandwidth from the residuals' colour {hac.bandwidth:.1f} samples")
+    cov_type = (f"HAC ({kind} at {rate / step:g} Hz; t with {hac.df:.0f} df)"
+                + ("; instrument: commanded displacement" if use_iv else "")
                 + ("; delay uncertainty included" if delay is None else "; delay given"))
     return CascadeFit(params=theta, cov=cov, columns=columns, delay=lag / rate, delay_ci=delay_ci,
                       delay_given=delay is not None, profile=(lags / rate, logliks), nonlinearity=nonlinearity,

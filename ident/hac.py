@@ -165,10 +165,16 @@ def hac_auto(scores: NDArray[np.float64], max_order: int = 1) -> HacResult:
 
 
 def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int | None = None) -> HacResult:
-    """Long-run covariance of the scores e_t (x) z_t (equation-major) for noise e (n, k) independent of the
-    instruments z (n, p): sum_l Gamma_e(l) (x) C_z(l) over |l| <= L (module docstring); `bandwidth` is L."""
-    n, p = z.shape
-    k = e.shape[1]
+    """Long-run covariance of the scores for noise e (n, k) independent of the instruments (module docstring);
+    `bandwidth` is L.
+
+    z (n, p): the scores are e_t (x) z_t (equation-major), S = sum_l Gamma_e(l) (x) C_z(l).
+    z (n, k, q): the scores are sum_r e_t,r z_t,r (q of them; each equation its own instruments),
+    S = sum_l sum_(r, r') Gamma_e(l)[r, r'] sum_t z_t,r z_(t-l),r'^T.
+    """
+    n, k = e.shape
+    general = z.ndim == 3
+    p = z.shape[-1] // k if general else z.shape[1]  # parameters per equation
     gamma0 = e.T @ e / n
     sd = np.sqrt(np.maximum(np.diag(gamma0), np.finfo(float).tiny))
     top = max(1, n // 4)
@@ -179,11 +185,18 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         lags = int(min(max(2 * first, 10), top))
     else:
         lags = int(min(max_lag, n - 1))
-    meat = np.kron(gamma0, z.T @ z)
+
+    def term(g: NDArray, lag: int) -> NDArray:
+        a, b = (z[lag:], z[: n - lag]) if lag else (z, z)
+        if not general:
+            return np.kron(g, a.T @ b)
+        return sum(g[r, r2] * (a[:, r].T @ b[:, r2]) for r in range(k) for r2 in range(k))
+
+    meat = term(gamma0, 0)
     rho2 = np.zeros(k)
     for lag in range(1, lags + 1):
         g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
-        block = np.kron(g, z[lag:].T @ z[:-lag])
+        block = term(g, lag)
         meat += block + block.T
         rho2 += (np.diag(g) / sd**2) ** 2
     lam, vec = np.linalg.eigh(meat)  # flat weights need not give PSD: clip the (small) negative part
