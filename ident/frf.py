@@ -1,5 +1,7 @@
 """Nonparametric 2x2 endpoint impedance: frequency response with coherence, then K, B, M fitted to it.
 
+A multisine is evaluated at its excited lines instead (`spectrum`, `ident.frf_lines`); below, Welch.
+
 Sign: Z(jw) = -F(jw) D(jw)^-1, so Z = K + jwB - w^2 M for a linear subject
 (F the force the hand exerts, D the displacement).
 
@@ -66,9 +68,11 @@ from .checks import check_excitation
 from .dynamic import filtered_kinematics
 from .kbm import KbmFitMixin
 
-__all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS"]
+__all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
 
 FRF_INSTRUMENTS = ("auto", "command", "none")
+#: 'lines': a multisine's excited lines (`ident.frf_lines`); 'welch': averaged segments; 'auto': lines for a multisine.
+FRF_SPECTRA = ("auto", "welch", "lines")
 _CURL = np.array([0.0, -1.0, 1.0, 0.0])  # Kyx - Kxy on vec(K) row-major
 
 
@@ -109,6 +113,7 @@ class FrfFit(KbmFitMixin):
     n_averages: float
     metadata: dict[str, Any] = field(default_factory=dict)
     B_df: float = float("inf")  # df of B's SEs (n_b - 1; module docstring)
+    spectrum: str = "welch"  # or "lines": a multisine's excited lines (`ident.frf_lines`)
 
     method = "frf"
 
@@ -126,7 +131,7 @@ class FrfFit(KbmFitMixin):
         lo, hi = self.bands(alpha)
         return {
             **self._kbm_dict(alpha, min_ratio),
-            "cov_type": f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin",
+            "cov_type": self._cov_text(), "spectrum": self.spectrum,
             "instrument": self.instrument,
             "frequencies_hz": self.frequencies_hz.tolist(),
             "impedance": {"re": self.impedance.real.tolist(), "im": self.impedance.imag.tolist()},
@@ -134,10 +139,20 @@ class FrfFit(KbmFitMixin):
             "band_hz": list(self.band_hz), "vaf": self.vaf, "B_df": self.B_df,
         }
 
+    def _cov_text(self) -> str:
+        if self.spectrum == "lines":
+            from .frf_lines import NOISE_BINS
+
+            return (f"the multisine's excited lines ({self.n_averages:.0f} periods); noise from the {NOISE_BINS} "
+                    "nearest non-excited bins; weighted LS on each column's own lines")
+        return f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin"
+
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
+        how = (f"excited lines of {self.n_averages:.0f} periods" if self.spectrum == "lines" else
+               f"Welch, {self.n_averages:.1f} equivalent averages")
         lines = [f"springlike frequency-response fit: {self.source}",
-                 f"Welch, {self.n_averages:.1f} equivalent averages; instrument: {self.instrument}; "
+                 f"{how}; instrument: {self.instrument}; "
                  f"K, B, M fitted over {self.band_hz[0]:g}-{self.band_hz[1]:g} Hz; VAF {self.vaf:.1f} %",
                  f"coherence in the band: x {self.coherence[sel, 0].min():.2f}-{self.coherence[sel, 0].max():.2f}, "
                  f"y {self.coherence[sel, 1].min():.2f}-{self.coherence[sel, 1].max():.2f}", ""]
@@ -169,7 +184,7 @@ def _cross_spectra(x: NDArray, fs: float, nperseg: int, noverlap: int, window: s
 
 
 def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5, window: str = "hann",
-            band: tuple[float, float] = (0.5, 10.0), instrument: str = "auto") -> FrfFit:
+            band: tuple[float, float] = (0.5, 10.0), instrument: str = "auto", spectrum: str = "auto") -> FrfFit:
     """2x2 impedance of a recording by Welch cross-spectra, and K, B, M fitted to it (module docstring).
 
     Parameters
@@ -182,7 +197,14 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
         Frequencies (Hz) over which K, B, M are fitted (default 0.5-10).
     instrument : {'auto', 'command', 'none'}
         The commanded displacement as instrument (auto: when the recording has one).
+    spectrum : {'auto', 'welch', 'lines'}
+        'lines': at a multisine's excited frequencies (`ident.frf_lines`; its protocol metadata names
+        them); 'welch': averaged segments (`segment`, `overlap`, `window`); 'auto' (default): lines for a
+        multisine, else Welch.
     """
+    if spectrum not in FRF_SPECTRA:
+        raise DesignError(f"invalid value for the 'spectrum' parameter: expected one of {', '.join(FRF_SPECTRA)}, "
+                          f"but got {spectrum!r}")
     if instrument not in FRF_INSTRUMENTS:
         raise DesignError(f"invalid value for the 'instrument' parameter: expected one of "
                           f"{', '.join(FRF_INSTRUMENTS)}, but got {instrument!r}")
@@ -196,6 +218,13 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     if instrument == "command" and recording.commanded is None:
         raise RecordingError(f"{src}: --instrument command needs the commanded position (x_cmd, y_cmd or --schedule)")
     use = "command" if instrument == "command" or (instrument == "auto" and recording.commanded is not None) else "none"
+    from .frf_lines import multisine_lines
+
+    lines = None if spectrum == "welch" else multisine_lines(recording)
+    if spectrum == "lines" and lines is None:
+        raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines)")
+    if lines is not None:
+        return _fit_lines(recording, lines, (lo_hz, hi_hz), use)
     fs = recording.rate
     nperseg = int(round(segment * fs))
     n = recording.t.size
@@ -280,6 +309,21 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
                   param_df=dof, B_df=float(f_b.size - 1), instrument=use, vaf=vaf, source=src,
                   n_averages=float(n_d),
                   metadata=dict(recording.metadata))
+
+
+def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use: str) -> FrfFit:
+    from .frf_lines import NOISE_BINS, fit_lines_kbm, line_impedance
+
+    src = recording.source
+    if band[1] > recording.rate / 2:
+        raise DesignError(f"invalid value for the 'band' parameter: the band must lie below {recording.rate / 2:g} Hz")
+    li = line_impedance(recording, lines, src)
+    (K, B, M), (K_se, B_se, M_se), curl_se, df = fit_lines_kbm(li["own"], band, li["quiet"], src)
+    vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * band[1], 0.45 * recording.rate))
+    return FrfFit(frequencies_hz=li["frequencies"], impedance=li["impedance"], impedance_var=li["variance"],
+                  coherence=li["coherence"], dof=2.0 * NOISE_BINS, band_hz=band, K=K, K_se=K_se, B=B, B_se=B_se, M=M,
+                  M_se=M_se, curl_se=curl_se, param_df=df, B_df=df, instrument=use, vaf=vaf, source=src,
+                  n_averages=float(li["periods"]), spectrum="lines", metadata=dict(recording.metadata))
 
 
 def _vaf(recording: Recording, K, B, M, *, cutoff: float) -> float:

@@ -203,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="irf: the two-sided IRF's lags, -L to +L, s (default 0.05)")
     p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
                    help="frf: Welch segment length, s (default 4)")
+    p.add_argument("--spectrum", choices=["auto", "welch", "lines"], default="auto",
+                   help="frf: a multisine's excited lines, or Welch's averaged segments (default auto: lines for a "
+                        "multisine)")
     p.add_argument("--reflex-nonlinearity", choices=REFLEX_NONLINEARITIES, default=None,
                    help="cascade: the reflex's static nonlinearity on the delayed velocity (default linear)")
     p.add_argument("--reflex-delay", type=_number(0.001, 0.5, unit="s"), default=None, metavar="S",
@@ -411,7 +414,7 @@ def _fit_options(args) -> dict:
     """The options a fit used, for its JSON (provenance)."""
     names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
              "dynamic": ("variant", "cutoff", "delay", "instrument"),
-             "frf": ("band", "segment", "instrument"),
+             "frf": ("band", "segment", "instrument", "spectrum"),
              "irf": ("max_lag",),
              "cascade": ("reflex_nonlinearity", "reflex_delay", "cutoff", "instrument"),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
@@ -431,7 +434,8 @@ def _fit_with(args, recording):
         return fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
                            instrument=args.instrument)
     if args.method == "frf":
-        return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument)
+        return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument,
+                       spectrum=args.spectrum)
     if args.method == "irf":
         return fit_irf(recording, max_lag=args.max_lag)
     if args.method == "cascade":

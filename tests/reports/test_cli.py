@@ -320,6 +320,27 @@ def test_fit_frf_json(tmp_path, capsys):
     assert np.all(np.abs(np.array(out["K"]) - truth) < 5 * np.array(out["K_se"]) + 0.01 * np.abs(truth).max())
 
 
+def test_fit_frf_of_a_multisine_is_at_its_excited_lines(tmp_path, capsys):
+    sched, rec = tmp_path / "m.csv", tmp_path / "r.csv"
+    assert main(["protocol", "multisine", "-o", str(sched)]) == 0
+    assert main(["synth", "--protocol", str(sched), "-o", str(rec), "--seed", "3"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(rec), "--method", "frf", "--format", "json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    lines = json.loads(rec.with_suffix(".json").read_text())["protocol"]["frequencies_hz"]
+    assert out["spectrum"] == "lines" and out["options"]["spectrum"] == "auto"
+    assert set(np.round(out["frequencies_hz"], 6)) <= set(np.round(lines["x"] + lines["y"], 6))
+    assert np.array(out["impedance"]["re"]).shape == (len(out["frequencies_hz"]), 2, 2)
+    assert main(["fit", str(rec), "--method", "frf", "--spectrum", "welch", "--format", "json"]) == 0
+    assert json.loads(capsys.readouterr().out)["spectrum"] == "welch"
+    stoch = tmp_path / "s.csv"
+    assert main(["protocol", "stochastic", "--duration", "30", "-o", str(stoch)]) == 0
+    assert main(["synth", "--protocol", str(stoch), "-o", str(tmp_path / "sr.csv"), "--seed", "3"]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(tmp_path / "sr.csv"), "--method", "frf", "--spectrum", "lines"]) == 2
+    _one_line_error(capsys, "--spectrum lines needs a multisine recording")
+
+
 def test_fit_with_an_empty_handle_calibration(tmp_path, capsys):
     hand = {"type": "linear", "K": [[340, -25], [15, 235]], "noise": {"force_rms": 0.1, "position_rms": 2e-5}}
     robot = {"type": "linear", "K": [[40, 5], [5, 25]], "noise": {"force_rms": 0.1, "position_rms": 2e-5}}
