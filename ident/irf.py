@@ -11,7 +11,22 @@ Rissanen's MDL, n log(RSS_r / n) + r log n, summed over both force rows (the row
 Directions of the design that the perturbation does not excite (frequencies above its band) are left
 out, which is what keeps the estimate from amplifying noise there.
 
-Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2; K and B
+With the commanded position (`instrument`, by default when the recording has it), the command
+instruments the measured displacement, whose encoder noise otherwise biases the least-squares IRF (errors in
+variables: K's diagonal 0.4-0.5 SE low over 30 records of 60 s with 20 um) and, twice differentiated by the
+mass term, fills the residual with noise far above the perturbation's band. Position, force and command then
+pass through the low-pass at the command's band (`ident.dynamic.instrument_band`: 99 % of its acceleration
+power), which keeps the low-frequency derivatives of Z and so the moments. The instruments are the
+principal directions of the lagged command (its SVD, U S V^T), the rank r by MDL on the force's
+projections onto them (the command is noise-free, so the directions it does not excite carry noise alone),
+and the IRF is coef = V_r (U_r^T X V_r)^-1 U_r^T y. Its covariance is conditional on the instruments
+(`ident.hac.conditional_hac`); K, B and M all come from this rank-r IRF. Measured over 30 records of 60 s
+(0.2 N, 20 um): mean standardised errors within +/- 0.4, RMS 0.81-1.2 (K), 0.75-1.06 (B), 1.0-1.1 (M),
+where the least-squares IRF's were 0.68-0.99, 0.78-0.95 and 0.77-1.11 with K's and B's means off by up to
+0.5 SE.
+
+Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2; without the
+command, K and B
 are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
 (the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
 errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
@@ -32,10 +47,12 @@ from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
 from .checks import check_excitation
-from .hac import hac_auto
+from .hac import conditional_hac, hac_auto
 from .kbm import KbmFitMixin
 
-__all__ = ["IrfFit", "fit_irf", "mdl_rank"]
+__all__ = ["IrfFit", "fit_irf", "mdl_rank", "IRF_INSTRUMENTS"]
+
+IRF_INSTRUMENTS = ("auto", "command", "none")
 
 
 def mdl_rank(rss: NDArray[np.float64], n: int) -> int:
@@ -55,6 +72,7 @@ class IrfFit(KbmFitMixin):
     rate: float
     n_samples: int
     metadata: dict[str, Any] = field(default_factory=dict)
+    instrument: str = "none"
 
     method = "irf"
 
@@ -69,14 +87,18 @@ class IrfFit(KbmFitMixin):
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
         lo, hi = self.bounds(alpha)
         return {**self._kbm_dict(alpha, min_ratio),
-                "cov_type": f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC",
+                "cov_type": (f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
+                             "conditional on them" if self.instrument == "command" else
+                             f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC"),
+                "instrument": self.instrument,
                 "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
                 "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         lines = [f"springlike impulse-response fit: {self.source}",
                  f"lags {1e3 * self.lags_s[0]:g} to {1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
-                 f"{self.rank} (MDL); VAF {self.vaf:.1f} %; K, B, M from the IRF's moments", ""]
+                 f"{self.rank} (MDL); instrument: {self.instrument}; VAF {self.vaf:.1f} %; K, B, M from the IRF's "
+                 "moments", ""]
         return "\n".join(lines + self._kbm_lines(alpha))
 
 
@@ -97,21 +119,57 @@ def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
     return coef_s / scale[:, None], cov, resid, hac
 
 
-def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0) -> IrfFit:
-    """Two-sided 2x2 IRF of the impedance, lags -`max_lag`..`max_lag` s at `rate` Hz (module docstring)."""
+def _iv_solution(Xs, Zs, y_c, scale):
+    """The IRF instrumented by the lagged command's principal directions (module docstring): (coef, covariance
+    of vec(coef) with row x's coefficients first, residuals, the HAC, rank)."""
+    m = y_c.shape[0]
+    U, _, Vt = np.linalg.svd(Zs, full_matrices=False)
+    proj = U.T @ y_c
+    rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
+    rank = mdl_rank(rss, 2 * m)
+    Ur, Vr = U[:, :rank], Vt[:rank].T
+    a_inv = np.linalg.inv(Ur.T @ Xs @ Vr)
+    coef_s = Vr @ (a_inv @ proj[:rank])
+    resid = y_c - Xs @ coef_s
+    hac = conditional_hac(Ur, resid)
+    T = np.kron(np.eye(2), Vr @ a_inv)
+    unscale = np.tile(1.0 / scale, 2)
+    cov = (T @ hac.meat @ T.T) * np.outer(unscale, unscale)
+    return coef_s / scale[:, None], cov, resid, hac, rank
+
+
+def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0, instrument: str = "auto") -> IrfFit:
+    """Two-sided 2x2 IRF of the impedance, lags -`max_lag`..`max_lag` s at `rate` Hz (module docstring).
+
+    `instrument`: 'command' (the commanded position instruments the measured one; the default 'auto' when
+    the recording has it) or 'none' (least squares on the measured displacement).
+    """
     check_excitation(recording)
     src = recording.source
+    if instrument not in IRF_INSTRUMENTS:
+        raise DesignError(f"invalid value for the 'instrument' parameter: expected one of {', '.join(IRF_INSTRUMENTS)}, "
+                          f"but got {instrument!r}")
+    if instrument == "command" and recording.commanded is None:
+        raise RecordingError(f"{src}: --instrument command needs the commanded position (x_cmd, y_cmd or --schedule)")
+    use_iv = recording.commanded is not None and instrument != "none"
     if not (np.isfinite(max_lag) and 0 < max_lag <= 1.0):
         raise DesignError(f"invalid value for the 'max_lag' parameter: expected (0, 1] s, but got {max_lag!r}")
     step = int(round(recording.rate / rate))
     if step < 1:
         raise DesignError(f"invalid value for the 'rate' parameter: expected at most the recording's {recording.rate:g} Hz")
     fs = recording.rate / step
-    sos = signal.butter(4, 0.4 * fs, fs=recording.rate, output="sos")
-    both = signal.sosfiltfilt(sos, np.hstack([recording.position, recording.force]), axis=0)[::step]
+    corner = 0.4 * fs
+    channels = [recording.position, recording.force]
+    if use_iv:
+        from .dynamic import instrument_band
+
+        corner = min(corner, instrument_band(recording.commanded, recording.rate))
+        channels.append(recording.commanded)
+    sos = signal.butter(4, corner, fs=recording.rate, output="sos")
+    both = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)[::step]
     trim = int(np.ceil(0.1 * fs))
     both = both[trim:-trim]
-    d, f = both[:, :2] - both[:, :2].mean(axis=0), both[:, 2:]
+    d, f = both[:, :2] - both[:, :2].mean(axis=0), both[:, 2:4]
     n_lag = int(round(max_lag * fs))
     lags = np.arange(-n_lag, n_lag + 1)
     m = d.shape[0] - 2 * n_lag
@@ -127,12 +185,18 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0)
     y_c = y - y.mean(axis=0)
     scale = np.sqrt(np.mean(X**2, axis=0))
     Xs = X / scale
-    U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
-    proj = U.T @ y_c  # (p, 2)
-    rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
-    r = mdl_rank(rss, 2 * m)
-    coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
-    coef_full, cov_full, _, _ = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, p)
+    if use_iv:
+        c = both[:, 4:6] - both[:, 4:6].mean(axis=0)
+        Z = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(2) for lag in lags])
+        coef, cov, resid, hac, r = _iv_solution(Xs, (Z - Z.mean(axis=0)) / scale, y_c, scale)
+        coef_full, cov_full = coef, cov  # K and B from the rank-r IRF too (module docstring)
+    else:
+        U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
+        proj = U.T @ y_c  # (p, 2)
+        rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
+        r = mdl_rank(rss, 2 * m)
+        coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
+        coef_full, cov_full, _, _ = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, p)
     dt = 1.0 / fs
     h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(2, 2, lags.size).transpose(2, 0, 1)
@@ -159,4 +223,4 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0)
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
     return IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
                   M=est["M"], M_se=se["M"], curl_se=curl_se, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
-                  n_samples=m, metadata=dict(recording.metadata))
+                  n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")

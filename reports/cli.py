@@ -191,8 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cov", choices=["robust", "classical"], default="robust",
                    help="static: CR2 sandwich over epochs with Bell-McCaffrey df (default) or Sigma (x) (D^T D)^-1")
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
-                   help="dynamic: the commanded position (x_cmd, y_cmd or --schedule) as instrument against "
-                        "encoder noise (auto: when there is one), or none (errors-in-variables correction)")
+                   help="dynamic, frf, irf, cascade: the commanded position (x_cmd, y_cmd or --schedule) as "
+                        "instrument against encoder noise and servo feedback (auto: when there is one), or none")
     p.add_argument("--calibration", metavar="FILE",
                    help="an empty-handle recording with the same protocol: its fit is subtracted, covariances added")
     p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
@@ -415,7 +415,7 @@ def _fit_options(args) -> dict:
     names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
              "dynamic": ("variant", "cutoff", "delay", "instrument"),
              "frf": ("band", "segment", "instrument", "spectrum"),
-             "irf": ("max_lag",),
+             "irf": ("max_lag", "instrument"),
              "cascade": ("reflex_nonlinearity", "reflex_delay", "cutoff", "instrument"),
              "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
     reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
@@ -437,7 +437,7 @@ def _fit_with(args, recording):
         return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument,
                        spectrum=args.spectrum)
     if args.method == "irf":
-        return fit_irf(recording, max_lag=args.max_lag)
+        return fit_irf(recording, max_lag=args.max_lag, instrument=args.instrument)
     if args.method == "cascade":
         return fit_cascade(recording, nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay,
                            cutoff=args.cutoff, instrument=args.instrument)

@@ -31,10 +31,42 @@ def test_noise_free_moments_give_k_b_m():
     np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-10)
 
 
+def _z_scores(seeds, noise, instrument):
+    z = {name: [] for name in "KBM"}
+    for seed in seeds:
+        fit = fit_irf(_rec(seed, noise), instrument=instrument)
+        assert fit.instrument == instrument
+        for name, truth in (("K", K), ("B", B), ("M", M)):
+            z[name].append((getattr(fit, name) - truth) / getattr(fit, f"{name}_se"))
+    return {name: np.array(v) for name, v in z.items()}
+
+
+def test_the_command_removes_the_encoder_noise_bias():
+    """60 um of encoder noise, 20 records of 60 s: least squares on the measured displacement puts K's
+    diagonal about 11 SE and M's 24 SE low (errors in variables); instrumented by the command every entry's
+    mean standardised error is within 0.6 (a mean of 20 has SD 0.22) and K, B, M's RMS within 0.8-1.25."""
+    direct = _z_scores(range(20), Noise(0.2, 60e-6), "none")
+    assert np.all(direct["K"].mean(axis=0)[[0, 1], [0, 1]] < -5) and np.all(direct["M"].mean(axis=0)[[0, 1], [0, 1]] < -5)
+    iv = _z_scores(range(20), Noise(0.2, 60e-6), "command")
+    for name, z in iv.items():
+        assert np.all(np.abs(z.mean(axis=0)) < 0.6), (name, z.mean(axis=0))
+        assert 0.8 <= np.sqrt(np.mean(z**2)) <= 1.25, (name, np.sqrt(np.mean(z**2)))
+
+
+def test_instrumented_standard_errors_are_calibrated():
+    """0.2 N and 20 um (the README's default), 30 records of 60 s: the instrumented IRF's standardised
+    errors of K, B and M have RMS 0.85-1.15 and means within 0.5 (measured 0.95-1.06; the least-squares
+    IRF's prewhitened HAC gave 0.83-0.94 with K's diagonal 0.36-0.5 SE low; an iid covariance or a
+    prewhitened HAC of the scores in place of the conditional one fail this)."""
+    z = _z_scores(range(30), Noise(0.2, 20e-6), "command")
+    for name, v in z.items():
+        assert 0.85 <= np.sqrt(np.mean(v**2)) <= 1.15, (name, np.sqrt(np.mean(v**2)))
+        assert np.all(np.abs(v.mean(axis=0)) < 0.5), (name, v.mean(axis=0))
+
+
 def test_noisy_recovery_within_its_bounds():
-    """0.2 N and 20 um: every K, B, M entry within 4 SE (the SEs' calibration is not established: over 20
-    records K's diagonal sits 0.8-0.9 SE low, the rank truncation's bias)."""
-    fit = fit_irf(_rec(1, Noise(0.2, 20e-6)))
+    """0.2 N and 20 um, least squares on the measured displacement: every K, B, M entry within 4 SE."""
+    fit = fit_irf(_rec(1, Noise(0.2, 20e-6)), instrument="none")
     for name, truth in (("K", K), ("B", B), ("M", M)):
         assert np.all(np.abs(getattr(fit, name) - truth) < 4 * getattr(fit, f"{name}_se")), name
     lo, hi = fit.bounds()
