@@ -56,3 +56,25 @@ def test_a_calibration_of_another_method_is_refused():
     total, empty = _pair(stochastic(rms=0.002, bandwidth=10.0, duration=40.0, seed=0), 0)
     with pytest.raises(DesignError, match="same method"):
         subtract_calibration(fit_dynamic(total), fit_frf(empty))
+
+
+@pytest.mark.parametrize("method", ["dynamic", "frf", "irf"])
+def test_a_03_kg_handle_and_an_empty_handle_calibration_leave_m_within_2_percent(method):
+    """Issue 12's target: a 0.3 kg handle beyond the sensor, removed by --handle-mass 0.3, and a robot
+    (spring, friction and the 0.3 kg handle) removed by an empty-handle calibration: the hand's M within 2 %
+    of its largest entry either way (60 s, 0.2 N, 20 um). Uncorrected, M is 25 % high."""
+    from ident import remove_handle_mass
+
+    fit_with = {"dynamic": fit_dynamic, "frf": fit_frf, "irf": fit_irf}[method]
+    sched = stochastic(rms=0.002, bandwidth=10.0, duration=60.0, seed=11)
+    noise = Noise(0.2, 20e-6)
+    handle = 0.3 * np.eye(2)
+    raw = fit_with(LinearSubject(K=K_HAND, B=B_HAND, M=M_HAND + handle, noise=noise).simulate(sched, seed=12))
+    assert np.max(np.abs(raw.M - M_HAND)) > 0.2 * np.abs(M_HAND).max()
+    hand = remove_handle_mass(raw, 0.3)
+    assert np.max(np.abs(hand.M - M_HAND)) < 0.02 * np.abs(M_HAND).max(), hand.M
+    total = LinearSubject(K=K_HAND + K_ROBOT, B=B_HAND + B_ROBOT, M=M_HAND + handle, noise=noise).simulate(sched, seed=13)
+    empty = LinearSubject(K=K_ROBOT, B=B_ROBOT, M=handle, noise=noise).simulate(sched, seed=14)
+    hand = subtract_calibration(fit_with(total), fit_with(empty))
+    assert np.max(np.abs(hand.M - M_HAND)) < 0.02 * np.abs(M_HAND).max(), hand.M
+    assert np.max(np.abs(hand.K - K_HAND)) < 4 * np.max(hand.K_se)
