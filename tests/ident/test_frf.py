@@ -123,6 +123,24 @@ def test_the_command_as_instrument_removes_the_closed_loop_bias(seed):
         assert np.all(np.abs(z) < 3), (name, z)
 
 
+def test_compliant_servo_target_the_direct_bias_exceeds_3_se_and_the_instrumented_stays_under_1():
+    """Issue 12's target: behind a 3 kN/m servo with 0.5 N of the hand's force noise, 24 records of 300 s
+    (at 60 s the direct bias is 2 SE, too little to tell apart): the direct estimate's Kxx and Kyy are more
+    than 3 SE low on average (measured -3.5 and -3.3), the instrumented K's mean standardised error is
+    under 1 in every entry (within 0.3) and its RMS within 0.75-1.3."""
+    z_direct, z_iv = [], []
+    for seed in range(8, 32):
+        rec = closed_loop.recording(seed, noise_n=0.5, duration=300.0)
+        direct, iv = fit_frf(rec, instrument="none"), fit_frf(rec, instrument="command")
+        z_direct.append((direct.K - K) / direct.K_se)
+        z_iv.append((iv.K - K) / iv.K_se)
+    bias_direct, bias_iv = np.mean(z_direct, axis=0), np.mean(z_iv, axis=0)
+    assert bias_direct[0, 0] < -3 and bias_direct[1, 1] < -3, bias_direct
+    assert np.all(np.abs(bias_iv) < 1), bias_iv
+    rms = np.sqrt(np.mean(np.square(z_iv), axis=0))
+    assert np.all((0.75 <= rms) & (rms <= 1.3)), rms
+
+
 def test_coherence_follows_theory_and_the_parameters_agree_with_the_dynamic_fit():
     """60 s records at 0.2, 1 and 3 N of white force noise: the multiple coherence is the theory's,
     S / (S + 2 sigma^2 / fs) with S the noise-free force spectrum (median difference in the band under 0.02;
