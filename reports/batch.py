@@ -26,7 +26,7 @@ __all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult"]
 
 COLUMNS = ["file", "subject", "posture", "method", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
            "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
-           "error", "springlike_version"]
+           "Bxx", "Bxy", "Byx", "Byy", "Mxx", "Mxy", "Myx", "Myy", "mean_coherence", "error", "springlike_version"]
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -90,6 +90,13 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
                    size=d["ellipse"]["size"], shape=d["ellipse"]["shape"],
                    orientation_deg=d["ellipse"]["orientation_deg"], ka=d["ka"], curl=d["curl"], curl_se=d["curl_se"],
                    curl_p=d["curl_p"], antisym_ratio=d["antisym_ratio"], flag=bool(d["heteronymous_feedback"]))
+        for name in ("B", "M"):  # the dynamic, frf and irf fits' viscosity and mass
+            if isinstance(d.get(name), list):
+                row.update({f"{name}{a}{b}": d[name][i][j] for i, a in enumerate("xy") for j, b in enumerate("xy")})
+        if "coherence" in d:  # frf: the mean multiple coherence over the fitting band, both force rows
+            f_hz, coh = np.asarray(d["frequencies_hz"]), np.asarray(d["coherence"])
+            band = (f_hz >= d["band_hz"][0]) & (f_hz <= d["band_hz"][1])
+            row["mean_coherence"] = float(coh[band].mean()) if band.any() else None
         if thumbnail:
             from matplotlib.figure import Figure
 

@@ -252,3 +252,11 @@ def test_report_runs_the_nonparametric_and_cascade_methods(tmp_path, method):
 
     single = {"frf": fit_frf, "irf": fit_irf, "cascade": fit_cascade}[method](read_recording(paths[0]))
     assert table["Kxx"][0] == pytest.approx(single.K[0, 0], rel=1e-9)
+    if method in ("frf", "irf"):  # issue 12: the rows carry B, M and (frf) the mean coherence in the band
+        assert table["Mxx"][0] == pytest.approx(single.M[0, 0], rel=1e-9)
+        assert table["Byx"][0] == pytest.approx(single.B[1, 0], rel=1e-9)
+    if method == "frf":
+        band = (single.frequencies_hz >= single.band_hz[0]) & (single.frequencies_hz <= single.band_hz[1])
+        assert table["mean_coherence"][0] == pytest.approx(single.coherence[band].mean(), rel=1e-9)
+    else:
+        assert table["mean_coherence"].isna().all()
