@@ -7,7 +7,7 @@ from .design import (NoiseModel, StaticDesign, compare_protocols, default_candid
                      optimal_directions, power, predict_dynamic, predict_static, repetitions_needed)
 from .dynamic import DYNAMIC_VARIANTS, DynamicFit, filtered_kinematics, fit_dynamic
 from .checks import check_excitation
-from .hac import default_lags, hac_auto, newey_west, newey_west_direct
+from .hac import conditional_hac, default_lags, hac_auto, newey_west, newey_west_direct
 from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
 from .joint import JointStiffness, joint_stiffness, posture_from_metadata
 from .robot import remove_handle_mass, subtract_calibration
@@ -24,7 +24,7 @@ from .timevarying import TimeVaryingFit, fit_ensemble
 __all__ = [
     "Stiffness", "Ellipse", "orientation_deg",
     "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS", "COV_TYPES", "cr2_cov", "bm_df",
-    "check_excitation", "hac_auto",
+    "check_excitation", "hac_auto", "conditional_hac",
     "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
     "static_summary", "dynamic_summary", "posture_text",
     "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",

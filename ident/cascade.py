@@ -451,7 +451,8 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
     else:
         delay_ci = (lag / rate, lag / rate)
-    kind = (f"conditional on the instruments: residual autocovariances to {hac.bandwidth:.0f} lags" if use_iv else
+    kind = (f"conditional on the instruments: flat-truncated kernel, residual autocovariances to "
+            f"{hac.bandwidth:.0f} lags" if use_iv else
             f"Bartlett kernel, Andrews bandwidth from the residuals' colour {hac.bandwidth:.1f} samples")
     cov_type = (f"HAC ({kind} at {rate / step:g} Hz; t with {hac.df:.0f} df)"
                 + ("; instrument: commanded displacement" if use_iv else "")

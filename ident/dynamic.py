@@ -477,8 +477,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         hac = conditional_hac(inst, resid_s)
         cov_s = bread @ hac.meat @ bread.T
         df = hac.df
-        cov_type = (f"HAC (conditional on the instruments: residual autocovariances to {hac.bandwidth:.0f} lags "
-                    f"at {rate / step:g} Hz; t with {df:.0f} df)")
+        cov_type = (f"HAC (conditional on the instruments: flat-truncated kernel, residual autocovariances to "
+                    f"{hac.bandwidth:.0f} lags at {rate / step:g} Hz; t with {df:.0f} df)")
     else:  # the measured kinematics share the encoder noise with the residuals: its fourth-moment term added
         hac = conditional_hac(inst, resid_s)
         meat = hac.meat + _eiv_meat(theta_s, noise_sd, scale, idx.size, rate, cutoff, step, int(hac.bandwidth))
@@ -494,8 +494,9 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                 d_theta = (inv_cross @ c_a @ theta_s).T.reshape(14)
                 cov_s = cov_s + var_se[axis] ** 2 * np.outer(d_theta, d_theta)
         df = hac.df
-        cov_type = (f"HAC (conditional on the regressors, with the encoder noise's own term: residual "
-                    f"autocovariances to {hac.bandwidth:.0f} lags at {rate / step:g} Hz; t with {df:.0f} df)")
+        cov_type = (f"HAC (conditional on the regressors, with the encoder noise's own term: flat-truncated "
+                    f"kernel, residual autocovariances to {hac.bandwidth:.0f} lags at {rate / step:g} Hz; "
+                    f"t with {df:.0f} df)")
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:
