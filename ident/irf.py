@@ -19,7 +19,9 @@ pass through the low-pass at the command's band (`ident.dynamic.instrument_band`
 power), which keeps the low-frequency derivatives of Z and so the moments. The instruments are the
 principal directions of the lagged command (its SVD, U S V^T), the rank r by MDL on the force's
 projections onto them (the command is noise-free, so the directions it does not excite carry noise alone),
-and the IRF is coef = V_r (U_r^T X V_r)^-1 U_r^T y. Its covariance is conditional on the instruments
+at most the directions whose first-stage F, s_k^2 over the variance of what of X the command does not
+explain, is `MIN_FIRST_STAGE_F` (on a multisine, whose command's singular values fall to 1e-11, MDL alone
+kept directions that made U_r^T X V_r singular), and the IRF is coef = V_r (U_r^T X V_r)^-1 U_r^T y. Its covariance is conditional on the instruments
 (`ident.hac.conditional_hac`); K, B and M all come from this rank-r IRF. Measured over 30 records of 60 s
 (0.2 N, 20 um): mean standardised errors within +/- 0.4, RMS 0.81-1.2 (K), 0.75-1.06 (B), 1.0-1.1 (M),
 where the least-squares IRF's were 0.68-0.99, 0.78-0.95 and 0.77-1.11 with K's and B's means off by up to
@@ -119,14 +121,24 @@ def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
     return coef_s / scale[:, None], cov, resid, hac
 
 
+#: Smallest first-stage F (squared singular value of the command over the first stage's noise variance) of a
+#: direction the instrumented IRF keeps (Staiger & Stock's weak-instrument rule of thumb).
+MIN_FIRST_STAGE_F = 10.0
+
+
 def _iv_solution(Xs, Zs, y_c, scale):
     """The IRF instrumented by the lagged command's principal directions (module docstring): (coef, covariance
     of vec(coef) with row x's coefficients first, residuals, the HAC, rank)."""
     m = y_c.shape[0]
-    U, _, Vt = np.linalg.svd(Zs, full_matrices=False)
+    U, sv, Vt = np.linalg.svd(Zs, full_matrices=False)
     proj = U.T @ y_c
     rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
-    rank = mdl_rank(rss, 2 * m)
+    # strong directions only: the command's singular value against the first stage's noise (what of the
+    # measured displacement the command does not explain), a first-stage F of at least MIN_FIRST_STAGE_F
+    first = Xs - U @ (U.T @ Xs)
+    noise = float(np.sqrt(np.mean(first**2)))
+    strong = int(np.sum(sv >= np.sqrt(MIN_FIRST_STAGE_F) * noise))
+    rank = min(mdl_rank(rss, 2 * m), max(strong, 1))
     Ur, Vr = U[:, :rank], Vt[:rank].T
     a_inv = np.linalg.inv(Ur.T @ Xs @ Vr)
     coef_s = Vr @ (a_inv @ proj[:rank])

@@ -87,3 +87,18 @@ def test_bad_options():
     np.testing.assert_array_equal(hand.K, fit.K)
     np.testing.assert_array_equal(hand.h, fit.h)
     assert hand.metadata["handle_mass_kg"] == 0.2
+
+
+def test_instrumented_irf_of_a_multisine_keeps_only_strong_directions():
+    """A multisine's lagged command has singular values falling to 1e-11 of the largest past its band; MDL
+    alone kept 28 of its 42 directions on a simulated arm, which made A = U_r^T X V_r singular to 1e-12 and
+    the SEs 0 or hundreds of N/m. The first-stage F rule keeps the strong ones: SEs finite and positive,
+    K, B, M within 4 SE of a linear subject's truth."""
+    from protocols import multisine
+
+    rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, 20e-6)).simulate(multisine(seed=3), seed=4)
+    fit = fit_irf(rec, instrument="command")
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        se = getattr(fit, f"{name}_se")
+        assert np.all(np.isfinite(se) & (se > 0)), (name, se)
+        assert np.all(np.abs(getattr(fit, name) - truth) < 4 * se), (name, getattr(fit, name), se)
