@@ -200,7 +200,7 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     spectrum : {'auto', 'welch', 'lines'}
         'lines': at a multisine's excited frequencies (`ident.frf_lines`; its protocol metadata names
         them); 'welch': averaged segments (`segment`, `overlap`, `window`); 'auto' (default): lines for a
-        multisine, else Welch.
+        multisine (of at least 2 whole periods at full strength), else Welch.
     """
     if spectrum not in FRF_SPECTRA:
         raise DesignError(f"invalid value for the 'spectrum' parameter: expected one of {', '.join(FRF_SPECTRA)}, "
@@ -224,7 +224,11 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     if spectrum == "lines" and lines is None:
         raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines)")
     if lines is not None:
-        return _fit_lines(recording, lines, (lo_hz, hi_hz), use)
+        try:
+            return _fit_lines(recording, lines, (lo_hz, hi_hz), use)
+        except RecordingError:
+            if spectrum == "lines":
+                raise  # 'auto': a multisine that cannot be read at its lines (one period...) goes to Welch
     fs = recording.rate
     nperseg = int(round(segment * fs))
     n = recording.t.size

@@ -103,5 +103,7 @@ def test_welch_on_request_and_the_refusals():
         fit_frf(LinearSubject(K=K, B=B, M=M).simulate(stochastic(0.002, 10.0, 30.0, seed=1)), spectrum="lines")
     with pytest.raises(DesignError, match="'spectrum' parameter"):
         fit_frf(rec, spectrum="fft")
+    one_period = LinearSubject(K=K, B=B, M=M).simulate(multisine(periods=1, seed=1))
     with pytest.raises(RecordingError, match="1 whole period"):
-        fit_frf(LinearSubject(K=K, B=B, M=M).simulate(multisine(periods=1, seed=1)))
+        fit_frf(one_period, spectrum="lines")
+    assert fit_frf(one_period, segment=2.0).spectrum == "welch"  # 'auto' falls back
