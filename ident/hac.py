@@ -29,8 +29,9 @@ Then, conditional on the instruments z_t,
 (Hannan 1963; Robinson 1998), so only the residuals' 2 x 2 autocovariances Gamma_e(l) are estimated,
 not the scores' long-run covariance: the products C_z(l) are known exactly. The sum runs over
 |l| <= L, L twice the first lag at which every residual autocorrelation is inside +/- 2 / sqrt(n)
-(at least 10, at most n / 4), with flat weights (a taper would shrink the true autocovariances of
-coloured noise within L). Its tests take t quantiles with the residuals' equivalent number of
+(at least 10, at most n / 4), doubled while the estimate is not positive semi-definite, with flat
+weights (a taper would shrink the true autocovariances of coloured noise within L; a longer L costs
+little, because C_z(l) dies out with the instruments' memory). Its tests take t quantiles with the residuals' equivalent number of
 independent samples less the regressors, nu = n / (1 + 2 sum_(l=1..L) rho(l)^2) - p (Bartlett 1946's
 variance of an autocovariance), the smaller of the rows'.
 Prewhitened HAC of the scores covered K and M 0.97-0.99 under 5 and 1 Hz coloured force noise
@@ -179,7 +180,7 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
     sd = np.sqrt(np.maximum(np.diag(gamma0), np.finfo(float).tiny))
     top = max(1, n // 4)
     if max_lag is None:
-        rho = _autocovariances(e, top) / sd
+        rho = _autocovariances(e, top) / sd**2  # autocorrelations
         inside = np.all(np.abs(rho) < 2.0 / np.sqrt(n), axis=1)  # lags 1..top
         first = int(np.argmax(inside)) + 1 if inside.any() else top
         lags = int(min(max(2 * first, 10), top))
@@ -194,13 +195,21 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
 
     meat = term(gamma0, 0)
     rho2 = np.zeros(k)
-    for lag in range(1, lags + 1):
-        g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
-        block = term(g, lag)
-        meat += block + block.T
-        rho2 += (np.diag(g) / sd**2) ** 2
-    lam, vec = np.linalg.eigh(meat)  # flat weights need not give PSD: clip the (small) negative part
-    meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))
+    done = 0
+    while True:
+        for lag in range(done + 1, lags + 1):
+            g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
+            block = term(g, lag)
+            meat += block + block.T
+            rho2 += (np.diag(g) / sd**2) ** 2
+        done = lags
+        lam, vec = np.linalg.eigh(meat)
+        # flat weights need not give a PSD estimate: cut inside an oscillating autocorrelation (the encoder
+        # noise's, differentiated) they can lose whole directions; then L is doubled until they do not
+        if max_lag is not None or lags >= top or lam.min() >= -1e-8 * max(lam.max(), np.finfo(float).tiny):
+            break
+        lags = min(2 * lags, top)
+    meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))  # clip the (small) negative part
     df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p, 1.0))
     return HacResult(meat=meat, bandwidth=float(lags), df=df)
 

@@ -190,6 +190,25 @@ def test_encoder_noise_does_not_bias_k_b_m_at_a_60_hz_cutoff(instrument):
         assert fits[0].encoder_noise_m[0] == pytest.approx(20e-6, rel=0.1)
 
 
+def test_conditional_hac_keeps_every_direction_under_differentiated_encoder_noise():
+    """A record (seed 162 of the calibration benchmark, no command, 60 Hz corner) whose residual's oscillating
+    autocorrelation, cut at the automatic 22 lags, left the conditional meat singular: Bxx's SE came out 0
+    (z = -inf). The lag count is now doubled until the estimate is positive semi-definite; every SE is
+    within a factor 3 of its row's typical value."""
+    import warnings
+
+    from protocols import stochastic
+
+    rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, 20e-6)).simulate(stochastic(0.002, 10.0, 20.0, seed=162),
+                                                                         seed=169)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # it warns that the errors-in-variables correction was needed
+        fit = fit_dynamic(rec, instrument="none", cutoff=60.0)
+    for name in "KBM":
+        se = getattr(fit, f"{name}_se")
+        assert np.all(se > np.median(se) / 3), (name, se)
+
+
 def test_uncorrected_encoder_noise_warns_with_the_bias_in_se():
     from protocols import DataWarning, stochastic
 
