@@ -23,7 +23,7 @@ at most the directions whose first-stage F, s_k^2 over the variance of what of X
 explain, is `MIN_FIRST_STAGE_F` (on a multisine, whose command's singular values fall to 1e-11, MDL alone
 kept directions that made U_r^T X V_r singular), and the IRF is coef = V_r (U_r^T X V_r)^-1 U_r^T y. Its covariance is conditional on the instruments
 (`ident.hac.conditional_hac`); K, B and M all come from this rank-r IRF. Measured over 30 records of 60 s
-(0.2 N, 20 um): mean standardised errors within +/- 0.4, RMS 0.81-1.2 (K), 0.75-1.06 (B), 1.0-1.1 (M),
+(0.2 N, 20 um): mean standardised errors within +/- 0.44, RMS 0.8-1.2 (K), 0.75-1.09 (B), 0.96-1.11 (M),
 where the least-squares IRF's were 0.68-0.99, 0.78-0.95 and 0.77-1.11 with K's and B's means off by up to
 0.5 SE.
 
