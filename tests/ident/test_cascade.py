@@ -64,7 +64,7 @@ def test_hac_under_coloured_force_noise():
     """5 Hz coloured force noise (0.4 N), the delay given: z RMS within [0.7, 1.35] over 30 fits (0.96-1.15
     with the covariance conditional on the command). An iid covariance is 2-4 times too small here, and a
     VAR(1)-prewhitened HAC of the scores 1.4-3 times too large (measured). With the delay estimated too,
-    z RMS is 0.92-1.34 (1.0-1.5 before): the delay's variance is still short under coloured noise."""
+    z RMS is 0.91-1.39 (1.0-1.5 before): the delay's variance is still short under coloured noise."""
     z = []
     for seed in range(30):
         fit = fit_cascade(cascade_recording(seed, duration=20.0, force_rms=0.4, noise_bandwidth=5.0), delay=0.030)
