@@ -8,8 +8,8 @@ position), a few independent draws averaged. The reflex curl's power then follow
 the other designs (`ident.design.power`), at the curl of the requested ``||Ka|| / ||Ks||``. The delay is
 taken as known, so the prediction holds when it is, or when the reflex is strong enough to pin it down.
 Measured (tests/benchmarks/bench_cascade_power.py, 200 fits of 10 s, 0.2 N force and 20 um encoder noise):
-predicted power 0.899, observed 0.910 with the delay given (predicted SE 11.85 N/m, Monte Carlo SD 11.18);
-with the delay estimated, a weak reflex (K_r 40-60 N/m, no velocity gain) is detected only 0.53 of the
+predicted power 0.899, observed 0.930 with the delay given (predicted SE 11.92 N/m, Monte Carlo SD 11.18);
+with the delay estimated, a weak reflex (K_r 40-60 N/m, no velocity gain) is detected only 0.535 of the
 time (the curl's SD 2.2 times larger), while a strong one (K_r 120-160 N/m, B_r 3-6 N s/m) loses 0-30 %
 of precision. Encoder noise makes the SEs depend on B and M (see `predict_cascade`).
 """
