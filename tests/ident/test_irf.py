@@ -53,12 +53,31 @@ def test_the_command_removes_the_encoder_noise_bias():
         assert 0.8 <= np.sqrt(np.mean(z**2)) <= 1.25, (name, np.sqrt(np.mean(z**2)))
 
 
-def test_instrumented_standard_errors_are_calibrated():
+@pytest.fixture(scope="module")
+def iv_fits():
+    """30 instrumented fits of 60 s records, 0.2 N and 20 um (the README's default)."""
+    return [fit_irf(_rec(seed, Noise(0.2, 20e-6)), instrument="command") for seed in range(30)]
+
+
+def test_instrumented_irf_bounds_cover_its_expectation(iv_fits):
+    """The bounds on h itself: over the 30 fits (rank 18 in every one) each fit's 95 % bounds hold the
+    Monte Carlo mean of h at 0.93-0.97 of the lags and entries, and (h - mean) / h_se has RMS 0.9-1.1
+    (measured 0.950 and 0.99; with h_se halved the coverage is 0.71)."""
+    h = np.array([f.h for f in iv_fits])
+    mean = h.mean(axis=0)
+    inside = [(lo <= mean) & (mean <= hi) for lo, hi in (f.bounds() for f in iv_fits)]
+    assert 0.93 <= np.mean(inside) <= 0.97, np.mean(inside)
+    rms = np.sqrt(np.mean(((h - mean) / np.array([f.h_se for f in iv_fits])) ** 2))
+    assert 0.9 <= rms <= 1.1, rms
+
+
+def test_instrumented_standard_errors_are_calibrated(iv_fits):
     """0.2 N and 20 um (the README's default), 30 records of 60 s: the instrumented IRF's standardised
     errors of K, B and M have RMS 0.85-1.15 and means within 0.5 (measured 0.92-1.04; the least-squares
     IRF's prewhitened HAC gave 0.83-0.94 with K's diagonal 0.36-0.5 SE low; an iid covariance or a
     prewhitened HAC of the scores in place of the conditional one fail this)."""
-    z = _z_scores(range(30), Noise(0.2, 20e-6), "command")
+    z = {name: np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in iv_fits])
+         for name, truth in (("K", K), ("B", B), ("M", M))}
     for name, v in z.items():
         assert 0.85 <= np.sqrt(np.mean(v**2)) <= 1.15, (name, np.sqrt(np.mean(v**2)))
         assert np.all(np.abs(v.mean(axis=0)) < 0.5), (name, v.mean(axis=0))
