@@ -32,9 +32,9 @@ residuals' autocovariances against the instruments' known lagged products,
 under white, 5 Hz and 1 Hz coloured force noise, with and without encoder
 noise, where the prewhitened HAC of the scores covered K and M 0.97-0.99.
 Without it the measured kinematics carry the encoder noise that is also in
-the residuals, and the conditional form fails (at a 60 Hz corner, SD of the
-standardised Kxx errors 1.5); then the scores' prewhitened HAC (`hac_auto`)
-is used, conservative under coloured noise. Variants: ``constrained`` (Ks, Bs and M positive semi-definite, M
+the residuals, and the conditional form alone fails (at a 60 Hz corner, SD of
+the standardised Kxx errors 1.5); then the encoder noise's fourth-moment term
+and the uncertainty of its estimated level are added (`_eiv_meat`). Variants: ``constrained`` (Ks, Bs and M positive semi-definite, M
 symmetric; cvxpy + Clarabel on the Cholesky-reduced problem, so the data size
 does not matter) and ``robust`` (Huber loss, scipy ``least_squares``, scale
 from the MAD of the least-squares residuals).
@@ -164,6 +164,16 @@ def filtered_noise_gain(rate: float, cutoff: float, order: int = 2, *, lags: NDA
     return np.stack([cols[:, : cols.shape[1] - lag] @ cols[:, lag:].T for lag in np.asarray(lags, dtype=int)])
 
 
+def _axis_blocks(gain: NDArray[np.float64], variances) -> NDArray[np.float64]:
+    """7 x 7 over the design's columns (1, dx, dy, vx, vy, ax, ay): each axis's (x, v, a) block the 3 x 3
+    `gain` times that axis's variance, zero across axes and for the intercept."""
+    out = np.zeros((7, 7))
+    for axis in range(2):
+        pos = [1 + axis, 3 + axis, 5 + axis]
+        out[np.ix_(pos, pos)] = variances[axis] * gain
+    return out
+
+
 def _eiv_meat(theta_s, noise_sd, scale, n, rate, cutoff, step, lags):
     """The scores' covariance that the encoder noise adds beyond `conditional_hac`'s (Isserlis, Gaussian noise).
 
@@ -174,11 +184,7 @@ def _eiv_meat(theta_s, noise_sd, scale, n, rate, cutoff, step, lags):
     gains = filtered_noise_gain(rate, cutoff, lags=np.arange(lags + 1) * step)  # (L + 1, 3, 3)
     out = np.zeros((14, 14))
     for lag, g in enumerate(gains):
-        s_l = np.zeros((7, 7))
-        for axis in range(2):
-            pos = [1 + axis, 3 + axis, 5 + axis]
-            s_l[np.ix_(pos, pos)] = noise_sd[axis] ** 2 * g
-        s_l /= np.outer(scale, scale)
+        s_l = _axis_blocks(g, noise_sd**2) / np.outer(scale, scale)
         for s_mat in ([s_l] if lag == 0 else [s_l, s_l.T]):
             left = s_mat @ theta_s  # (7, 2): S theta_r
             right = theta_s.T @ s_mat  # (2, 7): theta_r^T S
@@ -449,11 +455,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     else:
         noise_sd = encoder_noise_sd(x)
         gain = filtered_noise_gain(rate, cutoff)
-        sigma_nn = np.zeros((7, 7))
-        for axis in range(2):
-            pos = [1 + axis, 3 + axis, 5 + axis]
-            sigma_nn[np.ix_(pos, pos)] = noise_sd[axis] ** 2 * gain
-        correction = sigma_nn / np.outer(scale, scale) * idx.size
+        correction = _axis_blocks(gain, noise_sd**2) / np.outer(scale, scale) * idx.size
         share = np.diag(correction)[1:] / np.diag(gram)[1:]
         if share.max() > MAX_NOISE_SHARE:
             worst = _LABELS[int(np.argmax(share))]
@@ -464,39 +466,37 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         theta_s = np.linalg.solve(cross, xs.T @ y)
         inst = xs
     resid_s = y - xs @ theta_s
-    scores = (resid_s.T[:, None, :] * inst.T[None, :, :]).reshape(14, idx.size).T
-    if not use_iv:
-        scores = scores + (correction @ theta_s).T.reshape(14) / idx.size  # the corrected moment condition
-    bread = np.kron(np.eye(2), np.linalg.inv(cross))
+    inv_cross = np.linalg.inv(cross)
+    bread = np.kron(np.eye(2), inv_cross)
     if hac_lags is not None:
+        scores = (resid_s.T[:, None, :] * inst.T[None, :, :]).reshape(14, idx.size).T
+        if not use_iv:
+            scores = scores + (correction @ theta_s).T.reshape(14) / idx.size  # the corrected moment condition
         lags = int(hac_lags)
         cov_s = bread @ _bartlett_moving(np.ascontiguousarray(scores.T), lags + 1) @ bread.T
         df = float("inf")
         cov_type = f"HAC (Newey-West, Bartlett kernel, {lags} lags at {rate / step:g} Hz, normal reference)"
-    elif use_iv:  # the command is independent of the force and encoder noise: condition on it
+    else:
+        # conditional on the instruments (the command is independent of the force and encoder noise) or,
+        # without it, on the measured kinematics, which share the encoder noise with the residuals: then its
+        # fourth-moment term and the estimated noise level's uncertainty are added
         hac = conditional_hac(inst, resid_s)
-        cov_s = bread @ hac.meat @ bread.T
         df = hac.df
-        cov_type = (f"HAC (conditional on the instruments: flat-truncated kernel, residual autocovariances to "
-                    f"{hac.bandwidth:.0f} lags at {rate / step:g} Hz; t with {df:.0f} df)")
-    else:  # the measured kinematics share the encoder noise with the residuals: its fourth-moment term added
-        hac = conditional_hac(inst, resid_s)
-        meat = hac.meat + _eiv_meat(theta_s, noise_sd, scale, idx.size, rate, cutoff, step, int(hac.bandwidth))
-        cov_s = bread @ meat @ bread.T
-        # the correction's own uncertainty: d theta / d sigma_a^2 = (X^T X - C)^-1 C_a theta / sigma_a^2
-        var_se = encoder_noise_var_se(x)
-        inv_cross = np.linalg.inv(cross)
-        for axis in range(2):
-            if noise_sd[axis] > 0:
-                c_a = np.zeros_like(correction)
-                pos = [1 + axis, 3 + axis, 5 + axis]
-                c_a[np.ix_(pos, pos)] = correction[np.ix_(pos, pos)] / noise_sd[axis] ** 2
-                d_theta = (inv_cross @ c_a @ theta_s).T.reshape(14)
-                cov_s = cov_s + var_se[axis] ** 2 * np.outer(d_theta, d_theta)
-        df = hac.df
-        cov_type = (f"HAC (conditional on the regressors, with the encoder noise's own term: flat-truncated "
-                    f"kernel, residual autocovariances to {hac.bandwidth:.0f} lags at {rate / step:g} Hz; "
-                    f"t with {df:.0f} df)")
+        if use_iv:
+            cov_s = bread @ hac.meat @ bread.T
+            kind = "conditional on the instruments"
+        else:
+            meat = hac.meat + _eiv_meat(theta_s, noise_sd, scale, idx.size, rate, cutoff, step, int(hac.bandwidth))
+            cov_s = bread @ meat @ bread.T
+            var_se = encoder_noise_var_se(x)
+            for axis in range(2):  # d theta / d sigma_a^2 = (X^T X - C)^-1 C_a theta, C_a = dC / d sigma_a^2
+                if noise_sd[axis] > 0:
+                    c_a = _axis_blocks(gain, np.eye(2)[axis]) / np.outer(scale, scale) * idx.size
+                    d_theta = (inv_cross @ c_a @ theta_s).T.reshape(14)
+                    cov_s = cov_s + var_se[axis] ** 2 * np.outer(d_theta, d_theta)
+            kind = "conditional on the regressors, with the encoder noise's own term"
+        cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
+                    f"at {rate / step:g} Hz; t with {df:.0f} df)")
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:

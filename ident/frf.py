@@ -66,6 +66,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .dynamic import filtered_kinematics
+from .frf_lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
 from .kbm import KbmFitMixin
 
 __all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
@@ -141,8 +142,6 @@ class FrfFit(KbmFitMixin):
 
     def _cov_text(self) -> str:
         if self.spectrum == "lines":
-            from .frf_lines import NOISE_BINS
-
             return (f"the multisine's excited lines ({self.n_averages:.0f} periods); noise from the {NOISE_BINS} "
                     "nearest non-excited bins; weighted LS on each column's own lines")
         return f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin"
@@ -218,8 +217,6 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     if instrument == "command" and recording.commanded is None:
         raise RecordingError(f"{src}: --instrument command needs the commanded position (x_cmd, y_cmd or --schedule)")
     use = "command" if instrument == "command" or (instrument == "auto" and recording.commanded is not None) else "none"
-    from .frf_lines import multisine_lines
-
     lines = None if spectrum == "welch" else multisine_lines(recording)
     if spectrum == "lines" and lines is None:
         raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines)")
@@ -316,8 +313,6 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
 
 
 def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use: str) -> FrfFit:
-    from .frf_lines import NOISE_BINS, fit_lines_kbm, line_impedance
-
     src = recording.source
     if band[1] > recording.rate / 2:
         raise DesignError(f"invalid value for the 'band' parameter: the band must lie below {recording.rate / 2:g} Hz")

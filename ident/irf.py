@@ -49,6 +49,7 @@ from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
 from .checks import check_excitation
+from .dynamic import instrument_band
 from .hac import conditional_hac, hac_auto
 from .kbm import KbmFitMixin
 
@@ -173,8 +174,6 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     corner = 0.4 * fs
     channels = [recording.position, recording.force]
     if use_iv:
-        from .dynamic import instrument_band
-
         corner = min(corner, instrument_band(recording.commanded, recording.rate))
         channels.append(recording.commanded)
     sos = signal.butter(4, corner, fs=recording.rate, output="sos")
