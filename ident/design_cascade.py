@@ -2,16 +2,27 @@
 perturbation bandwidth that separates a 25-40 ms reflex from the intrinsic pathway.
 
 The cascade is linear in its coefficients once the delay is fixed, so the estimates' spread does not depend
-on the stiffness values: it is predicted by fitting (`fit_cascade`, the delay given) records of the protocol
-whose force is a nominal intrinsic response plus the noise model's force noise (and encoder noise on the
-position), a few independent draws averaged. The reflex curl's power then follows from its SE and df as for
-the other designs (`ident.design.power`), at the curl of the requested ``||Ka|| / ||Ks||``. The delay is
-taken as known, so the prediction holds when it is, or when the reflex is strong enough to pin it down.
-Measured (tests/benchmarks/bench_cascade_power.py, 200 fits of 10 s, 0.2 N force and 20 um encoder noise):
-predicted power 0.899, observed 0.930 with the delay given (predicted SE 11.92 N/m, Monte Carlo SD 11.18);
-with the delay estimated, a weak reflex (K_r 40-60 N/m, no velocity gain) is detected only 0.535 of the
-time (the curl's SD 2.2 times larger), while a strong one (K_r 120-160 N/m, B_r 3-6 N s/m) loses 0-30 %
-of precision. Encoder noise makes the SEs depend on B and M (see `predict_cascade`).
+on the stiffness values: with the delay given it is predicted by fitting (`fit_cascade`, the delay given)
+records of the protocol whose force is a nominal intrinsic response plus the noise model's force noise (and
+encoder noise on the position), a few independent draws averaged. The reflex curl's power then follows from
+its SE and df as for the other designs (`ident.design.power`), at the curl of the requested
+``||Ka|| / ||Ks||``. Encoder noise makes the SEs depend on B and M (see `predict_cascade`).
+
+When the fit will estimate the delay (its default), that no longer holds: how well the profile likelihood
+pins the delay depends on the reflex itself, and at a wrong delay the reflex's SE grows or its estimate
+shrinks (over 200 fits of a reflex with curl 138 N/m, the 14 % whose delay came out under 25 ms, against
+30, had a mean curl of 59 N/m and a median SE 5 times the others'). With ``estimate_delay`` the records
+carry the nominal reflex (`K_reflex`, `B_reflex`), each is fitted as the experiment will be, with the delay
+estimated, and the power is the rejection rate of these simulated fits (a simulation-based power analysis;
+its binomial SE is `power_se`). Averaging each fit's power given its reported SE instead predicted 0.90
+where 0.82 was observed: it takes each estimate as centred on the truth, which the short-delay ones are not.
+The prediction is for that reflex's own curl.
+
+Measured (tests/benchmarks/bench_cascade_power.py, 10 s, 0.2 N force and 20 um encoder noise, a reflex of
+40-60 N/m with no velocity gain, 200 fits): with the delay given, predicted power 0.899, observed 0.930
+(predicted SE 11.92 N/m, Monte Carlo SD 11.18); with the delay estimated the same curl (38.6 N/m) is
+detected 0.535 of the time, and ``estimate_delay`` (200 draws) predicts 0.545 +/- 0.035; at the curl where it
+predicts 0.900 +/- 0.021 (175.8 N/m), 0.890 +/- 0.022 is observed.
 """
 
 from __future__ import annotations
@@ -28,6 +39,7 @@ from protocols.recording import Recording
 
 from .cascade import fit_cascade
 from .design import NoiseModel, power
+from .inference import t_test
 
 __all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "DELAYS_S", "BANDWIDTHS_HZ"]
 
@@ -48,13 +60,39 @@ class CascadeDesign:
     df: float
     separable: bool
     protocol: dict[str, Any]
+    #: With the delay estimated: each simulated fit's (reflex curl estimate, its SE, df), and the nominal
+    #: reflex's curl they were drawn at
+    draws: tuple[tuple[float, float, float], ...] = ()
+    nominal_curl: float | None = None
+
+    @property
+    def delay_estimated(self) -> bool:
+        return bool(self.draws)
 
     def power(self, curl: float, alpha: float = 0.05) -> float:
-        return power(curl, self.curl_se, self.df, alpha) if self.separable else 0.0
+        """Power of the reflex curl test at `curl`. With the delay estimated it is the simulated fits' rejection
+        rate, which holds for the nominal reflex's curl only (the precision depends on the reflex)."""
+        if not self.separable:
+            return 0.0
+        if not self.draws:
+            return power(curl, self.curl_se, self.df, alpha)
+        if not np.isclose(curl, self.nominal_curl, rtol=1e-6, atol=1e-9):
+            raise DesignError(f"with the delay estimated the power is predicted for the nominal reflex's curl "
+                              f"{self.nominal_curl:.4g} N/m only, not {curl:.4g}: the delay's precision depends on "
+                              "the reflex, so give that reflex")
+        return float(np.mean([t_test(c, se, df, alpha=alpha)[0] < alpha for c, se, df in self.draws]))
+
+    def power_se(self, curl: float, alpha: float = 0.05) -> float:
+        """The Monte Carlo (binomial) SE of `power` with the delay estimated; 0 with it given (no counting)."""
+        if not self.draws:
+            return 0.0
+        p = self.power(curl, alpha)
+        return float(np.sqrt(p * (1 - p) / len(self.draws)))
 
     def to_dict(self) -> dict[str, Any]:
         return {"K_reflex_se": self.K_reflex_se.tolist(), "K_intrinsic_se": self.K_intrinsic_se.tolist(),
                 "reflex_curl_se": self.curl_se, "curl_df": self.df, "separable": self.separable,
+                "delay_estimated": self.delay_estimated, "draws": len(self.draws), "nominal_curl": self.nominal_curl,
                 "protocol": self.protocol}
 
 
@@ -82,12 +120,15 @@ def _record(K: np.ndarray, B: np.ndarray, M: np.ndarray, Kr: np.ndarray, Br: np.
 def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayLike | None = None,
                     M: ArrayLike | None = None, K_reflex: ArrayLike | None = None, B_reflex: ArrayLike | None = None,
                     rms: float = 0.003, bandwidth: float = 15.0, duration: float = 30.0, delay: float = 0.030,
-                    kind: str = "gaussian", draws: int = 4, seed: int = 0) -> CascadeDesign:
+                    kind: str = "gaussian", draws: int | None = None, seed: int = 0,
+                    estimate_delay: bool = False) -> CascadeDesign:
     """Predicted precision of `fit_cascade` on a stochastic protocol (see the module docstring).
 
     K (intrinsic), B, M and the reflex's K_reflex, B_reflex (default a nominal 1.5 kg, 5 N s/m and no
-    reflex) matter through the encoder noise only: it enters the residual as -(K + B s + M s^2) times the
-    noise, so the mass sets most of the SE under encoder noise.
+    reflex) matter through the encoder noise only when the delay is given: it enters the residual as
+    -(K + B s + M s^2) times the noise, so the mass sets most of the SE under encoder noise. With
+    `estimate_delay` the fits estimate the delay (`delay` is then the nominal reflex's true delay), the
+    reflex matters through how well it pins the delay, and `draws` (default 200, else 4) fits are made.
     """
     mats = []
     for name, value, default in (("K", K, None), ("B", B, _B), ("M", M, _M), ("K_reflex", K_reflex, np.zeros((2, 2))),
@@ -97,22 +138,29 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
             raise DesignError(f"{name} must be a finite 2x2 matrix")
         mats.append(m)
     K, B, M, Kr, Br = mats
+    if estimate_delay and not (np.any(Kr) or np.any(Br)):
+        raise DesignError("estimate_delay needs the nominal reflex (K_reflex or B_reflex): how well the fit finds "
+                          "the delay depends on it")
     rng = np.random.default_rng(seed)
-    kr, ki, curl, dfs = [], [], [], []
+    kr, ki, curl, dfs, estimates = [], [], [], [], []
     protocol = {"kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth, "duration_s": duration, "delay_s": delay}
-    for k in range(int(draws)):
+    for k in range(int(draws if draws is not None else 200 if estimate_delay else 4)):
         try:
             fit = fit_cascade(_record(K, B, M, Kr, Br, delay, noise, rms, bandwidth, duration, kind, rng, seed + k),
-                              delay=delay)
+                              delay=None if estimate_delay else delay)
         except DesignError:  # too slow to separate the pathways
             nan = np.full((2, 2), np.nan)
             return CascadeDesign(nan, nan, float("nan"), float("nan"), False, protocol)
         kr.append(fit.matrix_se("K_r") ** 2)
         ki.append(fit.matrix_se("K_i") ** 2)
-        curl.append(fit.curl_of("reflex")["curl_se"] ** 2)
+        r = fit.curl_of("reflex")
+        curl.append(r["curl_se"] ** 2)
         dfs.append(fit.df)
+        estimates.append(r["curl"])
+    per_draw = tuple((float(c), float(np.sqrt(v)), float(d)) for c, v, d in zip(estimates, curl, dfs))
     return CascadeDesign(np.sqrt(np.mean(kr, axis=0)), np.sqrt(np.mean(ki, axis=0)), float(np.sqrt(np.mean(curl))),
-                         float(np.mean(dfs)), True, protocol)
+                         float(np.mean(dfs)), True, protocol, per_draw if estimate_delay else (),
+                         float(Kr[1, 0] - Kr[0, 1]) if estimate_delay else None)
 
 
 def bandwidth_table(K: ArrayLike, noise: NoiseModel, *, curl: float, alpha: float = 0.05, rms: float = 0.003,

@@ -262,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--duration", type=_number(0, 3600, lo_open=True, unit="s"), default=30.0, help="cascade: record length, s (default 30)")
     g.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian", help="cascade: the perturbation (default gaussian)")
     g.add_argument("--reflex-delay", type=_number(0.005, 0.2, unit="s"), default=0.030, help="cascade: the reflex delay, s (default 0.03)")
+    g.add_argument("--estimate-delay", action="store_true",
+                   help="cascade: predict for fits that estimate the delay (the fit's default; slower: 100 simulated fits)")
+    g.add_argument("--draws", type=_number(1, 10_000, integer=True),
+                   help="cascade: simulated fits the prediction averages (default 100 with --estimate-delay, else 4)")
+    g.add_argument("--reflex-stiffness", metavar="JSON",
+                   help="cascade, --estimate-delay: the nominal reflex K ({\"K\": ...}, N/m); its curl is the one tested "
+                        "(default: a pure curl at --curl-ratio)")
     p.add_argument("--json", dest="json_out", help="write the table as JSON")
     p.add_argument("--plot", help="draw power against curl ratio for the protocols (PNG)")
     p.add_argument("--force", action="store_true")

@@ -9,13 +9,14 @@ import numpy as np
 
 from ident.design import (NoiseModel, compare_protocols, default_candidates, optimal_directions, power,
                           predict_static, repetitions_needed)
+from ident.stiffness import Stiffness
 from protocols import SpringlikeError, atomic_path, ramp_and_hold, read_schedule, to_jsonable, write_text
 
 __all__ = ["run_design", "run_cascade_design", "load_stiffness"]
 
 
-def load_stiffness(path: str | None) -> np.ndarray:
-    """K from {"K": ...}, from a subject file (its true K), or the demo arm's K when `path` is None."""
+def load_stiffness(path: str | None, *, only_k: bool = False) -> np.ndarray:
+    """K from {"K": ...}, from a subject file (its true K; not when `only_k`), or the demo arm's K when `path` is None."""
     from synthetic import LinearSubject, Subject
 
     if path is None:
@@ -31,6 +32,8 @@ def load_stiffness(path: str | None) -> np.ndarray:
         if K is None or K.shape != (2, 2) or not np.all(np.isfinite(K)):
             raise SpringlikeError(f"{path}: 'K' must be a finite 2x2 matrix (N/m)")
         return K
+    if only_k:
+        raise SpringlikeError(f"{path}: expected {{\"K\": [[Kxx, Kxy], [Kyx, Kyy]]}} (N/m)")
     try:
         subject = Subject.from_dict(obj)
     except SpringlikeError as exc:
@@ -47,32 +50,52 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
     if built:
         raise SpringlikeError(f"--cascade designs a stochastic protocol; --{built[0]} applies to ramp-and-hold designs")
     curl = float(np.sqrt(2.0) * args.curl_ratio * np.linalg.norm((K + K.T) / 2))
-    des = predict_cascade(K, noise, rms=args.rms, bandwidth=args.bandwidth, duration=args.duration,
-                          delay=args.reflex_delay, kind=args.kind, seed=0)
+    reflex = None
+    if args.reflex_stiffness is not None:
+        if not args.estimate_delay:
+            raise SpringlikeError("--reflex-stiffness is the nominal reflex of --estimate-delay; with the delay given "
+                                  "the reflex's values do not change the prediction")
+        reflex = load_stiffness(args.reflex_stiffness, only_k=True)
+        curl = Stiffness(reflex).curl
+        if curl == 0:
+            raise SpringlikeError(f"{args.reflex_stiffness}: the reflex K has no curl (Kyx = Kxy), so there is no power to predict")
+    elif args.estimate_delay:
+        reflex = np.array([[0.0, -curl / 2], [curl / 2, 0.0]])  # a pure curl: the weakest reflex with this curl
+    des = predict_cascade(K, noise, K_reflex=reflex, rms=args.rms, bandwidth=args.bandwidth, duration=args.duration,
+                          delay=args.reflex_delay, kind=args.kind, seed=0, estimate_delay=args.estimate_delay,
+                          draws=args.draws)
     print(f"Predicted precision of the cascade (intrinsic and reflex pathways); {args.kind} perturbation, "
-          f"{1e3 * args.rms:g} mm RMS, {args.bandwidth:g} Hz, {args.duration:g} s; reflex delay {1e3 * args.reflex_delay:g} ms; "
+          f"{1e3 * args.rms:g} mm RMS, {args.bandwidth:g} Hz, {args.duration:g} s; reflex delay {1e3 * args.reflex_delay:g} ms "
+          f"({f'estimated by the fit, {len(des.draws)} simulated fits' if args.estimate_delay else 'given'}); "
           f"force noise {args.force_noise:g} N ({'white' if args.force_bandwidth is None else f'{args.force_bandwidth:g} Hz'}), "
           f"encoder {1e6 * args.position_noise:g} um")
+    what = (f"the nominal reflex's curl {curl:.1f} N/m" if args.reflex_stiffness is not None else
+            f"curl ratio {args.curl_ratio:g} (curl {curl:.1f} N/m)")
     if des.separable:
         print(f"reflex K SE (N/m): {np.round(des.K_reflex_se, 2).tolist()}; intrinsic K SE: "
               f"{np.round(des.K_intrinsic_se, 2).tolist()}")
-        print(f"reflex curl SE {des.curl_se:.2f} N/m; power {des.power(curl, args.alpha):.3f} at curl ratio "
-              f"{args.curl_ratio:g} (curl {curl:.1f} N/m, alpha {args.alpha:g})")
+        print(f"reflex curl SE {des.curl_se:.2f} N/m{' (RMS over the fits)' if args.estimate_delay else ''}; "
+              f"power {des.power(curl, args.alpha):.3f} at {what}, alpha {args.alpha:g}")
     else:
         print("this perturbation is too slow to separate the pathways at this delay")
-    rows = bandwidth_table(K, noise, curl=curl, alpha=args.alpha, rms=args.rms, duration=args.duration, kind=args.kind)
-    need = next((r["bandwidth_hz"] for r in rows if r["min_power"] >= args.power), None)
-    print()
-    print(f"{'bandwidth Hz':>12}  " + "  ".join(f"{d + ' ms':>15}" for d in rows[0]["delays_ms"]) + "   (reflex curl SE / power)")
-    for r in rows:
-        cells = [f"{c['reflex_curl_se']:7.2f} / {c['power']:5.3f}" if c["separable"] else f"{'not separable':>15}"
-                 for c in r["delays_ms"].values()]
-        print(f"{r['bandwidth_hz']:>12g}  " + "  ".join(cells))
-    print()
-    print(f"bandwidth needed for power {args.power:g} at every delay of 25-40 ms: "
-          + (f"{need:g} Hz" if need is not None else f"more than {rows[-1]['bandwidth_hz']:g} Hz (or a longer record)"))
+    rows, need = None, None
+    if args.estimate_delay:
+        print("(the bandwidth table assumes the delay given; run without --estimate-delay for it)")
+    else:
+        rows = bandwidth_table(K, noise, curl=curl, alpha=args.alpha, rms=args.rms, duration=args.duration, kind=args.kind)
+        need = next((r["bandwidth_hz"] for r in rows if r["min_power"] >= args.power), None)
+        print()
+        print(f"{'bandwidth Hz':>12}  " + "  ".join(f"{d + ' ms':>15}" for d in rows[0]["delays_ms"]) + "   (reflex curl SE / power)")
+        for r in rows:
+            cells = [f"{c['reflex_curl_se']:7.2f} / {c['power']:5.3f}" if c["separable"] else f"{'not separable':>15}"
+                     for c in r["delays_ms"].values()]
+            print(f"{r['bandwidth_hz']:>12g}  " + "  ".join(cells))
+        print()
+        print(f"bandwidth needed for power {args.power:g} at every delay of 25-40 ms: "
+              + (f"{need:g} Hz" if need is not None else f"more than {rows[-1]['bandwidth_hz']:g} Hz (or a longer record)"))
     result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "curl": curl, "power": args.power,
               "alpha": args.alpha, "cascade": des.to_dict(), "predicted_power": des.power(curl, args.alpha),
+              "K_reflex_nominal": None if reflex is None else reflex.tolist(),
               "bandwidths": rows, "bandwidth_needed_hz": need}
     if args.json_out:
         write_text(args.json_out, json.dumps(to_jsonable(result), indent=2) + "\n", force=args.force)

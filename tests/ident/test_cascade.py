@@ -186,11 +186,26 @@ def test_design_predicts_the_reflex_curl_se():
 
     kr = np.array([[40.0, -20.0], [20.0, 60.0]])
     des = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030)
-    curls = [fit_cascade(cascade_recording(seed, duration=10.0, Kr=kr, Br=np.zeros((2, 2))), delay=0.030)
-             .curl_of("reflex")["curl"] for seed in range(40)]
+    recs = [cascade_recording(seed, duration=10.0, Kr=kr, Br=np.zeros((2, 2))) for seed in range(80)]
+    curls = [fit_cascade(rec, delay=0.030).curl_of("reflex")["curl"] for rec in recs[:40]]
     assert abs(des.curl_se / np.std(curls, ddof=1) - 1) < 0.25, (des.curl_se, np.std(curls, ddof=1))
+    # With the delay estimated (the fit's default) this weak reflex is found less often than the delay-given
+    # design says (0.90; 0.535 over 200 fits in bench_cascade_power.py). The estimate_delay design, the
+    # rejection rate of 80 simulated fits of its own generator, predicts the rate of 80 fits of this one within
+    # 0.15 (each binomial SD 0.056; the benchmark, 200 and 200: 0.545 against 0.535).
+    rate = np.mean([fit_cascade(rec).curl_of("reflex")["curl_p"] < 0.05 for rec in recs])
+    est = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030,
+                          estimate_delay=True, draws=80, seed=10_000)
+    assert est.delay_estimated and len(est.draws) == 80 and est.to_dict()["nominal_curl"] == 40.0
+    assert abs(est.power(40.0) - rate) < 0.15, (est.power(40.0), rate)
+    assert des.power(40.0) - rate > 0.15  # the delay-given design fails this bound
+    assert 0 < est.power_se(40.0) < 0.06
+    with pytest.raises(DesignError, match="nominal reflex's curl 40 N/m only"):
+        est.power(60.0)
     slow = predict_cascade(KI, NoiseModel(force_rms=0.2), bandwidth=1.0, duration=10.0)
     assert not slow.separable and slow.power(40.0) == 0.0
+    with pytest.raises(DesignError, match="needs the nominal reflex"):
+        predict_cascade(KI, NoiseModel(force_rms=0.2), duration=10.0, estimate_delay=True)
 
 
 def test_design_cascade_command(tmp_path, capsys):
@@ -206,3 +221,16 @@ def test_design_cascade_command(tmp_path, capsys):
     assert powers == sorted(powers)  # wider bands separate a 25-40 ms reflex better
     assert main(["design", "--cascade", "--directions", "8"]) == 2
     assert "applies to ramp-and-hold designs" in capsys.readouterr().err
+    assert main(["design", "--cascade", "--duration", "10", "--force-noise", "0.2", "--estimate-delay", "--draws", "3",
+                 "--json", str(out), "--force"]) == 0
+    text = capsys.readouterr().out
+    assert "estimated by the fit, 3 simulated fits" in text and "the bandwidth table assumes the delay given" in text
+    d = json.loads(out.read_text())
+    assert d["cascade"]["delay_estimated"] and d["cascade"]["draws"] == 3 and d["bandwidths"] is None
+    assert np.allclose(np.subtract(d["K_reflex_nominal"], np.transpose(d["K_reflex_nominal"]))[1, 0], d["curl"])
+    reflex = tmp_path / "kr.json"
+    reflex.write_text(json.dumps({"K": [[40.0, 10.0], [10.0, 60.0]]}))
+    assert main(["design", "--cascade", "--estimate-delay", "--reflex-stiffness", str(reflex)]) == 2
+    assert "has no curl" in capsys.readouterr().err
+    assert main(["design", "--cascade", "--reflex-stiffness", str(reflex)]) == 2
+    assert "nominal reflex of --estimate-delay" in capsys.readouterr().err
