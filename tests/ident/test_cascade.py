@@ -190,15 +190,16 @@ def test_design_predicts_the_reflex_curl_se():
     curls = [fit_cascade(rec, delay=0.030).curl_of("reflex")["curl"] for rec in recs[:40]]
     assert abs(des.curl_se / np.std(curls, ddof=1) - 1) < 0.25, (des.curl_se, np.std(curls, ddof=1))
     # With the delay estimated (the fit's default) this weak reflex is found less often than the delay-given
-    # design says (0.90; 0.535 over 200 fits in bench_cascade_power.py). The estimate_delay design, the
+    # design says (0.92 here; 0.535 over 200 fits in bench_cascade_power.py). The estimate_delay design, the
     # rejection rate of 80 simulated fits of its own generator, predicts the rate of 80 fits of this one within
-    # 0.15 (each binomial SD 0.056; the benchmark, 200 and 200: 0.545 against 0.535).
+    # 0.2, 2.6 times the SD of the difference of two such rates (0.08); measured 0.51 against 0.65 here, 0.545
+    # against 0.535 in the benchmark at 200 and 200. The delay-given design is 0.27 off.
     rate = np.mean([fit_cascade(rec).curl_of("reflex")["curl_p"] < 0.05 for rec in recs])
     est = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030,
                           estimate_delay=True, draws=80, seed=10_000)
     assert est.delay_estimated and len(est.draws) == 80 and est.to_dict()["nominal_curl"] == 40.0
-    assert abs(est.power(40.0) - rate) < 0.15, (est.power(40.0), rate)
-    assert des.power(40.0) - rate > 0.15  # the delay-given design fails this bound
+    assert abs(est.power(40.0) - rate) < 0.2, (est.power(40.0), rate)
+    assert des.power(40.0) - rate > 0.2  # the delay-given design fails this bound
     assert 0 < est.power_se(40.0) < 0.06
     with pytest.raises(DesignError, match="nominal reflex's curl 40 N/m only"):
         est.power(60.0)
