@@ -75,7 +75,9 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
         print(f"reflex K SE (N/m): {np.round(des.K_reflex_se, 2).tolist()}; intrinsic K SE: "
               f"{np.round(des.K_intrinsic_se, 2).tolist()}")
         print(f"reflex curl SE {des.curl_se:.2f} N/m{' (RMS over the fits)' if args.estimate_delay else ''}; "
-              f"power {des.power(curl, args.alpha):.3f} at {what}, alpha {args.alpha:g}")
+              f"power {des.power(curl, args.alpha):.3f}"
+              + (f" +/- {des.power_se(curl, args.alpha):.3f} (binomial SE)" if args.estimate_delay else "")
+              + f" at {what}, alpha {args.alpha:g}")
     else:
         print("this perturbation is too slow to separate the pathways at this delay")
     rows, need = None, None
@@ -95,6 +97,7 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
               + (f"{need:g} Hz" if need is not None else f"more than {rows[-1]['bandwidth_hz']:g} Hz (or a longer record)"))
     result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "curl": curl, "power": args.power,
               "alpha": args.alpha, "cascade": des.to_dict(), "predicted_power": des.power(curl, args.alpha),
+              "predicted_power_se": des.power_se(curl, args.alpha) if des.separable else None,
               "K_reflex_nominal": None if reflex is None else reflex.tolist(),
               "bandwidths": rows, "bandwidth_needed_hz": need}
     if args.json_out:

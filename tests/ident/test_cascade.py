@@ -228,6 +228,7 @@ def test_design_cascade_command(tmp_path, capsys):
     assert "estimated by the fit, 3 simulated fits" in text and "the bandwidth table assumes the delay given" in text
     d = json.loads(out.read_text())
     assert d["cascade"]["delay_estimated"] and d["cascade"]["draws"] == 3 and d["bandwidths"] is None
+    assert 0 <= d["predicted_power_se"] <= 0.5 and "(binomial SE)" in text
     assert np.allclose(np.subtract(d["K_reflex_nominal"], np.transpose(d["K_reflex_nominal"]))[1, 0], d["curl"])
     reflex = tmp_path / "kr.json"
     reflex.write_text(json.dumps({"K": [[40.0, 10.0], [10.0, 60.0]]}))
