@@ -40,6 +40,7 @@ from protocols.recording import Recording
 from .cascade import fit_cascade
 from .design import NoiseModel, power
 from .inference import t_test
+from .stiffness import Stiffness
 
 __all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "DELAYS_S", "BANDWIDTHS_HZ"]
 
@@ -160,7 +161,7 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
     per_draw = tuple((float(c), float(np.sqrt(v)), float(d)) for c, v, d in zip(estimates, curl, dfs))
     return CascadeDesign(np.sqrt(np.mean(kr, axis=0)), np.sqrt(np.mean(ki, axis=0)), float(np.sqrt(np.mean(curl))),
                          float(np.mean(dfs)), True, protocol, per_draw if estimate_delay else (),
-                         float(Kr[1, 0] - Kr[0, 1]) if estimate_delay else None)
+                         Stiffness(Kr).curl if estimate_delay else None)
 
 
 def bandwidth_table(K: ArrayLike, noise: NoiseModel, *, curl: float, alpha: float = 0.05, rms: float = 0.003,

@@ -263,9 +263,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian", help="cascade: the perturbation (default gaussian)")
     g.add_argument("--reflex-delay", type=_number(0.005, 0.2, unit="s"), default=0.030, help="cascade: the reflex delay, s (default 0.03)")
     g.add_argument("--estimate-delay", action="store_true",
-                   help="cascade: predict for fits that estimate the delay (the fit's default; slower: 100 simulated fits)")
+                   help="cascade: predict for fits that estimate the delay (the fit's default; slower: 200 simulated fits)")
     g.add_argument("--draws", type=_number(1, 10_000, integer=True),
-                   help="cascade: simulated fits the prediction averages (default 100 with --estimate-delay, else 4)")
+                   help="cascade: simulated fits the prediction averages (default 200 with --estimate-delay, else 4)")
     g.add_argument("--reflex-stiffness", metavar="JSON",
                    help="cascade, --estimate-delay: the nominal reflex K ({\"K\": ...}, N/m); its curl is the one tested "
                         "(default: a pure curl at --curl-ratio)")

@@ -16,6 +16,7 @@ Prints predicted and observed power.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -72,6 +73,7 @@ def main() -> None:
     observe(curl, args.fits, args.duration, None, "fits, delay estimated")
     t0 = time.perf_counter()
 
+    @functools.lru_cache(maxsize=None)  # brentq and the bracket revisit curls: 200 fits each
     def predicted(c: float) -> tuple[float, float]:
         d = predict_cascade(KI, noise, K_reflex=reflex(c), estimate_delay=True, draws=args.draws, seed=10_000, **common)
         return d.power(c), d.power_se(c)
