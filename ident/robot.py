@@ -58,6 +58,7 @@ def subtract_calibration(fit, empty):
             k_df = satterthwaite_sum_df(fit.K_se**2, fit.K_df, empty.K_se**2, empty.K_df)
         return dataclasses.replace(
             fit, params=fit.params - empty.params, cov=fit.cov + empty.cov, metadata=meta, K_df=k_df,
+            reference=None,  # each fit's exact reference is of its own statistic, not of the difference's: t
             curl_se=float(np.hypot(fit.curl_se, empty.curl_se)),
             curl_df=float(satterthwaite_sum_df(fit.curl_se**2, fit.curl_df, empty.curl_se**2, empty.curl_df)))
     if isinstance(fit, DynamicFit):

@@ -15,8 +15,11 @@ Covariance (``cov``):
   Omega_i = Sigma + v (K d_i)(K d_i)^T. It holds under that variability
   (heteroskedastic epochs) and anisotropic, cross-correlated force noise, is
   exactly unbiased when the working model is right, and stays consistent when
-  it is not. The Huber variant adjusts with one common covariance of its
-  weighted residuals.
+  it is not. The curl test and the intervals take the exact null distribution
+  of each CR2 t statistic under that fitted working model (`ident.exact`;
+  Bell-McCaffrey's t was conservative under gain variability, size 0.02-0.04).
+  The Huber variant adjusts with one common covariance of its weighted
+  residuals and keeps t at the Bell-McCaffrey df.
 - ``classical``: Sigma-hat (x) (D^T D)^-1 with Sigma-hat = E^T E / (n - 2) and
   Satterthwaite degrees of freedom for the curl (`ident.inference`); entries
   take t(n - 2). Right only when every epoch has the same residual covariance.
@@ -47,6 +50,7 @@ from protocols.recording import Recording
 
 from .checks import check_excitation
 from .inference import satterthwaite_df, t_test
+from .exact import ExactReference
 from .robust import bm_df, cr2_cov, leverages, working_model
 from .stiffness import Stiffness
 
@@ -63,6 +67,7 @@ COND_WARN = 30.0
 #: condition numbers of thousands), so the test is relative, not exact.
 COND_RANK = 1e3
 _C_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # curl = Kyx - Kxy on vec K
+_CURL_INDEX = 4  # the curl's row in the exact reference's contrasts (after the four entries)
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,7 +204,12 @@ class StaticFit:
         'robust' (CR2, Bell-McCaffrey df), 'classical' (Sigma (x) (D^T D)^-1) or
         'bootstrap' (tls: epoch bootstrap).
     K_df : ndarray (2, 2)
-        Degrees of freedom of each entry's t interval.
+        Degrees of freedom of each entry's t interval (robust: Bell-McCaffrey's, of
+        the entry's variance).
+    reference : ExactReference or None
+        The robust unweighted fit's exact reference of each entry's and the curl's
+        CR2 t statistic under the working model (`ident.exact`): the p-value and the
+        intervals come from it instead of t at the Bell-McCaffrey df.
     condition_number : float
         Of the displacement design.
     source : str
@@ -221,6 +231,7 @@ class StaticFit:
     cov_type: str = "classical"
     K_df: NDArray[np.float64] | None = None
     boot_dropped: int = 0  # tls: degenerate bootstrap resamples left out
+    reference: ExactReference | None = None  # robust, unweighted: exact CR2 references of the entries and curl
 
     method = "static"
 
@@ -247,15 +258,21 @@ class StaticFit:
         return self.n_epochs - 2
 
     def conf_int(self, alpha: float = 0.05) -> NDArray[np.float64]:
-        """(1 - alpha) t intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m.
+        """(1 - alpha) intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m.
 
-        Each entry takes its own degrees of freedom (`K_df`: Bell-McCaffrey for the
-        robust covariance, n - 2 for the classical one).
+        With the exact reference (the robust unweighted fit), each entry's critical
+        value is its CR2 t statistic's under the working model; otherwise t at the
+        entry's degrees of freedom (`K_df`: Bell-McCaffrey for the robust covariance,
+        n - 2 for the classical one).
         """
         from scipy import stats
 
-        df = self.K_df if self.K_df is not None else np.full((2, 2), float(self.df_resid))
-        half = stats.t.ppf(1 - alpha / 2, df) * self.K_se
+        if self.reference is not None:
+            crit = np.array([self.reference.critical(j, alpha) for j in range(4)]).reshape(2, 2)
+        else:
+            df = self.K_df if self.K_df is not None else np.full((2, 2), float(self.df_resid))
+            crit = stats.t.ppf(1 - alpha / 2, df)
+        half = crit * self.K_se
         return np.stack([self.params - half, self.params + half], axis=-1)
 
     @property
@@ -266,9 +283,15 @@ class StaticFit:
         """p-value of H0: curl = 0 and the (1 - alpha) CI of the curl (N/m).
 
         The symmetric variant imposes curl = 0: p is None and the CI is (0, 0).
+        With the exact reference, p is P(|T| > |curl / SE|) and the CI curl -/+ q SE
+        under the CR2 statistic's own null distribution (`ident.exact`).
         """
         if self.variant == "symmetric":
             return None, (0.0, 0.0)
+        if self.reference is not None and self.curl_se > 0:
+            p = self.reference.sf(_CURL_INDEX, self.curl / self.curl_se)
+            half = self.reference.critical(_CURL_INDEX, alpha) * self.curl_se
+            return p, (self.curl - half, self.curl + half)
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
 
     def curl_f_test(self) -> tuple[float | None, float | None]:
@@ -318,6 +341,7 @@ class StaticFit:
                        curl_se=self.curl_se if self.variant != "symmetric" else 0.0, curl_p=p, curl_ci=ci,
                        alpha=alpha, min_ratio=min_ratio, source=self.source)
         return {**out, "variant": self.variant, "cov_type": self.cov_type,
+                "curl_reference": "exact" if self.reference is not None else "t",
                 "curl_df": None if self.variant == "symmetric" else self.curl_df,
                 "K_df": None if self.K_df is None else self.K_df.tolist()}
 
@@ -381,7 +405,7 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     k_unc = kt.T
     resid = f + d @ k_unc.T
     sigma = resid.T @ resid / (n - 2)
-    k, weights, boot_dropped = k_unc, None, 0
+    k, weights, boot_dropped, reference = k_unc, None, 0, None
     if variant == "huber":
         from .static_variants import fit_huber
 
@@ -395,6 +419,8 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         cov_unc = cr2_cov(d, r_fit, weights, work)
         curl_df = bm_df(d, _C_CURL, work, weights)
         k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
+        if weights is None:  # Huber's weights depend on the data, which the exact reference would ignore
+            reference = ExactReference(d, np.vstack([_ENTRY, _C_CURL]), work, start_df=[*k_df.ravel(), curl_df])
     else:
         cov_unc = np.kron(work, np.linalg.inv(d.T @ (d * weights[:, None])) if weights is not None else c)
         cx, cy = _C_CURL[:2], _C_CURL[2:]
@@ -415,12 +441,13 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
 
         k, cov_k, boot_dropped = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1], source=recording.source)
         cov_type = "bootstrap"
+        reference = None
     curl_se = float(np.sqrt(_C_CURL @ cov_k @ _C_CURL))
     r = f + d @ k.T
     return StaticFit(params=k, cov=cov_k, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
                      curl_df=float(curl_df), condition_number=cond, source=recording.source,
                      metadata=dict(recording.metadata), weights=weights, cov_type=cov_type, K_df=k_df,
-                     boot_dropped=boot_dropped)
+                     boot_dropped=boot_dropped, reference=reference if variant != "symmetric" else None)
 
 
 _L_SYM = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # vec K from (Kxx, Kxy = Kyx, Kyy)

@@ -37,6 +37,17 @@ def posture_text(metadata: dict) -> str:
     return ", ".join(parts)
 
 
+def _static_p_text(fit, p) -> str:
+    """'p = 0.012 (t, df = 11.2)', or with the robust fit's exact reference 'p = 0.012 (exact CR2 reference;
+    Bell-McCaffrey df 11.2)' ('p <= 1e-06' at the reference's floor)."""
+    if getattr(fit, "reference", None) is None:
+        return f"{format_p(p)} (t, df = {fit.curl_df:.1f})"
+    from .exact import P_FLOOR
+
+    shown = f"p <= {P_FLOOR:g}" if p is not None and p <= P_FLOOR else format_p(p)
+    return f"{shown} (exact CR2 reference; Bell-McCaffrey df {fit.curl_df:.1f})"
+
+
 def static_summary(fit: "StaticFit", *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
     k = fit.stiffness
     m = fit.means
@@ -66,7 +77,7 @@ def static_summary(fit: "StaticFit", *, alpha: float = 0.05, min_ratio: float = 
     else:
         lines.append(
             f"Curl part Ka          ka = {k.ka:.2f} N/m, curl = {k.curl:.2f} +/- {fit.curl_se:.2f} N/m, "
-            f"{format_p(p)} (t, df = {fit.curl_df:.1f}), {level} [{lo:.2f}, {hi:.2f}]"
+            f"{_static_p_text(fit, p)}, {level} [{lo:.2f}, {hi:.2f}]"
         )
     lines.append(f"  ||Ka||/||Ks|| = {k.antisym_ratio:.3g}")
     flagged = heteronymous_flag(p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio)

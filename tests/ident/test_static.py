@@ -48,7 +48,7 @@ def test_flags_curl_at_ratio_015_with_right_sign(seed):
     assert out["heteronymous_feedback"] is True
     assert np.sign(out["curl"]) == np.sign(Stiffness(K).curl) == -1.0
     assert abs(out["curl"] - Stiffness(K).curl) < 3 * out["curl_se"]
-    assert out["curl_p"] < 1e-6
+    assert out["curl_p"] <= 1e-6  # the exact reference reports tails below 1e-6 as 1e-6 (`ident.exact.P_FLOOR`)
 
 
 def test_symmetric_variant_recovers_symmetric_k():

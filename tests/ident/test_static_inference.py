@@ -63,8 +63,38 @@ def test_robust_se_under_trial_to_trial_variability_is_the_true_sd(condition, n_
     assert out.curl.std(ddof=1) / des.curl_se == pytest.approx(1.0, abs=0.1)
     assert np.sqrt(np.mean(out.curl_se**2)) / des.curl_se == pytest.approx(1.0, abs=tol)
     assert des.reported_se / des.curl_se == pytest.approx(1.0, abs=1e-6)
-    # the test keeps its level (it is conservative here: 0.02-0.04, see the README's calibration table)
-    assert out.size <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 400), out.size
+    # the test keeps its level, two-sided at 3 binomial SD (the >= 2000-fit rows are the README's table)
+    assert abs(out.size - 0.05) <= 3 * np.sqrt(0.05 * 0.95 / 400), out.size
+
+
+def test_robust_tests_and_intervals_take_the_exact_reference_under_the_fitted_working_model():
+    """The robust unweighted fit's p-value and intervals are those of its CR2 t statistics' exact distribution
+    under its own REML working model (`ident.exact`), not t at the Bell-McCaffrey df: at 8 epochs and
+    stiffness CV 0.1 the two critical values differ by 5-15 %. The Huber, classical and symmetric fits keep t."""
+    from scipy import stats
+
+    from ident.exact import ExactReference
+    from ident.inference import t_test
+    from ident.robust import working_model
+
+    rec = cal.recording("cv 0.1", 8, 3)
+    fit = fit_static(rec)
+    d, r = fit.means.displacement, fit.residuals
+    contrasts = np.vstack([np.eye(4), [0.0, -1.0, 1.0, 0.0]])
+    ref = ExactReference(d, contrasts, working_model(d, r, fit.K))
+    p, (lo, hi) = fit.curl_test(0.05)
+    assert p == pytest.approx(ref.sf(4, fit.curl / fit.curl_se), rel=1e-9)
+    q = ref.critical(4, 0.05)
+    assert (lo, hi) == pytest.approx((fit.curl - q * fit.curl_se, fit.curl + q * fit.curl_se), rel=1e-6)
+    ci = fit.conf_int(0.10)
+    crit = np.array([ref.critical(j, 0.10) for j in range(4)]).reshape(2, 2)
+    np.testing.assert_allclose(ci[..., 1] - fit.params, crit * fit.K_se, rtol=1e-6)
+    assert abs(q / stats.t.isf(0.025, fit.curl_df) - 1) > 0.03, (q, fit.curl_df)
+    assert abs(p - t_test(fit.curl, fit.curl_se, fit.curl_df)[0]) > 1e-3
+    out = fit.to_dict()
+    assert out["curl_reference"] == "exact" and out["curl_p"] == pytest.approx(p)
+    for options in ({"variant": "huber"}, {"cov": "classical"}, {"variant": "symmetric"}):
+        assert fit_static(rec, **options).to_dict()["curl_reference"] == "t", options
 
 
 def test_classical_f_test_rejects_at_about_alpha():

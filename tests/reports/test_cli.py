@@ -10,7 +10,7 @@ from reports import main
 FIT_KEYS = {"method", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
             "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source",
             "variant", "cov_type", "curl_df", "springlike_version"}
-STATIC_KEYS = FIT_KEYS | {"K_df"}  # the static fit adds each entry's t df
+STATIC_KEYS = FIT_KEYS | {"K_df", "curl_reference"}  # the static fit adds each entry's df and its test's reference
 CLI_STATIC_KEYS = STATIC_KEYS | {"options"}  # `fit` records the options it used
 
 

@@ -1,0 +1,216 @@
+"""Exact small-sample reference of the CR2 t statistic under the working model (Imhof 1961).
+
+The static fit's contrast c^T vec K (an entry of K, or the curl) has the error
+l^T eps, and its CR2 variance (`ident.robust`) is the quadratic form eps^T Q eps,
+both in the stacked epoch errors eps (2n) of the (weighted) regression:
+
+    l_i = -u_i,         u_i,r = d_i^T C c_r,
+    Q = B^T B,          B[i, 2j:2j+2] = R_ij a_i^T,  a_i = A_i^T u_i,
+
+R = I - P (the residuals are e = R eps on each force row, and R is idempotent,
+so e^T Q e = eps^T Q eps). With eps = L z, L L^T = Omega (block-diagonal, the
+working model's epoch covariances) and z standard normal, the statistic is
+
+    T = (delta + a^T z) / sqrt(z^T G z),   a = L^T l,  G = L^T Q L,
+
+when the true contrast is delta away from the tested value.
+
+Under H0 (delta = 0), P(|T| > q) = P(z^T (a a^T - q^2 G) z > 0) exactly, a
+quadratic form in Gaussian variables whose distribution follows from its
+characteristic function by Gil-Pelaez inversion (Imhof 1961): the test's
+p-value at |T| = q, and, as a root in q, the CI's critical value. With
+G = V diag(g) V^T (once per contrast) and y = V^T z the form is
+(a~^T y)^2 - q^2 sum g_k y_k^2, diagonal plus rank one, so its characteristic
+function needs no eigendecomposition per q: with m_k = 1 + 2 i s q^2 g_k and
+h(s) = sum a~_k^2 / m_k (the matrix determinant lemma),
+
+    log phi(s) = -1/2 sum log m_k - 1/2 log(1 - 2 i s h),
+
+and P(form > 0) = 1/2 + (1/pi) int_0^inf Im phi(s) / s ds. The rank-one
+factor's phase stays in (-pi, 0] (the eigenvalues of a positive rank-one
+update interlace), so the principal logarithm is continuous. After s = exp(tau)
+the integrand is smooth and decays exponentially at both ends, and the
+trapezoidal rule on a uniform tau grid (step `_STEP`) converges geometrically:
+within 1e-7 of t's tail in the tests.
+
+Under the alternative the characteristic function gains the factor
+exp(i s delta^2), which oscillates faster than that grid resolves once the
+denominator has many degrees of freedom. The power (`ExactReference.power`,
+the design tool's) instead conditions on everything but the numerator's
+direction: given y_perp, the event is a quadratic inequality in one standard
+normal, solved exactly, and its mean over seeded draws of y_perp is smooth in
+delta (Rao-Blackwellised Monte Carlo; within 0.002 of noncentral t).
+
+Bell-McCaffrey's t reference at the Satterthwaite df of eps^T Q eps is right for
+the variance, but not for the ratio: when a few epochs' gain variability
+dominates both the contrast and its variance, T is a self-normalised sum with
+lighter tails than that t (Efron 1969), and the test was conservative (size
+0.018-0.040 at 8-40 epochs and stiffness CV 0.03-0.1). The exact reference is
+the distribution of T itself under the fitted working model.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property, lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize, stats
+
+from .robust import _adjustments, _per_epoch, _sym_power, _weighted
+
+__all__ = ["ExactReference", "ratio_tail", "P_FLOOR"]
+
+_STEP = 0.2
+POWER_DRAWS = 20_000
+P_FLOOR = 1e-6
+POWER_SEED = 20261217
+_DECAY = float(np.log(1e11))  # the bound on |phi| where the integral stops
+
+
+def ratio_tail(g: NDArray, a: NDArray, q: float) -> float:
+    """P((a^T y)^2 > q^2 sum_k g_k y_k^2) for independent standard normal y_k and g_k >= 0."""
+    g = np.clip(np.asarray(g, dtype=float), 0.0, None)
+    a2 = np.asarray(a, dtype=float) ** 2
+    d = q * q * g  # the form's diagonal part is -d
+    scale = float(max(np.max(d, initial=0.0), a2.sum()))
+    if scale == 0.0:
+        return 0.0
+    d, a2 = d / scale, a2 / scale
+    # below s0, Im phi(s) = s E[form] + O(s^3): that part of the integral is s0 E[form]. Above, |phi(s)| <=
+    # prod over all d_k but the largest of (1 + 4 s^2 d_k^2)^-1/4 (interlacing), which sets where it can stop
+    mean = a2.sum() - d.sum()
+    s0 = 1e-4 / (1.0 + abs(mean) + np.sqrt(np.sum(d * d) + a2.sum() ** 2))
+    rest = np.sort(d)[:-1]
+    powers = 10.0 ** np.arange(0, 17)
+    bound = -0.25 * np.sum(np.log1p(4.0 * (rest[None, :] * powers[:, None]) ** 2), axis=1)
+    top = float(powers[np.argmax(bound < -_DECAY)] if np.any(bound < -_DECAY) else powers[-1])
+    # in tau = log s the phase turns at about sum_k x_k / (2 (1 + x_k^2)), x_k = 2 s d_k (at most k / 4): the
+    # step keeps it under 1.2 rad, which the trapezoidal rule resolves to about 1e-7 (the tests)
+    coarse = 2.0 * np.exp(np.linspace(np.log(s0), np.log(top), 64))[:, None] * d
+    rate = float(np.max(np.sum(0.5 * coarse / (1.0 + coarse * coarse), axis=1))) + 1.0
+    tau = np.arange(np.log(s0), np.log(top) + _STEP, min(_STEP, 1.2 / rate))
+    s = np.exp(tau)
+    x = 2.0 * s[:, None] * d  # m_k = 1 + i x_k
+    real = -0.25 * np.sum(np.log1p(x * x), axis=1)
+    phase = -0.5 * np.sum(np.arctan(x), axis=1)
+    r = 1.0 - 2j * s * np.sum(a2 * (1.0 - 1j * x) / (1.0 + x * x), axis=1)
+    integrand = np.exp(real + 1j * phase - 0.5 * np.log(r)).imag
+    val = 0.5 + (np.trapezoid(integrand, tau) + s0 * mean) / np.pi
+    return float(np.clip(val, 0.0, 1.0))
+
+
+def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
+    """P(lead w^2 + 2 half w + const > 0) for w standard normal, elementwise over `half` and `const`."""
+    disc = half * half - lead * const
+    root = np.sqrt(np.clip(disc, 0.0, None))
+    if lead == 0.0:  # linear in w
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = stats.norm.cdf(np.where(half != 0, const / (2.0 * np.abs(half)), np.where(const > 0, np.inf, -np.inf)))
+        return p
+    # the roots, from the stable formula: r1 r2 = const / lead
+    big = -(half + np.copysign(root, half))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(big != 0, big / lead, 0.0)
+        r2 = np.where(big != 0, const / big, 0.0)
+    lo, hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    between = stats.norm.cdf(hi) - stats.norm.cdf(lo)
+    if lead > 0:
+        return np.where(disc > 0, 1.0 - between, 1.0)
+    return np.where(disc > 0, between, 0.0)
+
+
+class ExactReference:
+    """Null and alternative distributions of the CR2 t statistics of `contrasts` (rows of vec K) under the
+    working covariances `omega` ((n, 2, 2), or (2, 2) common to all epochs), with the fixed epoch weights `w`.
+
+    ``sf(j, t)`` is the two-sided p-value P(|T_j| > |t|), ``critical(j, alpha)``
+    the q with P(|T_j| > q) = alpha, and ``power(j, delta, alpha)`` the
+    probability that |T_j| exceeds that q when the contrast is off by `delta`
+    (in the units of the contrast).
+    """
+
+    def __init__(self, d: NDArray, contrasts: NDArray, omega: NDArray, w: NDArray | None = None, *,
+                 start_df: NDArray | None = None):
+        _, dw, c = _weighted(np.asarray(d, dtype=float), w)
+        # where the critical values' search starts: t at these df (Bell-McCaffrey's), else near z
+        self._start_df = None if start_df is None else np.atleast_1d(np.asarray(start_df, dtype=float))
+        n = dw.shape[0]
+        omega = np.asarray(omega, dtype=float)
+        resid_maker, adj = _adjustments(dw, c, omega)
+        root = _sym_power(_per_epoch(omega, n), 0.5)  # symmetric roots: any L with L L^T = Omega serves
+        self._forms = []
+        for contrast in np.atleast_2d(np.asarray(contrasts, dtype=float)):
+            u = dw @ c @ contrast.reshape(2, 2).T  # (n, 2)
+            ell = -np.einsum("irs,is->ir", root, u).ravel()  # a = L^T l
+            a_i = np.einsum("isr,is->ir", adj, u)
+            h = (resid_maker[:, :, None] * np.einsum("ir,jrs->ijs", a_i, root)).reshape(n, 2 * n)  # H = B L
+            # G = H^T H = V diag(sv^2) V^T; a's part outside V's span is a direction of G-eigenvalue 0
+            _, sv, vt = np.linalg.svd(h, full_matrices=False)
+            keep = sv > 1e-12 * max(sv[0], np.finfo(float).tiny)
+            coef = vt[keep] @ ell
+            rest = float(np.sqrt(max(ell @ ell - coef @ coef, 0.0)))
+            self._forms.append((np.append(sv[keep] ** 2, 0.0), np.append(coef, rest)))
+        self._critical = lru_cache(maxsize=None)(self._critical_uncached)
+
+    def sf(self, j: int, t: float) -> float:
+        """Two-sided p-value of |T_j| = |t| under H0; below `P_FLOOR` it is `P_FLOOR`, an upper bound (the
+        inversion's absolute accuracy is about 5e-8, so smaller tails are not resolved)."""
+        g, a = self._forms[j]
+        return max(ratio_tail(g, a, abs(t)), P_FLOOR)
+
+    def _critical_uncached(self, j: int, alpha: float) -> float:
+        # secant in (log q, log sf), nearly linear for t-like tails, from the normal quantile; brentq if it strays
+        target = np.log(alpha)
+        f = lambda x: np.log(max(self.sf(j, np.exp(x)), 1e-300)) - target  # noqa: E731
+        start = 1.2 * float(stats.norm.isf(alpha / 2.0))
+        if self._start_df is not None and np.isfinite(self._start_df[j]) and self._start_df[j] > 0:
+            start = float(stats.t.isf(alpha / 2.0, self._start_df[j]))
+        x0 = np.log(start)
+        try:
+            sol = optimize.root_scalar(f, x0=x0, x1=x0 - 0.05, method="secant", xtol=1e-7, maxiter=30)
+            if sol.converged and np.isfinite(sol.root):
+                return float(np.exp(sol.root))
+        except (ValueError, OverflowError, FloatingPointError):
+            pass
+        lo, hi = 0.0, float(stats.norm.isf(alpha / 2.0))
+        while self.sf(j, hi) > alpha:
+            lo, hi = hi, 2.0 * hi
+            if hi > 1e6:
+                return float("inf")
+        return float(optimize.brentq(lambda q: self.sf(j, q) - alpha, lo, hi, xtol=1e-10, rtol=1e-12))
+
+    def critical(self, j: int, alpha: float = 0.05) -> float:
+        """q with P(|T_j| > q) = alpha under H0: the (1 - alpha) CI is estimate -/+ q SE."""
+        return self._critical(int(j), float(alpha))
+
+    def power(self, j: int, delta: float, alpha: float = 0.05) -> float:
+        """P(|T_j| > critical(j, alpha)) when the contrast is `delta` away from the tested value.
+
+        With w = e^T y the numerator's direction (e = a / |a|) and y_perp the rest,
+        independent of w, the event is a quadratic inequality in w given y_perp,
+        whose probability is exact (normal CDFs at its roots); its mean over
+        `POWER_DRAWS` seeded draws of y_perp (a Rao-Blackwellised Monte Carlo, so
+        smooth in delta) is the power. At delta = 0 it is alpha within about 0.002.
+        """
+        q = self.critical(j, alpha)
+        if not np.isfinite(q):
+            return 0.0
+        norm_a, g_ee, cross, quad = self._draws(int(j))
+        lead = norm_a**2 - q * q * g_ee
+        p = _outside_probability(lead, delta * norm_a - q * q * cross, delta * delta - q * q * quad)
+        return float(np.mean(p))
+
+    @cached_property
+    def _draw_cache(self) -> dict:
+        return {}
+
+    def _draws(self, j: int):
+        if j not in self._draw_cache:
+            g, a = self._forms[j]
+            norm_a = float(np.linalg.norm(a))
+            e = a / norm_a if norm_a > 0 else np.eye(a.size)[0]
+            xi = np.random.default_rng(POWER_SEED).standard_normal((POWER_DRAWS, a.size))
+            perp = xi - np.outer(xi @ e, e)
+            self._draw_cache[j] = (norm_a, float(e @ (g * e)), perp @ (g * e), np.einsum("nk,k,nk->n", perp, g, perp))
+        return self._draw_cache[j]
