@@ -28,13 +28,18 @@ baseline window = 0.2 s before onset (n_b samples):
    common-covariance adjustment 1 / sqrt(1 - h_i) it was up to 1.8 times larger
    under trial-to-trial variability at 8 epochs. The design reports both the true
    SD (`curl_se`) and sqrt(E V) (`reported_se`).
-6. Power of the two-sided t-test at level alpha for a true curl of size delta:
-   T = c^ / sqrt(V) with c^ ~ N(delta, se^2) and V ~ E V chi2_nu / nu, nu the
-   Bell-McCaffrey df under the true Omega_j; the test compares |T| with the
-   t quantile at the estimator's df (Bell-McCaffrey under its working model,
-   here nu). So P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)),
-   t' noncentral. A curl of antisym_ratio r on a given Ks is
-   delta = sqrt(2) r ||Ks||_F (since ||Ka||_F = sqrt(2) |ka| and curl = -2 ka).
+6. Power of the estimator's curl test at level alpha for a true curl of size
+   delta. The test compares T = c^ / sqrt(V) with T's exact null distribution
+   under the working model (`ident.exact`); with the true Omega_j in place of the
+   estimator's REML one, T = (delta + a^T z) / sqrt(z^T G z) for standard normal
+   z, and P(|T| > q) is a quadratic form's tail probability, computed exactly
+   (`StaticDesign.power`). This includes steps 5's reported SE and the
+   variance's df. (The approximation `power` takes V ~ E V chi2_nu / nu
+   independent of c^ ~ N(delta, se^2), nu the Bell-McCaffrey df, so that
+   P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)), t'
+   noncentral; the dynamic rows use it with a normal reference.) A curl of
+   antisym_ratio r on a given Ks is delta = sqrt(2) r ||Ks||_F (since
+   ||Ka||_F = sqrt(2) |ka| and curl = -2 ka).
 
 Assumptions: epochs independent (noise correlation time much shorter than the
 rest between epochs); the hold force has settled (no viscous or inertial
@@ -60,6 +65,7 @@ from scipy import optimize, stats
 from protocols.errors import DesignError
 from protocols.schedule import Schedule, ramp_and_hold
 
+from .exact import ExactReference
 from .robust import _adjustments, bm_df
 from .stiffness import Stiffness
 
@@ -117,6 +123,7 @@ class StaticDesign:
     protocol: dict[str, Any] = field(default_factory=dict)
     reported_se: float | None = None  # sqrt(E V) of the estimator's robust curl variance (default: curl_se)
     variance_df: float | None = None  # df of V's scaled chi-square under the true Omega (default: curl_df)
+    reference: ExactReference | None = None  # the estimator's exact CR2 reference of the curl, under the true Omega
 
     @property
     def K_se(self) -> NDArray[np.float64]:
@@ -127,12 +134,21 @@ class StaticDesign:
         return float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(self.K).Ks))
 
     def power(self, ratio: float, alpha: float = 0.05) -> float:
-        return power(self.curl_for_ratio(ratio), self.curl_se, self.curl_df, alpha,
-                     reported_se=self.reported_se, variance_df=self.variance_df)
+        """Power of the estimator's curl test at this antisym_ratio: exact under the predicted Omega (the test's
+        own reference, `ident.exact`) when the design has it, else the noncentral-t approximation `power`."""
+        return self.power_at(self.curl_for_ratio(ratio), alpha)
+
+    def power_at(self, curl: float, alpha: float = 0.05) -> float:
+        """Power of the estimator's curl test when the true curl is `curl` (N/m)."""
+        if self.reference is not None:
+            return self.reference.power(0, curl, alpha)
+        return power(curl, self.curl_se, self.curl_df, alpha, reported_se=self.reported_se,
+                     variance_df=self.variance_df)
 
     def to_dict(self) -> dict[str, Any]:
         return {"n_epochs": self.n_epochs, "K_se": self.K_se.tolist(), "curl_se": self.curl_se,
                 "reported_se": self.reported_se, "curl_df": self.curl_df, "variance_df": self.variance_df,
+                "power_reference": "exact" if self.reference is not None else "noncentral t",
                 "protocol": self.protocol}
 
 
@@ -186,7 +202,8 @@ def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseMo
     reported = float(np.sqrt(np.einsum("ir,irs,is->", a, leaked, a)))
     df_est = df_v = bm_df(d, _C, omegas)
     return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df_est, n_epochs=n, K=K,
-                        protocol=dict(schedule.options), reported_se=reported, variance_df=df_v)
+                        protocol=dict(schedule.options), reported_se=reported, variance_df=df_v,
+                        reference=ExactReference(d, _C, omegas))
 
 
 def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se: float | None = None,

@@ -176,8 +176,13 @@ def run_design(args) -> int:
         by_name = {r["protocol"]: r for r in rows}
         for name, sched in schedules.items():
             row = by_name[name]
-            curl = lambda x: np.sqrt(2.0) * x * np.linalg.norm((K + K.T) / 2)  # noqa: E731
-            ax.plot(ratios, [power(curl(x), row["curl_se"], row["curl_df"], args.alpha) for x in ratios], label=name)
+            if row.get("estimate") == "dynamic":
+                curl = lambda x: np.sqrt(2.0) * x * np.linalg.norm((K + K.T) / 2)  # noqa: E731
+                curve = [power(curl(x), row["curl_se"], row["curl_df"], args.alpha) for x in ratios]
+            else:  # the static row's own (exact) power, as in the table
+                des = predict_static(sched, K, noise)
+                curve = [des.power(x, args.alpha) for x in ratios]
+            ax.plot(ratios, curve, label=name)
         ax.axhline(args.power, color="0.5", ls="--", lw=0.8)
         ax.axvline(args.curl_ratio, color="0.5", ls=":", lw=0.8)
         ax.set_xlabel("antisym_ratio ||Ka|| / ||Ks||")

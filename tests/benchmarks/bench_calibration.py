@@ -5,16 +5,19 @@ For every condition of `tests/ident/calibration.py` (isotropic, 10:1 anisotropic
 the 95 % intervals of the K entries and of the curl, and the empirical SD of the curl over the RMS of
 its reported SE, for the robust (default) and the classical covariance.
 
-    python tests/benchmarks/bench_calibration.py [--reps 2000] [--cov robust,classical]
+    python tests/benchmarks/bench_calibration.py [--reps 2000] [--cov robust,classical] [--conditions "cv 0.03,cv 0.1"]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 import warnings
 from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # many small least-squares problems: threads only contend
 
 import numpy as np
 
@@ -27,12 +30,13 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=2000)
     ap.add_argument("--cov", default="robust,classical")
+    ap.add_argument("--conditions", default=",".join(cal.CONDITIONS), help="comma-separated names of CONDITIONS")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     print(f"{'cov':<10} {'condition':<18} {'epochs':>6} {'size':>6} {'K cover (xx xy yx yy)':>26} {'curl cover':>10} "
           f"{'SD/SE':>6} {'s':>5}")
     for cov in args.cov.split(","):
-        for cond in cal.CONDITIONS:
+        for cond in args.conditions.split(","):
             for n in cal.EPOCHS:
                 t0 = time.perf_counter()
                 out = cal.run(cond, n, args.reps, cov=cov)

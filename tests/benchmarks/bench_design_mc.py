@@ -14,6 +14,9 @@ variability (CV 0.03, 0.1) are simulated where a protocol asks for them.
 from __future__ import annotations
 
 import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # many small least-squares problems: threads only contend
 
 import numpy as np
 
@@ -66,11 +69,12 @@ def validate(runs: int, seed0: int = 0, which=None):
         alt = predict_static(sched, K, noise)
         from ident.design import power
 
-        pred_power = power(delta, alt.curl_se, alt.curl_df, reported_se=alt.reported_se, variance_df=alt.variance_df)
+        pred_power = alt.power_at(delta)  # the design's: the test's exact reference under the predicted Omega
+        nct_power = power(delta, alt.curl_se, alt.curl_df, reported_se=alt.reported_se, variance_df=alt.variance_df)
         _, _, rej = simulate(sched, noise, K, runs, seed0 + 100_000)
         rows.append({"protocol": name, "predicted_se": null.curl_se, "empirical_sd": float(np.std(curls, ddof=1)),
                      "predicted_reported_se": null.reported_se, "reported_se": float(np.sqrt(np.mean(ses**2))),
-                     "predicted_power": pred_power, "rejection_rate": float(rej.mean())})
+                     "predicted_power": pred_power, "nct_power": nct_power, "rejection_rate": float(rej.mean())})
     return rows
 
 
@@ -80,12 +84,12 @@ def main() -> None:
     args = ap.parse_args()
     rows = validate(args.runs)
     print(f"{'protocol':<40} {'pred SE':>8} {'emp SD':>8} {'ratio':>6} {'pred rep SE':>11} {'rep SE':>8} {'ratio':>6} "
-          f"{'pred power':>10} {'rejected':>9} {'diff pp':>8}")
+          f"{'pred power':>10} {'nct approx':>10} {'rejected':>9} {'diff pp':>8}")
     for r in rows:
         print(f"{r['protocol']:<40} {r['predicted_se']:8.3f} {r['empirical_sd']:8.3f} "
               f"{r['empirical_sd'] / r['predicted_se']:6.3f} {r['predicted_reported_se']:11.3f} {r['reported_se']:8.3f} "
               f"{r['reported_se'] / r['predicted_reported_se']:6.3f} {r['predicted_power']:10.3f} "
-              f"{r['rejection_rate']:9.3f} {100 * (r['rejection_rate'] - r['predicted_power']):8.1f}")
+              f"{r['nct_power']:10.3f} {r['rejection_rate']:9.3f} {100 * (r['rejection_rate'] - r['predicted_power']):8.1f}")
     print(f"({args.runs} simulated experiments per protocol and hypothesis; targets: SE within 5 %, power within 5 pp)")
 
 
