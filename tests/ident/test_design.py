@@ -17,11 +17,30 @@ KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 def test_monte_carlo_validation_small():
     """The benchmark's Monte Carlo with 150 runs: wide enough for chance, narrow enough to fail a wrong formula
     (dropping the baseline window's noise is a 50 % error in SE; ignoring noise colour, several-fold; with
-    trial-to-trial variability the reported SE is 1.16-1.8 times the true SD, which the power must include)."""
-    for row in validate(150, seed0=7):
+    trial-to-trial variability the reported SE is 1.16-1.8 times the true SD, which the power must include).
+    The 40-epoch protocol (cv 0.1) is left to the benchmark; the next test checks the power under gain
+    variability more tightly."""
+    for row in validate(150, seed0=7, which=range(4)):
         assert row["empirical_sd"] / row["predicted_se"] == pytest.approx(1.0, abs=0.15), row
         assert row["reported_se"] / row["predicted_reported_se"] == pytest.approx(1.0, abs=0.1), row
         assert abs(row["rejection_rate"] - row["predicted_power"]) < 0.12, row
+
+
+def test_design_power_is_the_exact_tests_rejection_rate_under_gain_variability():
+    """Stiffness CV 0.1, 8 epochs, a true curl of 2 predicted SDs: the design's power (the estimator's exact
+    test, about 0.50) is the rejection rate of 400 simulated experiments within 0.075 (3 binomial SD). The
+    noncentral-t approximation, which assumed the Bell-McCaffrey t test, predicts 0.39: outside."""
+    from tests.benchmarks.bench_design_mc import simulate
+
+    sched = ramp_and_hold(8, 0.008, repetitions=1, seed=0)
+    noise = NoiseModel(0.1, None, 2e-5, 0.1)
+    delta = 2.0 * predict_static(sched, KS, noise).curl_se
+    K = KS + np.array([[0.0, -delta / 2], [delta / 2, 0.0]])  # curl = Kyx - Kxy = delta
+    des = predict_static(sched, K, noise)
+    _, _, rejected = simulate(sched, noise, K, 400, seed0=31_000)
+    assert des.power_at(delta) == pytest.approx(rejected.mean(), abs=0.075)
+    approx = power(delta, des.curl_se, des.curl_df, reported_se=des.reported_se, variance_df=des.variance_df)
+    assert abs(approx - rejected.mean()) > 0.075, (approx, rejected.mean())
 
 
 def test_white_noise_prediction_is_the_estimators_formula():
