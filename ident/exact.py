@@ -51,8 +51,6 @@ the distribution of T itself under the fitted working model.
 
 from __future__ import annotations
 
-from functools import cached_property, lru_cache
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, stats
@@ -151,7 +149,7 @@ class ExactReference:
             coef = vt[keep] @ ell
             rest = float(np.sqrt(max(ell @ ell - coef @ coef, 0.0)))
             self._forms.append((np.append(sv[keep] ** 2, 0.0), np.append(coef, rest)))
-        self._critical = lru_cache(maxsize=None)(self._critical_uncached)
+        self._critical_cache: dict = {}
 
     def sf(self, j: int, t: float) -> float:
         """Two-sided p-value of |T_j| = |t| under H0; below `P_FLOOR` it is `P_FLOOR`, an upper bound (the
@@ -180,9 +178,21 @@ class ExactReference:
                 return float("inf")
         return float(optimize.brentq(lambda q: self.sf(j, q) - alpha, lo, hi, xtol=1e-10, rtol=1e-12))
 
+    @classmethod
+    def from_forms(cls, forms, start_df=None) -> "ExactReference":
+        """A reference from the forms (g, a~) of each contrast directly: T = a~^T y / sqrt(sum g_k y_k^2)."""
+        ref = cls.__new__(cls)
+        ref._forms = [(np.asarray(g, dtype=float), np.asarray(a, dtype=float)) for g, a in forms]
+        ref._start_df = None if start_df is None else np.atleast_1d(np.asarray(start_df, dtype=float))
+        ref._critical_cache = {}
+        return ref
+
     def critical(self, j: int, alpha: float = 0.05) -> float:
         """q with P(|T_j| > q) = alpha under H0: the (1 - alpha) CI is estimate -/+ q SE."""
-        return self._critical(int(j), float(alpha))
+        key = (int(j), float(alpha))
+        if key not in self._critical_cache:
+            self._critical_cache[key] = self._critical_uncached(*key)
+        return self._critical_cache[key]
 
     def power(self, j: int, delta: float, alpha: float = 0.05) -> float:
         """P(|T_j| > critical(j, alpha)) when the contrast is `delta` away from the tested value.
@@ -201,11 +211,9 @@ class ExactReference:
         p = _outside_probability(lead, delta * norm_a - q * q * cross, delta * delta - q * q * quad)
         return float(np.mean(p))
 
-    @cached_property
-    def _draw_cache(self) -> dict:
-        return {}
-
     def _draws(self, j: int):
+        if not hasattr(self, "_draw_cache"):
+            self._draw_cache = {}
         if j not in self._draw_cache:
             g, a = self._forms[j]
             norm_a = float(np.linalg.norm(a))

@@ -23,19 +23,9 @@ def test_ratio_tail_is_the_t_tail(nu):
         assert ratio_tail(g, a, q) == pytest.approx(2 * stats.t.sf(q, nu), abs=1e-6)
 
 
-def _reference(g, a):
-    """An ExactReference built directly from one contrast's (g, a) forms."""
-    ref = ExactReference.__new__(ExactReference)
-    ref._forms = [(np.asarray(g, float), np.asarray(a, float))]
-    from functools import lru_cache
-
-    ref._critical = lru_cache(maxsize=None)(ref._critical_uncached)
-    return ref
-
-
 @pytest.mark.parametrize("nu", [2, 10, 200])
 def test_critical_value_and_power_are_t_and_noncentral_t(nu):
-    ref = _reference(np.r_[0.0, np.full(nu, 1.0 / nu)], np.r_[1.0, np.zeros(nu)])
+    ref = ExactReference.from_forms([(np.r_[0.0, np.full(nu, 1.0 / nu)], np.r_[1.0, np.zeros(nu)])])
     assert ref.critical(0, 0.05) == pytest.approx(stats.t.isf(0.025, nu), rel=1e-5)
     assert ref.critical(0, 0.01) == pytest.approx(stats.t.isf(0.005, nu), rel=1e-5)
     for delta in (0.0, 1.0, 3.0):
@@ -96,6 +86,17 @@ def test_exact_critical_value_holds_the_level_where_bell_mccaffrey_does_not(null
     p = np.array([ref.sf(0, t) for t in ts[:2000]])
     assert np.mean(p < 0.05) == pytest.approx(np.mean(np.abs(ts[:2000]) > q), abs=1e-9)
     assert np.mean(p < 0.2) == pytest.approx(0.2, abs=0.027)  # 3 SD at 2000: the whole null distribution
+
+
+def test_a_fit_with_its_reference_pickles():
+    """Batches send fits between processes."""
+    import pickle
+
+    d, omega = _gain_dominated()
+    ref = ExactReference(d, CURL, omega)
+    q = ref.critical(0)
+    back = pickle.loads(pickle.dumps(ref))
+    assert back.critical(0) == q and back.sf(0, 2.0) == ref.sf(0, 2.0)
 
 
 def test_exact_power_is_the_rejection_rate_of_the_statistic():
