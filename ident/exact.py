@@ -80,7 +80,7 @@ def ratio_tail(g: NDArray, a: NDArray, q: float) -> float:
     mean = a2.sum() - d.sum()
     s0 = 1e-4 / (1.0 + abs(mean) + np.sqrt(np.sum(d * d) + a2.sum() ** 2))
     rest = np.sort(d)[:-1]
-    powers = 10.0 ** np.arange(0, 17)
+    powers = 10.0 ** np.arange(0, 16.01, 0.25)
     bound = -0.25 * np.sum(np.log1p(4.0 * (rest[None, :] * powers[:, None]) ** 2), axis=1)
     top = float(powers[np.argmax(bound < -_DECAY)] if np.any(bound < -_DECAY) else powers[-1])
     # in tau = log s the phase turns at about sum_k x_k / (2 (1 + x_k^2)), x_k = 2 s d_k (at most k / 4): the
@@ -166,7 +166,7 @@ class ExactReference:
             start = float(stats.t.isf(alpha / 2.0, self._start_df[j]))
         x0 = np.log(start)
         try:
-            sol = optimize.root_scalar(f, x0=x0, x1=x0 - 0.05, method="secant", xtol=1e-7, maxiter=30)
+            sol = optimize.root_scalar(f, x0=x0, x1=x0 - 0.05, method="secant", xtol=1e-6, maxiter=30)
             if sol.converged and np.isfinite(sol.root):
                 return float(np.exp(sol.root))
         except (ValueError, OverflowError, FloatingPointError):
