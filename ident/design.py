@@ -32,8 +32,9 @@ baseline window = 0.2 s before onset (n_b samples):
    delta. The test compares T = c^ / sqrt(V) with T's exact null distribution
    under the working model (`ident.exact`); with the true Omega_j in place of the
    estimator's REML one, T = (delta + a^T z) / sqrt(z^T G z) for standard normal
-   z, and P(|T| > q) is a quadratic form's tail probability, computed exactly
-   (`StaticDesign.power`). This includes steps 5's reported SE and the
+   z, and P(|T| > q) is a quadratic form's tail probability, which
+   `StaticDesign.power` computes by a Rao-Blackwellised Monte Carlo (within
+   0.004 of noncentral t where that is exact). This includes step 5's reported SE and the
    variance's df. (The approximation `power` takes V ~ E V chi2_nu / nu
    independent of c^ ~ N(delta, se^2), nu the Bell-McCaffrey df, so that
    P(|T| > t_crit) = P(|t'_nu(delta / se)| > t_crit sqrt(E V / se^2)), t'
@@ -134,8 +135,8 @@ class StaticDesign:
         return float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(self.K).Ks))
 
     def power(self, ratio: float, alpha: float = 0.05) -> float:
-        """Power of the estimator's curl test at this antisym_ratio: exact under the predicted Omega (the test's
-        own reference, `ident.exact`) when the design has it, else the noncentral-t approximation `power`."""
+        """Power of the estimator's curl test at this antisym_ratio, under the predicted Omega with the test's own
+        exact reference (`ident.exact`) when the design has it, else the noncentral-t approximation `power`."""
         return self.power_at(self.curl_for_ratio(ratio), alpha)
 
     def power_at(self, curl: float, alpha: float = 0.05) -> float:
