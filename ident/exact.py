@@ -131,13 +131,11 @@ class ExactReference:
     def __init__(self, d: NDArray, contrasts: NDArray, omega: NDArray, w: NDArray | None = None, *,
                  start_df: NDArray | None = None):
         _, dw, c = _weighted(np.asarray(d, dtype=float), w)
-        # where the critical values' search starts: t at these df (Bell-McCaffrey's), else near z
-        self._start_df = None if start_df is None else np.atleast_1d(np.asarray(start_df, dtype=float))
         n = dw.shape[0]
         omega = np.asarray(omega, dtype=float)
         resid_maker, adj = _adjustments(dw, c, omega)
         root = _sym_power(_per_epoch(omega, n), 0.5)  # symmetric roots: any L with L L^T = Omega serves
-        self._forms = []
+        forms = []
         for contrast in np.atleast_2d(np.asarray(contrasts, dtype=float)):
             u = dw @ c @ contrast.reshape(2, 2).T  # (n, 2)
             ell = -np.einsum("irs,is->ir", root, u).ravel()  # a = L^T l
@@ -148,8 +146,15 @@ class ExactReference:
             keep = sv > 1e-12 * max(sv[0], np.finfo(float).tiny)
             coef = vt[keep] @ ell
             rest = float(np.sqrt(max(ell @ ell - coef @ coef, 0.0)))
-            self._forms.append((np.append(sv[keep] ** 2, 0.0), np.append(coef, rest)))
+            forms.append((np.append(sv[keep] ** 2, 0.0), np.append(coef, rest)))
+        self._setup(forms, start_df)
+
+    def _setup(self, forms, start_df) -> None:
+        self._forms = [(np.asarray(g, dtype=float), np.asarray(a, dtype=float)) for g, a in forms]
+        # where the critical values' search starts: t at these df (Bell-McCaffrey's), else near z
+        self._start_df = None if start_df is None else np.atleast_1d(np.asarray(start_df, dtype=float))
         self._critical_cache: dict = {}
+        self._draw_cache: dict = {}
 
     def sf(self, j: int, t: float) -> float:
         """Two-sided p-value of |T_j| = |t| under H0; below `P_FLOOR` it is `P_FLOOR`, an upper bound (the
@@ -182,9 +187,7 @@ class ExactReference:
     def from_forms(cls, forms, start_df=None) -> "ExactReference":
         """A reference from the forms (g, a~) of each contrast directly: T = a~^T y / sqrt(sum g_k y_k^2)."""
         ref = cls.__new__(cls)
-        ref._forms = [(np.asarray(g, dtype=float), np.asarray(a, dtype=float)) for g, a in forms]
-        ref._start_df = None if start_df is None else np.atleast_1d(np.asarray(start_df, dtype=float))
-        ref._critical_cache = {}
+        ref._setup(forms, start_df)
         return ref
 
     def critical(self, j: int, alpha: float = 0.05) -> float:
@@ -212,8 +215,6 @@ class ExactReference:
         return float(np.mean(p))
 
     def _draws(self, j: int):
-        if not hasattr(self, "_draw_cache"):
-            self._draw_cache = {}
         if j not in self._draw_cache:
             g, a = self._forms[j]
             norm_a = float(np.linalg.norm(a))

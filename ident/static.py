@@ -419,7 +419,9 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         cov_unc = cr2_cov(d, r_fit, weights, work)
         curl_df = bm_df(d, _C_CURL, work, weights)
         k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
-        if weights is None:  # Huber's weights depend on the data, which the exact reference would ignore
+        # Huber's weights depend on the data, which the exact reference would ignore; the tls and symmetric
+        # variants have their own covariances
+        if weights is None and variant in ("unconstrained", "pd"):
             reference = ExactReference(d, np.vstack([_ENTRY, _C_CURL]), work, start_df=[*k_df.ravel(), curl_df])
     else:
         cov_unc = np.kron(work, np.linalg.inv(d.T @ (d * weights[:, None])) if weights is not None else c)
@@ -441,13 +443,12 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
 
         k, cov_k, boot_dropped = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1], source=recording.source)
         cov_type = "bootstrap"
-        reference = None
     curl_se = float(np.sqrt(_C_CURL @ cov_k @ _C_CURL))
     r = f + d @ k.T
     return StaticFit(params=k, cov=cov_k, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
                      curl_df=float(curl_df), condition_number=cond, source=recording.source,
                      metadata=dict(recording.metadata), weights=weights, cov_type=cov_type, K_df=k_df,
-                     boot_dropped=boot_dropped, reference=reference if variant != "symmetric" else None)
+                     boot_dropped=boot_dropped, reference=reference)
 
 
 _L_SYM = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # vec K from (Kxx, Kxy = Kyx, Kyy)

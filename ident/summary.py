@@ -40,7 +40,7 @@ def posture_text(metadata: dict) -> str:
 def _static_p_text(fit, p) -> str:
     """'p = 0.012 (t, df = 11.2)', or with the robust fit's exact reference 'p = 0.012 (exact CR2 reference;
     Bell-McCaffrey df 11.2)' ('p <= 1e-06' at the reference's floor)."""
-    if getattr(fit, "reference", None) is None:
+    if fit.reference is None:
         return f"{format_p(p)} (t, df = {fit.curl_df:.1f})"
     from .exact import P_FLOOR
 
