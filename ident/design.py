@@ -70,10 +70,13 @@ from .exact import ExactReference
 from .robust import _adjustments, bm_df
 from .stiffness import Stiffness
 
-__all__ = ["NoiseModel", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
+__all__ = ["NoiseModel", "MIN_FORCE_RMS", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
            "optimal_directions", "predict_dynamic", "compare_protocols", "default_candidates"]
 
 _C = np.array([0.0, -1.0, 1.0, 0.0])
+#: The quietest force noise a design takes, N: a micro-Newton is far below any force sensor's, and the predicted
+#: standard errors, which scale with it, underflow a few decades further down.
+MIN_FORCE_RMS = 1e-6
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,9 @@ class NoiseModel:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise DesignError(f"invalid value for the noise '{name}' parameter: expected >= 0, but got {v!r}")
+        if self.force_rms < MIN_FORCE_RMS:  # every predicted SE scales with it: below this they underflow
+            raise DesignError(f"invalid value for the noise 'force_rms' parameter: expected at least "
+                              f"{MIN_FORCE_RMS:g} N (no force sensor is quieter), but got {self.force_rms!r}")
         if self.force_bandwidth is not None and not self.force_bandwidth > 0:
             raise DesignError(f"invalid value for 'force_bandwidth': expected > 0 Hz or None, but got {self.force_bandwidth!r}")
 
@@ -278,34 +284,72 @@ def repetitions_needed(make_schedule, K: ArrayLike, noise: NoiseModel, *, ratio:
 
 def _curl_var_and_logdet(angles: NDArray, sigma: NDArray) -> tuple[float, float]:
     u = np.column_stack([np.cos(angles), np.sin(angles)])
-    m = u.T @ u
-    det = np.linalg.det(m)
+    return _criteria(u.T @ u, sigma)
+
+
+def _criteria(m: NDArray, sigma: NDArray) -> tuple[float, float]:
+    """(variance of the curl Kyx - Kxy per unit noise, log det D^T D) of a design with moment matrix m = D^T D."""
+    det = float(np.linalg.det(m))
     if det <= 1e-12:
         return float("inf"), -float("inf")
     c = np.linalg.inv(m)
     return float(_C @ np.kron(sigma, c) @ _C), float(np.log(det))
 
 
+def _moments(z: NDArray, n: int) -> NDArray:
+    """D^T D of n unit steps whose mean of (cos 2a, sin 2a) is z (|z| <= 1)."""
+    return 0.5 * n * np.array([[1.0 + z[0], z[1]], [z[1], 1.0 - z[0]]])
+
+
+def _directions_with(z: NDArray, n: int) -> NDArray:
+    """n directions (rad) whose mean of (cos 2a, sin 2a) is z: 2a spread evenly over an arc of half-width delta
+    about arg z, delta chosen so that the mean has length |z| (delta = pi spreads them over the whole circle,
+    mean 0, the evenly spaced half-circle)."""
+    r, phi = float(np.hypot(*z)), float(np.arctan2(z[1], z[0]))
+    s = -1.0 + (2.0 * np.arange(n) + 1.0) / n  # midpoints of n equal parts of [-1, 1]
+    if n == 1 or r >= 1.0 - 1e-12:
+        delta = 0.0
+    elif r <= 1e-12:
+        delta = np.pi
+    else:  # the mean length (1/n) sum cos(delta s_k) falls from 1 at delta = 0 to 0 at delta = pi
+        delta = optimize.brentq(lambda d: np.mean(np.cos(d * s)) - r, 0.0, np.pi, xtol=1e-13)
+    return 0.5 * (phi + delta * s)
+
+
 def optimal_directions(n_epochs: int, *, criterion: str = "D", sigma: ArrayLike = np.eye(2), seed: int = 0,
                        starts: int = 20) -> NDArray[np.float64]:
-    """Directions (deg, in [0, 360)) of `n_epochs` equal-amplitude steps, optimal for K ('D': maximum
-    det D^T D) or for the curl ('curl': minimum variance of Kyx - Kxy under residual covariance `sigma`)."""
+    """Directions (deg, in [0, 180)) of `n_epochs` equal-amplitude steps, optimal for K ('D': maximum
+    det D^T D) or for the curl ('curl': minimum variance of Kyx - Kxy under residual covariance `sigma`).
+
+    Both criteria depend on the directions a_k only through D^T D = (n/2) [[1 + z1, z2], [z2, 1 - z1]],
+    z = mean of (cos 2a_k, sin 2a_k), which any z in the unit disk gives. So the optimum is searched over z
+    (two numbers, `starts` Nelder-Mead starts drawn with `seed`), whatever the number of epochs, and
+    directions with that z are returned (`_directions_with`; a step along a and one along a + 180 deg are the
+    same for both criteria). D-optimal is z = 0: evenly spaced over 180 deg.
+    """
     if n_epochs < 2:
         raise DesignError("at least 2 epochs are needed to identify K")
     sigma = np.asarray(sigma, dtype=float)
-    idx = 0 if criterion == "curl" else 1
     if criterion not in ("D", "curl"):
         raise DesignError(f"invalid value for the 'criterion' parameter: expected 'D' or 'curl', but got {criterion!r}")
-    sign = 1.0 if idx == 0 else -1.0
+    if criterion == "D":
+        return np.sort(np.degrees(_directions_with(np.zeros(2), n_epochs)) % 180.0)
+
+    def inside(w: NDArray) -> NDArray:  # the open unit disk, smoothly: |z| = tanh|w|
+        r = np.hypot(*w)
+        return w if r == 0 else w * (np.tanh(r) / r)
+
+    def objective(w: NDArray) -> float:
+        return _criteria(_moments(inside(w), n_epochs), sigma)[0]
+
     rng = np.random.default_rng(seed)
-    best, best_val = None, np.inf
-    for s in range(starts):
-        x0 = np.linspace(0, np.pi, n_epochs, endpoint=False) if s == 0 else rng.uniform(0, 2 * np.pi, n_epochs)
-        res = optimize.minimize(lambda a: sign * _curl_var_and_logdet(a, sigma)[idx], x0, method="Nelder-Mead",
-                                options={"xatol": 1e-6, "fatol": 1e-12, "maxiter": 4000})
+    best, best_val = np.zeros(2), objective(np.zeros(2))
+    for _ in range(starts):
+        res = optimize.minimize(objective, rng.normal(0.0, 1.0, 2), method="Nelder-Mead",
+                                options={"xatol": 1e-9, "fatol": 1e-14, "maxiter": 2000})
         if res.fun < best_val:
             best, best_val = res.x, res.fun
-    return np.sort(np.degrees(best) % 360.0)
+    return np.sort(np.degrees(_directions_with(inside(best), n_epochs)) % 180.0)
 
 
 def predict_dynamic(schedule: Schedule, K: ArrayLike, B: ArrayLike, M: ArrayLike, noise: NoiseModel = NoiseModel(),

@@ -42,11 +42,19 @@ from .design import NoiseModel, power
 from .inference import t_test
 from .stiffness import Stiffness
 
-__all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "DELAYS_S", "BANDWIDTHS_HZ"]
+__all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "design_seconds", "DELAYS_S", "BANDWIDTHS_HZ",
+           "SECONDS_PER_SAMPLE", "TABLE_FITS"]
 
 #: The reflex delays the bandwidth table covers (s) and the bandwidths it tries (Hz).
 DELAYS_S = (0.025, 0.030, 0.035, 0.040)
 BANDWIDTHS_HZ = (5.0, 8.0, 10.0, 15.0, 20.0, 25.0)
+#: The cost of one simulated record and its fit, s per sample (1 kHz), with the delay given and estimated;
+#: measured on the CI machine size (2 cores): 2.8-3.4 and 20-22 us (10-60 s records), rounded up.
+SECONDS_PER_SAMPLE = {"given": 4e-6, "estimated": 25e-6}
+#: Simulated fits of `bandwidth_table` at its defaults: every bandwidth and delay, 2 draws each.
+TABLE_FITS = len(BANDWIDTHS_HZ) * len(DELAYS_S) * 2
+#: Samples of a stochastic protocol beyond its full-strength duration (baseline, tapers, rest), s.
+_EXTRA_S = 3.0
 _M = np.array([[1.5, 0.0], [0.0, 1.5]])  # a nominal endpoint mass, kg
 _B = np.array([[5.0, 0.0], [0.0, 5.0]])  # and viscosity, N s/m
 
@@ -118,11 +126,21 @@ def _record(K: np.ndarray, B: np.ndarray, M: np.ndarray, Kr: np.ndarray, Br: np.
                      commanded=hand + d, phase=s.phase)
 
 
+def design_seconds(duration: float, draws: int, *, estimate_delay: bool, table: bool, rate: float = 1000.0) -> float:
+    """Estimated time (s) of `predict_cascade` with `draws` simulated fits of `duration` s records, and of the
+    bandwidth table (`table`: len(BANDWIDTHS_HZ) x len(DELAYS_S) x 2 more fits, the delay given)."""
+    samples = (duration + _EXTRA_S) * rate
+    cost = draws * samples * SECONDS_PER_SAMPLE["estimated" if estimate_delay else "given"]
+    if table:
+        cost += TABLE_FITS * samples * SECONDS_PER_SAMPLE["given"]
+    return float(cost)
+
+
 def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayLike | None = None,
                     M: ArrayLike | None = None, K_reflex: ArrayLike | None = None, B_reflex: ArrayLike | None = None,
                     rms: float = 0.003, bandwidth: float = 15.0, duration: float = 30.0, delay: float = 0.030,
                     kind: str = "gaussian", draws: int | None = None, seed: int = 0,
-                    estimate_delay: bool = False) -> CascadeDesign:
+                    estimate_delay: bool = False, on_draw=None) -> CascadeDesign:
     """Predicted precision of `fit_cascade` on a stochastic protocol (see the module docstring).
 
     K (intrinsic), B, M and the reflex's K_reflex, B_reflex (default a nominal 1.5 kg, 5 N s/m and no
@@ -130,6 +148,7 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
     -(K + B s + M s^2) times the noise, so the mass sets most of the SE under encoder noise. With
     `estimate_delay` the fits estimate the delay (`delay` is then the nominal reflex's true delay), the
     reflex matters through how well it pins the delay, and `draws` (default 200, else 4) fits are made.
+    `on_draw`, when given, is called after each simulated fit (a progress bar's update).
     """
     mats = []
     for name, value, default in (("K", K, None), ("B", B, _B), ("M", M, _M), ("K_reflex", K_reflex, np.zeros((2, 2))),
@@ -152,6 +171,8 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
         except DesignError:  # too slow to separate the pathways
             nan = np.full((2, 2), np.nan)
             return CascadeDesign(nan, nan, float("nan"), float("nan"), False, protocol)
+        if on_draw is not None:
+            on_draw()
         kr.append(fit.matrix_se("K_r") ** 2)
         ki.append(fit.matrix_se("K_i") ** 2)
         r = fit.curl_of("reflex")
@@ -166,14 +187,14 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
 
 def bandwidth_table(K: ArrayLike, noise: NoiseModel, *, curl: float, alpha: float = 0.05, rms: float = 0.003,
                     duration: float = 30.0, kind: str = "gaussian", draws: int = 2, seed: int = 0,
-                    bandwidths=BANDWIDTHS_HZ, delays=DELAYS_S, **mats) -> list[dict[str, Any]]:
+                    bandwidths=BANDWIDTHS_HZ, delays=DELAYS_S, on_draw=None, **mats) -> list[dict[str, Any]]:
     """For each bandwidth, the reflex curl SE and power at each delay of `delays` (25-40 ms by default)."""
     rows = []
     for bw in bandwidths:
         cells = {}
         for d in delays:
             des = predict_cascade(K, noise, rms=rms, bandwidth=bw, duration=duration, delay=d, kind=kind,
-                                  draws=draws, seed=seed, **mats)
+                                  draws=draws, seed=seed, on_draw=on_draw, **mats)
             cells[f"{1e3 * d:.0f}"] = {"reflex_curl_se": des.curl_se, "power": des.power(curl, alpha),
                                        "separable": des.separable}
         rows.append({"bandwidth_hz": bw, "delays_ms": cells,

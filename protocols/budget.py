@@ -12,6 +12,10 @@ hours-long run discovered at the end.
   estimate, `simulation_bytes`, is 320 B x samples x (subjects + 3).
 - `MAX_POPULATION_SAMPLES`: samples written by one ``synth population``
   (``--n`` x the protocol's samples).
+- `MAX_DESIGN_SECONDS`: the default time budget of a ``design`` that simulates
+  fits (``--cascade``), estimated from its number of simulated samples at the
+  cost per sample measured on the CI machine size (``--max-seconds`` raises
+  it). A design estimated above a minute shows a progress bar on a terminal.
 - The estimated output of ``synth population`` must fit in the free space of
   the output's file system, at `BYTES_PER_SAMPLE` of the chosen format (upper
   bounds: measured 99-170 B for CSV, 46-80 for Parquet, 80-111 for MCAP,
@@ -25,12 +29,13 @@ from pathlib import Path
 
 from .errors import SpringlikeError
 
-__all__ = ["BudgetError", "MAX_SIMULATION_BYTES", "MAX_POPULATION_SAMPLES", "BYTES_PER_SAMPLE", "check_budget",
-           "check_free_space", "check_simulation", "largest_batch", "simulation_bytes"]
+__all__ = ["BudgetError", "MAX_SIMULATION_BYTES", "MAX_POPULATION_SAMPLES", "BYTES_PER_SAMPLE", "MAX_DESIGN_SECONDS",
+           "check_budget", "check_free_space", "check_simulation", "check_seconds", "largest_batch", "simulation_bytes"]
 
 MAX_SIMULATION_BYTES = 8 << 30
 MAX_POPULATION_SAMPLES = 1_000_000_000
 BYTES_PER_SAMPLE = {"csv": 200, "parquet": 100, "mcap": 150}
+MAX_DESIGN_SECONDS = 600.0
 
 
 class BudgetError(SpringlikeError, ValueError):
@@ -74,3 +79,10 @@ def check_free_space(folder: str | Path, n_bytes: float, hint: str) -> None:
     if n_bytes > free:
         raise BudgetError(f"{folder}: the output would take about {n_bytes / 2**30:,.1f} GiB and the disk has "
                           f"{free / 2**30:,.1f} GiB free; {hint}")
+
+
+def check_seconds(what: str, seconds: float, limit: float, hint: str) -> None:
+    """Refuse work estimated at `seconds` above `limit` s; `hint` names the largest request that fits."""
+    if not seconds <= limit:
+        raise BudgetError(f"{what} would take about {seconds:,.0f} s, more than the limit of {limit:,.0f} s "
+                          f"(--max-seconds); {hint}")

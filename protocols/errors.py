@@ -14,11 +14,15 @@ __all__ = [
     "SubjectError",
     "DesignError",
     "OutputExistsError",
+    "OutputError",
     "SpringlikeWarning",
     "ConditioningWarning",
     "TruncatedFileWarning",
     "DataWarning",
     "plain",
+    "shown",
+    "one_line",
+    "NOT_ABOUT_THE_DATA",
 ]
 
 
@@ -31,6 +35,27 @@ def plain(value) -> str:
             pass
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+def shown(path) -> str:
+    """A file name as a message shows it: as it is when it is plain, else quoted repr-style, so that a name
+    holding a newline, a control character or surrounding blanks cannot break or disguise the line."""
+    text = str(path)
+    plain_name = text and text == text.strip() and text.isprintable() and "'" not in text and '"' not in text
+    return text if plain_name else repr(text)
+
+
+def one_line(text: str) -> str:
+    """`text` with its control characters (newlines above all) escaped: one line, whatever it quotes."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
+
+
+#: Warnings about the software, not about a recording or a fit: neither kept in a batch's rows nor made errors by
+#: --strict.
+NOT_ABOUT_THE_DATA: tuple[type[Warning], ...] = (DeprecationWarning, PendingDeprecationWarning, FutureWarning,
+                                                 ImportWarning, ResourceWarning)
 
 
 class SpringlikeError(Exception):
@@ -55,6 +80,11 @@ class DesignError(SpringlikeError, ValueError):
 
 class OutputExistsError(SpringlikeError, FileExistsError):
     """An output file exists and overwriting it was not asked for."""
+
+
+class OutputError(SpringlikeError, OSError):
+    """An output cannot be written where it was asked for (no such folder, not a regular file, an input of the
+    command, a full disk); raised before any work when it can be known then."""
 
 
 class SpringlikeWarning(UserWarning):

@@ -25,7 +25,7 @@ from .atomic import atomic_path
 from .epochs import Epoch, epochs_from_labels, label_epochs
 from .errors import ScheduleError
 
-__all__ = ["Schedule", "ramp_and_hold", "min_jerk", "read_schedule", "write_schedule"]
+__all__ = ["Schedule", "ramp_and_hold", "min_jerk", "read_schedule", "write_schedule", "schedule_files"]
 
 
 def min_jerk(tau: ArrayLike, order: int = 0) -> NDArray[np.float64]:
@@ -301,6 +301,12 @@ def write_schedule(schedule: Schedule, path: str | os.PathLike, *, force: bool =
         frame.to_csv(tmp, index=False, float_format="%.10g")
         tmp_side.write_text(json.dumps(meta, indent=2))
     return path
+
+
+def schedule_files(path: str | os.PathLike) -> list[Path]:
+    """Every file `write_schedule(schedule, path)` writes: a .json alone, or a .csv and its sidecar JSON."""
+    path = Path(path)
+    return [path] if path.suffix.lower() == ".json" else [path, path.with_suffix(".json")]
 
 
 def read_schedule(path: str | os.PathLike) -> Schedule:

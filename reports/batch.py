@@ -1,7 +1,10 @@
 """Batches: many recordings to one table and one HTML page, locally or on a Dask cluster.
 
 Each recording is fitted in a worker process (`fit_one`, which never raises:
-a failure becomes its row's `error`). Rows are appended to
+a failure becomes its row's `error`). Every warning its reading and fitting
+raise is kept in the row's `warnings` column (the messages joined by " | "),
+so a batch never hides what `fit` would have said; with `strict` a warning
+makes the row an error row. Rows are appended to
 ``DIR/progress.jsonl`` as each recording finishes, so an interrupted batch
 resumes (``resume=True``) without refitting what is done; ``results.csv``,
 ``results.parquet`` and ``report.html`` are then written atomically from all
@@ -22,11 +25,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-__all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult"]
+from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
+
+__all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult", "WARNING_SEPARATOR"]
 
 COLUMNS = ["file", "subject", "posture", "method", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
            "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
-           "Bxx", "Bxy", "Byx", "Byy", "Mxx", "Mxy", "Myx", "Myy", "mean_coherence", "error", "springlike_version"]
+           "Bxx", "Bxy", "Byx", "Byy", "Mxx", "Mxy", "Myx", "Myy", "mean_coherence", "warnings", "error", "springlike_version"]
+#: How the warnings of one recording are joined in its row.
+WARNING_SEPARATOR = " | "
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -55,26 +62,47 @@ def _posture_text(meta: dict) -> str | None:
     return None
 
 
+def _without_file(message: str, path: str) -> str:
+    """`message` without a leading file name: the file column names the file already."""
+    for prefix in (f"{path}: ", f"{Path(path).name}: ", f"{shown(path)}: "):
+        if message.startswith(prefix):
+            return message[len(prefix):]
+    return message
+
+
+def _kept(caught, path: str) -> list[str]:
+    """The distinct messages of the warnings `caught` about the data or the fit, in order, one line each."""
+    out: list[str] = []
+    for w in caught:
+        if issubclass(w.category, NOT_ABOUT_THE_DATA):
+            continue
+        text = one_line(_without_file(str(w.message), path))
+        if text not in out:
+            out.append(text)
+    return out
+
+
 def fit_one(path: str, method: str = "static", options: dict | None = None, alpha: float = 0.05,
-            min_ratio: float = 0.05, thumbnail: bool = True, reader: dict | None = None) -> dict[str, Any]:
+            min_ratio: float = 0.05, thumbnail: bool = True, reader: dict | None = None,
+            strict: bool = False) -> dict[str, Any]:
     """Read and fit one recording; return its table row (never raises).
 
     `reader`: the reader options (``read_recording``'s, plus ``schedule``, a schedule file for logs
-    without phase labels), as ``springlike report`` takes them from its command line.
+    without phase labels), as ``springlike report`` takes them from its command line. Every warning of the
+    reading and the fit goes into the row's ``warnings``; with `strict` a warning makes the row an error row.
     """
     import warnings
 
-    from protocols import SpringlikeError, read_recording, read_schedule, with_command, with_epochs
+    from protocols import SPRINGLIKE_VERSION, SpringlikeError, read_recording, read_schedule, with_command, with_epochs
 
     from .pages import run_fit
 
     row: dict[str, Any] = {c: None for c in COLUMNS}
-    from protocols import SPRINGLIKE_VERSION
-
-    row.update(file=str(path), method=method, flag=False, springlike_version=SPRINGLIKE_VERSION)
+    row.update(file=str(path), method=method, flag=False, warnings="", springlike_version=SPRINGLIKE_VERSION)
+    caught: list = []
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             reader = dict(reader or {})
             schedule = read_schedule(reader.pop("schedule")) if reader.get("schedule") else None
             rec = read_recording(path, **reader)
@@ -82,7 +110,12 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
                 rec = with_command(rec, schedule)
             rec = with_epochs(rec, schedule if rec.phase is None else None)
             fit = run_fit(rec, method, **(options or {}))
-        d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
+            d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
+        kept = _kept(caught, str(path))
+        row["warnings"] = WARNING_SEPARATOR.join(kept)
+        if strict and kept:
+            row["error"] = f"warning (--strict): {kept[0]}"
+            return row
         meta = rec.metadata
         l1, l2 = fit.stiffness.eigenvalues
         row.update(subject=meta.get("subject"), posture=_posture_text(meta), n_epochs=d["n_epochs"],
@@ -112,12 +145,12 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
                 plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
             row["thumbnail"] = figure_data_uri(fig, dpi=60)
     except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
-        message = str(exc).splitlines()[0] if str(exc) else ""
-        for prefix in (f"{path}: ", f"{Path(path).name}: "):  # the file column names the file already
-            message = message[len(prefix):] if message.startswith(prefix) else message
-        row["error"] = f"{type(exc).__name__}: {message}"
+        message = _without_file(str(exc).splitlines()[0] if str(exc) else "", str(path))
+        row["error"] = f"{type(exc).__name__}: {one_line(message)}"
+        row["warnings"] = WARNING_SEPARATOR.join(_kept(caught, str(path)))
     except Exception as exc:  # an internal error still must not stop the batch
-        row["error"] = f"internal error: {type(exc).__name__}: {exc}"
+        row["error"] = f"internal error: {type(exc).__name__}: {one_line(str(exc))}"
+        row["warnings"] = WARNING_SEPARATOR.join(_kept(caught, str(path)))
     return row
 
 
@@ -154,20 +187,37 @@ class BatchResult:
     def n_flagged(self) -> int:
         return sum(1 for r in self.rows if r.get("flag"))
 
+    @property
+    def n_warned(self) -> int:
+        """Recordings whose reading or fit warned (their rows' `warnings` are not empty)."""
+        return sum(1 for r in self.rows if r.get("warnings"))
 
-def _iter_rows(paths, method, options, alpha, min_ratio, workers, scheduler, reader=None):
-    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio, reader=reader or {})
-    if scheduler:
-        try:
-            from dask.distributed import Client, as_completed
-        except ImportError:
-            from protocols import SpringlikeError
 
-            raise SpringlikeError("--scheduler needs the dask extra: pip install 'springlike[dask]'") from None
-        with Client(scheduler, timeout="10s") as client:
-            futures = client.map(fit_one, paths, **args, pure=False)
-            for fut in as_completed(futures):
-                yield fut.result()
+def _connect(scheduler: str, timeout_s: float = 5.0):
+    """A Dask client of `scheduler`, or one line saying why there is none (before the batch makes anything)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        from protocols import SpringlikeError
+
+        raise SpringlikeError("--scheduler needs the dask extra: pip install 'springlike[dask]'") from None
+    from protocols import SpringlikeError
+
+    try:
+        return Client(scheduler, timeout=f"{timeout_s:g}s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SpringlikeError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout_s:g} s "
+                              f"({type(exc).__name__}); is it running at that address?") from None
+
+
+def _iter_rows(paths, method, options, alpha, min_ratio, workers, client, reader=None, strict=False):
+    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio, reader=reader or {}, strict=strict)
+    if client is not None:
+        from dask.distributed import as_completed
+
+        futures = client.map(fit_one, paths, **args, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
         return
     if workers <= 1:
         for p in paths:
@@ -239,46 +289,54 @@ def _pool_rows(paths, args, workers, fit=None):
 def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, method: str = "static",
               options: dict | None = None, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, use_holm: bool = False, alpha: float = 0.05,
-              min_ratio: float = 0.05, progress: bool | None = None, reader: dict | None = None) -> BatchResult:
+              min_ratio: float = 0.05, progress: bool | None = None, reader: dict | None = None,
+              strict: bool = False) -> BatchResult:
     """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html.
 
-    `reader` holds the reader options every recording is read with (see `fit_one`).
+    `reader` holds the reader options every recording is read with (see `fit_one`); with `strict` a
+    recording whose fit warns is an error row. Everything is checked (the outputs, the Dask scheduler)
+    before anything is made, so a refused batch leaves nothing behind.
     """
     from tqdm import tqdm
 
-    from protocols import SpringlikeError, check_writable
+    from protocols import SpringlikeError, check_outputs
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     log = out / "progress.jsonl"
     finals = [out / "results.csv", out / "results.parquet", out / "report.html"]
-    done: dict[str, dict] = {}
-    if log.exists():
-        if not (resume or force):
-            raise SpringlikeError(f"{out}: holds an earlier batch; pass --resume to continue it or --force to start over")
-        if resume:
-            for line in log.read_text(encoding="utf-8").splitlines():
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line cut by an interruption: that recording is refitted
-                done[_key(row["file"], row["method"])] = row
-        else:
-            log.unlink()
-    for f in finals:
-        check_writable(f, force=force or resume)
     paths = [str(p) for p in paths]
-    todo = [p for p in paths if _key(p, method) not in done]
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    show = sys.stderr.isatty() if progress is None else progress
-    with open(log, "a", encoding="utf-8") as fh, tqdm(total=len(paths), initial=len(paths) - len(todo), unit="rec",
-                                                      disable=not show, file=sys.stderr) as bar:
-        for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, scheduler, reader):
-            fh.write(json.dumps(row) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-            done[_key(row["file"], row["method"])] = row
-            bar.update(1)
+    if log.exists() and not (resume or force):
+        raise SpringlikeError(f"{shown(out)}: holds an earlier batch; pass --resume to continue it or --force to start over")
+    check_outputs(finals + [log], inputs=[q for p in paths for q in (Path(p), Path(p).with_suffix(".json"))],
+                  force=force or resume)
+    client = _connect(scheduler) if scheduler else None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        done: dict[str, dict] = {}
+        if log.exists():
+            if resume:
+                for line in log.read_text(encoding="utf-8").splitlines():
+                    try:
+                        row = json.loads(line)
+                    except json.JSONDecodeError:
+                        continue  # a line cut by an interruption: that recording is refitted
+                    done[_key(row["file"], row["method"])] = row
+            else:
+                log.unlink()
+        todo = [p for p in paths if _key(p, method) not in done]
+        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        show = sys.stderr.isatty() if progress is None else progress
+        with open(log, "a", encoding="utf-8") as fh, tqdm(total=len(paths), initial=len(paths) - len(todo),
+                                                          unit="rec", disable=not show, file=sys.stderr) as bar:
+            for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, client, reader, strict):
+                fh.write(json.dumps(row) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+                done[_key(row["file"], row["method"])] = row
+                bar.update(1)
+    finally:
+        if client is not None:
+            client.close()
     rows = [done[_key(p, method)] for p in paths]
     adjusted = holm([r.get("curl_p") for r in rows])
     for r, p_adj in zip(rows, adjusted):
@@ -298,7 +356,7 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm) -> No
     from .html import render_batch_page
 
     table = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in rows], columns=COLUMNS)
-    for col in ("subject", "posture", "error", "file", "method"):
+    for col in ("subject", "posture", "warnings", "error", "file", "method"):
         table[col] = table[col].astype("string")
     with atomic_path(out / "results.csv", force=True) as tmp:
         table.to_csv(tmp, index=False)

@@ -20,8 +20,8 @@ import numpy as np
 
 from ident import DYNAMIC_VARIANTS, REFLEX_NONLINEARITIES, fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
 from ident.static import VARIANTS
-from protocols.budget import (BYTES_PER_SAMPLE, MAX_POPULATION_SAMPLES, check_budget, check_free_space, check_simulation,
-                              largest_batch)
+from protocols.budget import (BYTES_PER_SAMPLE, MAX_DESIGN_SECONDS, MAX_POPULATION_SAMPLES, check_budget,
+                              check_free_space, check_simulation, largest_batch)
 from protocols import (
     SPRINGLIKE_VERSION,
     PROFILES,
@@ -38,13 +38,17 @@ from protocols import (
     read_schedule,
     stochastic,
     to_jsonable,
-    check_writable,
+    check_outputs,
+    output_files,
+    schedule_files,
+    sidecar_path,
     with_command,
     with_epochs,
     write_recording,
     write_schedule,
     write_text,
 )
+from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
 from synthetic import LinearSubject, load_subject
 
 from .demo import run_demo
@@ -108,6 +112,17 @@ def _number(lo: float, hi: float, *, integer: bool = False, lo_open: bool = Fals
     return parse
 
 
+def _path(text: str) -> str:
+    """An argparse type: a non-empty path (an empty one used to be ignored, or to mean the current folder)."""
+    if text == "":
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return text
+
+
+#: The level of a test: below 1e-12 the critical values leave double precision; above 0.5 it is no test.
+_ALPHA = _number(1e-12, 0.5)
+
+
 def _band(text: str) -> tuple[float, float]:
     parts = text.split(",")
     try:
@@ -125,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("demo", help="synthesise a subject, fit its stiffness and write a report folder")
-    p.add_argument("--out", default="springlike-demo", help="output folder (default ./springlike-demo)")
+    p.add_argument("--out", type=_path, default="springlike-demo", help="output folder (default ./springlike-demo)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
 
@@ -144,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     rh.add_argument("--rate", type=_number(1, 1e5, unit="Hz"), default=1000.0, help="sampling rate, Hz")
     rh.add_argument("--no-randomize", action="store_true", help="keep the directions in order")
     rh.add_argument("--seed", type=_seed, default=0)
-    rh.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
+    rh.add_argument("-o", "--output", type=_path, required=True, help="schedule.csv or schedule.json")
     rh.add_argument("--force", action="store_true")
 
     st = psub.add_parser("stochastic", help="band-limited Gaussian noise or PRBS, independent x and y")
@@ -164,16 +179,16 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--rest", type=_number(0, 600, lo_open=True, unit="s"), default=1.0, help="quiet time after, s")
         q.add_argument("--rate", type=_number(1, 1e5, unit="Hz"), default=1000.0, help="sampling rate, Hz")
         q.add_argument("--seed", type=_seed, default=0)
-        q.add_argument("-o", "--output", required=True, help="schedule.csv or schedule.json")
+        q.add_argument("-o", "--output", type=_path, required=True, help="schedule.csv or schedule.json")
         q.add_argument("--force", action="store_true")
 
     p = sub.add_parser("synth", help="simulate a synthetic subject (or a population) under a protocol")
     p.add_argument("what", nargs="?", choices=["population"], help="'population' for a seeded population")
-    p.add_argument("--subject", help="subject JSON, type linear or arm (default: the linearised default arm)")
-    p.add_argument("--protocol", help="schedule file (default: the standard ramp-and-hold)")
-    p.add_argument("-o", "--output", required=True, help="rec.csv, rec.parquet or rec.mcap (population: a folder)")
+    p.add_argument("--subject", type=_path, help="subject JSON, type linear or arm (default: the linearised default arm)")
+    p.add_argument("--protocol", type=_path, help="schedule file (default: the standard ramp-and-hold)")
+    p.add_argument("-o", "--output", type=_path, required=True, help="rec.csv, rec.parquet or rec.mcap (population: a folder)")
     p.add_argument("--n", type=_number(1, 100_000, integer=True), default=None, help="population: number of subjects (default 10)")
-    p.add_argument("--spread", help="population: spread JSON (see synthetic.population)")
+    p.add_argument("--spread", type=_path, help="population: spread JSON (see synthetic.population)")
     p.add_argument("--format", dest="fmt", choices=["csv", "parquet", "mcap"], default=None,
                    help="population: file format of each recording (default csv)")
     p.add_argument("--batch", type=_number(1, 10_000, integer=True), default=None, help="population: subjects simulated together (default 50)")
@@ -182,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true")
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
-    p.add_argument("recording")
+    p.add_argument("recording", type=_path)
     p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
     p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
                    help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
@@ -193,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
                    help="dynamic, frf, irf, cascade: the commanded position (x_cmd, y_cmd or --schedule) as "
                         "instrument against encoder noise and servo feedback (auto: when there is one), or none")
-    p.add_argument("--calibration", metavar="FILE",
+    p.add_argument("--calibration", type=_path, metavar="FILE",
                    help="an empty-handle recording with the same protocol: its fit is subtracted, covariances added")
     p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
                    help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf, irf)")
@@ -215,19 +230,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--process-noise", type=_number(1e-4, 3), help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
     p.add_argument("--joint-space", action="store_true",
                    help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
-    p.add_argument("--json", dest="json_out", help="write the result object to this file")
+    p.add_argument("--json", dest="json_out", type=_path, help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
-    p.add_argument("--alpha", type=_fraction, default=0.05, help="level of the curl test (default 0.05)")
+    p.add_argument("--alpha", type=_ALPHA, default=0.05, help="level of the curl test, in [1e-12, 0.5] (default 0.05)")
     p.add_argument("--min-ratio", type=_number(0, 10), default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
     p.add_argument("--baseline-window", type=_number(0.001, 60, unit="s"), default=0.2, help="s before each onset (default 0.2)")
     p.add_argument("--hold-fraction", type=_number(0, 1, lo_open=True), default=0.5, help="trailing fraction of the hold (default 0.5)")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
-    p.add_argument("--report", metavar="DIR", help="also write DIR/report.html with the figures and the summary")
+    p.add_argument("--report", type=_path, metavar="DIR", help="also write DIR/report.html with the figures and the summary")
+    p.add_argument("--strict", action="store_true", help="treat every warning as an error (exit 2)")
     _reader_options(p)
 
     p = sub.add_parser("report", help="fit many recordings: one table and one HTML page")
-    p.add_argument("recordings", nargs="+")
-    p.add_argument("--out", required=True, help="output folder (results.csv, results.parquet, report.html)")
+    p.add_argument("recordings", nargs="+", type=_path)
+    p.add_argument("--out", type=_path, required=True, help="output folder (results.csv, results.parquet, report.html)")
     p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
     p.add_argument("--variant", default="unconstrained", help="the method's variant (as for fit)")
     g = p.add_mutually_exclusive_group()
@@ -235,25 +251,27 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (the dask extra)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted batch in the same folder")
     p.add_argument("--holm", action="store_true", help="Holm-correct the curl p-values across the batch")
-    p.add_argument("--alpha", type=_fraction, default=0.05)
+    p.add_argument("--strict", action="store_true",
+                   help="a recording whose fit warns becomes an error row (and the command exits 2)")
+    p.add_argument("--alpha", type=_ALPHA, default=0.05)
     p.add_argument("--min-ratio", type=_number(0, 10), default=0.05)
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
     _reader_options(p)
 
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
-    p.add_argument("--protocol", help="a ramp-and-hold schedule file (default: compare candidate protocols)")
+    p.add_argument("--protocol", type=_path, help="a ramp-and-hold schedule file (default: compare candidate protocols)")
     p.add_argument("--directions", type=_number(2, 360, integer=True), help="build the protocol: number of directions")
     p.add_argument("--amplitude", type=_number(1e-6, 0.1, unit="m"), help="build the protocol: amplitude, m (default 0.008)")
     p.add_argument("--repetitions", type=_number(1, 1000, integer=True), help="build the protocol: repetitions (default 5)")
     p.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), help="build the protocol: hold duration, s (default 0.5)")
-    p.add_argument("--stiffness", help="JSON with K (N/m), or a subject file (its true K); default the demo arm's K")
-    p.add_argument("--force-noise", type=_number(0, 100, lo_open=True, unit="N"), default=0.1, help="force noise RMS, N (default 0.1)")
+    p.add_argument("--stiffness", type=_path, help="JSON with K (N/m), or a subject file (its true K); default the demo arm's K")
+    p.add_argument("--force-noise", type=_number(1e-6, 100, unit="N"), default=0.1, help="force noise RMS, N (default 0.1)")
     p.add_argument("--force-bandwidth", type=_number(0, 1e4, lo_open=True, unit="Hz"), help="force noise corner, Hz (default: white)")
     p.add_argument("--position-noise", type=_number(0, 0.01, unit="m"), default=20e-6, help="encoder noise RMS, m (default 2e-5)")
     p.add_argument("--stiffness-cv", type=_number(0, 1), default=0.0, help="trial-to-trial stiffness variability (CV)")
     p.add_argument("--curl-ratio", type=_number(1e-3, 10), default=0.1, help="the antisym_ratio to detect (default 0.1)")
     p.add_argument("--power", type=_fraction, default=0.9, help="the wanted power (default 0.9)")
-    p.add_argument("--alpha", type=_fraction, default=0.05)
+    p.add_argument("--alpha", type=_ALPHA, default=0.05)
     p.add_argument("--optimal", type=_number(2, 200, integer=True), metavar="N", help="also print D- and curl-optimal directions for N epochs")
     g = p.add_argument_group("cascade design (--cascade: a stochastic protocol, intrinsic and reflex pathways)")
     g.add_argument("--cascade", action="store_true", help="predict the reflex K's SE and the bandwidth that separates a 25-40 ms reflex")
@@ -266,13 +284,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cascade: predict for fits that estimate the delay (the fit's default; slower: 200 simulated fits)")
     g.add_argument("--draws", type=_number(1, 10_000, integer=True),
                    help="cascade: simulated fits the prediction averages (default 200 with --estimate-delay, else 4)")
-    g.add_argument("--reflex-stiffness", metavar="JSON",
+    g.add_argument("--reflex-stiffness", type=_path, metavar="JSON",
                    help="cascade, --estimate-delay: the nominal reflex K ({\"K\": ...}, N/m); its curl is the one tested "
                         "(default: a pure curl at --curl-ratio)")
-    p.add_argument("--json", dest="json_out", help="write the table as JSON")
-    p.add_argument("--plot", help="draw power against curl ratio for the protocols (PNG)")
+    g.add_argument("--max-seconds", type=_number(1, 86400, unit="s"), default=None,
+                   help=f"cascade: refuse a design whose simulated fits would take longer, s (default "
+                        f"{MAX_DESIGN_SECONDS:g}); one estimated over a minute shows a progress bar on a terminal")
+    p.add_argument("--json", dest="json_out", type=_path, help="write the table as JSON")
+    p.add_argument("--plot", type=_path, help="draw power against curl ratio for the protocols (PNG)")
     p.add_argument("--force", action="store_true")
     return parser
+
+
+def _inputs(*paths) -> list[Path]:
+    """The files a command reads, each with its sidecar JSON: no output may be one of them."""
+    return [q for p in paths if p for q in (Path(p), sidecar_path(p))]
 
 
 def _reader_options(p: argparse.ArgumentParser) -> None:
@@ -288,7 +314,7 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--time-source", choices=TIME_SOURCES, help="MCAP: header stamps (default) or log time")
     g.add_argument("--no-crc-check", dest="validate_crcs", action="store_const", const=False, default=None,
                    help="MCAP: skip the chunks' CRC-32 check (a damaged chunk then decodes silently)")
-    g.add_argument("--schedule", help="schedule file giving the epochs of a log without phase labels")
+    g.add_argument("--schedule", type=_path, help="schedule file giving the epochs of a log without phase labels")
     g.add_argument("--units", help="the file's units, e.g. position=mm,force=N,angle=deg (wins over what the file declares)")
     g.add_argument("--arm", choices=("right", "left"), help="KINARM (C3D, exam .zip, exam_load .mat): which arm (default right)")
     g.add_argument("--onset-event", metavar="NAME", help="KINARM: the event marking each perturbation's onset")
@@ -326,6 +352,7 @@ def _cmd_demo(args) -> int:
 
 
 def _cmd_protocol(args) -> int:
+    check_outputs(schedule_files(args.output), force=args.force)
     if args.protocol == "ramp-hold":
         schedule = ramp_and_hold(
             args.directions, args.amplitude, ramp=args.ramp, hold=args.hold, return_time=args.return_time,
@@ -371,8 +398,8 @@ def _cmd_population(args) -> int:
     subjects = draw_population(spread, args.n, seed=args.seed)
     out = Path(args.output)
     paths = [out / f"{s.name}.{args.fmt}" for s in subjects]
-    for p in paths + [out / "population.json"]:
-        check_writable(p, force=args.force)
+    check_outputs([f for p in paths for f in output_files(p)] + [out / "population.json"],
+                  inputs=_inputs(args.spread, args.protocol), force=args.force)
     seeds = [args.seed * 100_003 + i for i in range(args.n)]
     done = []
     with tqdm(total=args.n, unit="subject", disable=not sys.stderr.isatty(), file=sys.stderr) as bar:
@@ -401,6 +428,7 @@ def _cmd_synth(args) -> int:
     if population_only:
         raise UsageError(f"{', '.join(population_only)} appl{'ies' if len(population_only) == 1 else 'y'} to "
                          "'synth population' only")
+    check_outputs(output_files(args.output), inputs=_inputs(args.subject, args.protocol), force=args.force)
     subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
     recording = subject.simulate(schedule, seed=args.seed)
@@ -469,10 +497,8 @@ def _cmd_fit(args) -> int:
     if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
         raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
     # every output is checked before any work, so a refused command leaves nothing behind
-    if args.json_out:
-        check_writable(args.json_out, force=args.force)
-    if args.report:
-        check_writable(Path(args.report) / "report.html", force=args.force)
+    check_outputs([args.json_out, Path(args.report) / "report.html" if args.report else None],
+                  inputs=_inputs(args.recording, args.calibration, args.schedule), force=args.force)
     recording = _read(args)
     fit = _fit_with(args, recording)
     if args.calibration:
@@ -533,13 +559,16 @@ def _cmd_report(args) -> int:
         reader["schedule"] = args.schedule
     result = run_batch(args.recordings, args.out, method=args.method, options=options, workers=args.workers,
                        scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,
-                       alpha=args.alpha, min_ratio=args.min_ratio, reader=reader)
+                       alpha=args.alpha, min_ratio=args.min_ratio, reader=reader, strict=args.strict)
     n = len(result.rows)
     print(f"{args.out}: {n - result.n_failed} of {n} recordings fitted, {result.n_flagged} flagged, "
           f"{result.n_failed} failed; results.csv, results.parquet, report.html")
     for r in result.rows:
         if r.get("error"):
-            print(f"springlike: error: {r['file']}: {r['error']}", file=sys.stderr)
+            print(one_line(f"springlike: error: {shown(r['file'])}: {r['error']}"), file=sys.stderr)
+    if result.n_warned:
+        print(f"springlike: warning: {result.n_warned} of {n} recordings had warnings; see the warnings column",
+              file=sys.stderr)
     return 2 if result.n_failed else 0
 
 
@@ -559,6 +588,8 @@ def _failure(exc: BaseException) -> int:
         return int(exc.code or 0)
     if isinstance(exc, (SpringlikeError, OSError)):
         message, code = f"error: {exc}", 2
+    elif isinstance(exc, Warning):  # --strict: the warning filter raised it
+        message, code = f"error: {exc} (--strict makes every warning an error)", 2
     elif isinstance(exc, MemoryError):
         message, code = "error: out of memory: the input or the options ask for more than this machine holds", 2
     elif isinstance(exc, RecursionError):
@@ -571,7 +602,7 @@ def _failure(exc: BaseException) -> int:
             traceback.print_exception(exc)
     else:
         raise exc
-    print(f"springlike: {message}", file=sys.stderr)
+    print(one_line(f"springlike: {message}"), file=sys.stderr)
     return code
 
 
@@ -587,7 +618,12 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         with warnings.catch_warnings(), contextlib.redirect_stdout(out):
             warnings.simplefilter("default", SpringlikeWarning)
-            warnings.showwarning = lambda message, category, *a, **k: held.append(f"springlike: warning: {message}")
+            if getattr(args, "strict", False) and args.command == "fit":
+                warnings.simplefilter("error")
+                for category in NOT_ABOUT_THE_DATA:
+                    warnings.simplefilter("ignore", category)
+            warnings.showwarning = lambda message, category, *a, **k: held.append(
+                one_line(f"springlike: warning: {message}"))
             code = _COMMANDS[args.command](args)
     except BaseException as exc:
         sys.stdout.write(out.getvalue())

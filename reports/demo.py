@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ident import fit_static
-from protocols import atomic_path, check_writable, ramp_and_hold, to_jsonable, write_csv, write_text
+from protocols import atomic_path, check_outputs, ramp_and_hold, to_jsonable, write_csv, write_text
 from synthetic import LinearSubject
 
 from .plots import plot_stiffness_ellipse
@@ -37,8 +37,7 @@ def run_demo(out: str | Path = "springlike-demo", *, seed: int = 0, force: bool 
     """
     out = Path(out)
     paths = tuple(out / name for name in _FILES)
-    for p in paths:
-        check_writable(p, force=force)  # fail before any work, so nothing is half-written
+    check_outputs(paths, force=force)  # fail before any work, so nothing is half-written
     subject = LinearSubject.from_arm(np.radians(DEMO_POSTURE_DEG), name="demo-arm")
     schedule = ramp_and_hold(seed=seed)
     recording = subject.simulate(schedule, seed=seed)

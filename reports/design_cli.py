@@ -10,7 +10,7 @@ import numpy as np
 from ident.design import (NoiseModel, compare_protocols, default_candidates, optimal_directions, power,
                           predict_static, repetitions_needed)
 from ident.stiffness import Stiffness
-from protocols import SpringlikeError, atomic_path, ramp_and_hold, read_schedule, to_jsonable, write_text
+from protocols import SpringlikeError, atomic_path, check_outputs, ramp_and_hold, read_schedule, to_jsonable, write_text
 
 __all__ = ["run_design", "run_cascade_design", "load_stiffness"]
 
@@ -41,9 +41,57 @@ def load_stiffness(path: str | None, *, only_k: bool = False) -> np.ndarray:
     return np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K)
 
 
+#: A design estimated to take longer than this shows a progress bar (on a terminal), s.
+_PROGRESS_AFTER_S = 60.0
+
+
+def _check_time(args, draws: int) -> None:
+    """Refuse a cascade design whose simulated fits would take longer than --max-seconds, naming the largest
+    --draws (or --duration) that fits."""
+    from ident.design_cascade import TABLE_FITS, design_seconds
+    from protocols.budget import MAX_DESIGN_SECONDS, check_seconds
+
+    limit = MAX_DESIGN_SECONDS if args.max_seconds is None else args.max_seconds
+    est = lambda dur, n: design_seconds(dur, n, estimate_delay=args.estimate_delay, table=not args.estimate_delay)  # noqa: E731
+    seconds = est(args.duration, draws)
+    if seconds <= limit:
+        return
+    fit_draws = int(draws * limit / seconds) if args.estimate_delay else 0
+    if args.estimate_delay and fit_draws >= 1:
+        hint = f"at most --draws {fit_draws} fits in {limit:g} s; or raise --max-seconds"
+    else:
+        lo, hi = 0.0, args.duration  # the longest record that fits, by bisection (the cost rises with it)
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if est(mid, draws) <= limit else (lo, mid)
+        hint = (f"a --duration of at most {lo:.3g} s fits in {limit:g} s; or raise --max-seconds"
+                if lo > 0.001 else "raise --max-seconds")
+    check_seconds(f"design --cascade ({draws + (0 if args.estimate_delay else TABLE_FITS)} simulated fits of "
+                  f"{args.duration:g} s records)", seconds, limit, hint)
+
+
+class _NoBar:
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(seconds: float, total: int):
+    """A tqdm bar on stderr for a design estimated over a minute, when stderr is a terminal."""
+    import sys
+
+    if seconds < _PROGRESS_AFTER_S or not sys.stderr.isatty():
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="fit", desc="simulated fits", file=sys.stderr)
+
+
 def run_cascade_design(args, K: np.ndarray, noise) -> int:
     """``design --cascade``: the reflex pathway's precision on a stochastic protocol, and the bandwidth needed."""
-    from ident.design_cascade import bandwidth_table, predict_cascade
+    from ident.design_cascade import TABLE_FITS, bandwidth_table, design_seconds, predict_cascade
 
     built = [n for n in ("protocol", "directions", "amplitude", "repetitions", "hold", "optimal", "plot")
              if getattr(args, n, None) not in (None, False)]
@@ -61,9 +109,13 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
             raise SpringlikeError(f"{args.reflex_stiffness}: the reflex K has no curl (Kyx = Kxy), so there is no power to predict")
     elif args.estimate_delay:
         reflex = np.array([[0.0, -curl / 2], [curl / 2, 0.0]])  # a pure curl: the weakest reflex with this curl
+    draws = args.draws if args.draws is not None else 200 if args.estimate_delay else 4
+    _check_time(args, draws)
+    bar = _progress(design_seconds(args.duration, draws, estimate_delay=args.estimate_delay,
+                                   table=not args.estimate_delay), draws + (0 if args.estimate_delay else TABLE_FITS))
     des = predict_cascade(K, noise, K_reflex=reflex, rms=args.rms, bandwidth=args.bandwidth, duration=args.duration,
                           delay=args.reflex_delay, kind=args.kind, seed=0, estimate_delay=args.estimate_delay,
-                          draws=args.draws)
+                          draws=draws, on_draw=bar.update)
     print(f"Predicted precision of the cascade (intrinsic and reflex pathways); {args.kind} perturbation, "
           f"{1e3 * args.rms:g} mm RMS, {args.bandwidth:g} Hz, {args.duration:g} s; reflex delay {1e3 * args.reflex_delay:g} ms "
           f"({f'estimated by the fit, {len(des.draws)} simulated fits' if args.estimate_delay else 'given'}); "
@@ -82,9 +134,12 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
         print("this perturbation is too slow to separate the pathways at this delay")
     rows, need = None, None
     if args.estimate_delay:
+        bar.close()
         print("(the bandwidth table assumes the delay given; run without --estimate-delay for it)")
     else:
-        rows = bandwidth_table(K, noise, curl=curl, alpha=args.alpha, rms=args.rms, duration=args.duration, kind=args.kind)
+        rows = bandwidth_table(K, noise, curl=curl, alpha=args.alpha, rms=args.rms, duration=args.duration, kind=args.kind,
+                               on_draw=bar.update)
+        bar.close()
         need = next((r["bandwidth_hz"] for r in rows if r["min_power"] >= args.power), None)
         print()
         print(f"{'bandwidth Hz':>12}  " + "  ".join(f"{d + ' ms':>15}" for d in rows[0]["delays_ms"]) + "   (reflex curl SE / power)")
@@ -106,6 +161,8 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
 
 
 def run_design(args) -> int:
+    check_outputs([args.json_out, args.plot], inputs=[p for p in (args.stiffness, args.protocol, args.reflex_stiffness) if p],
+                  force=args.force)
     if not args.alpha < args.power:
         raise SpringlikeError(f"--power {args.power:g} must be above --alpha {args.alpha:g}: a test detects no "
                               "effect with probability alpha, so a smaller power asks for nothing")
@@ -117,6 +174,9 @@ def run_design(args) -> int:
                        position_rms=args.position_noise, stiffness_cv=args.stiffness_cv)
     if args.cascade:
         return run_cascade_design(args, K, noise)
+    if args.max_seconds is not None:
+        raise SpringlikeError("--max-seconds bounds the simulated fits of --cascade; the other designs are computed, "
+                              "not simulated")
     built = any(v is not None for v in (args.directions, args.amplitude, args.repetitions, args.hold))
     if args.protocol and built:
         raise SpringlikeError("give either --protocol or the protocol options (--directions, ...), not both")

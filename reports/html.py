@@ -24,6 +24,9 @@ th { background: #eee; cursor: pointer; }
 td.text { text-align: left; }
 tr.flagged { background: #fff1e6; }
 tr.failed { background: #fde8e8; }
+tr.warned { background: #fffbe0; }
+span.badge { display: inline-block; background: #b35c00; color: #fff; border-radius: 0.6em; padding: 0 0.5em;
+             font-size: 0.8em; font-weight: bold; margin-right: 0.4em; }
 figure { display: inline-block; margin: 0.5em; }
 img.thumb { width: 120px; }
 """
@@ -72,13 +75,14 @@ _BATCH = _ENV.from_string("""<!DOCTYPE html>
 <h1>springlike batch report</h1>
 <p id="summary">{{ n_ok }} of {{ n_total }} recordings fitted ({{ method }});
 <b>{{ n_flagged }}</b> flagged for heteronymous feedback (curl p{% if holm %} Holm-corrected{% endif %} &lt; {{ alpha }}
-and ||Ka||/||Ks|| &ge; {{ min_ratio }}); {{ n_failed }} failed.</p>
+and ||Ka||/||Ks|| &ge; {{ min_ratio }}); {{ n_failed }} failed{% if n_warned %}; <b id="n-warned">{{ n_warned }}</b> with warnings
+(see each row's warnings){% endif %}.</p>
 {% for fig in figures %}<figure><img src="{{ fig.uri }}" alt="{{ fig.caption }}"><figcaption>{{ fig.caption }}</figcaption></figure>
 {% endfor %}
 <table id="results">
 <thead><tr>{% for col in columns %}<th onclick="sortTable({{ loop.index0 }})">{{ col }}</th>{% endfor %}<th>ellipse</th></tr></thead>
 <tbody>
-{% for row in rows %}<tr class="{{ row.css }}">{% for cell in row.cells %}<td class="{{ cell.css }}" data-v="{{ cell.sort }}">{{ cell.text }}</td>{% endfor %}<td>{% if row.thumb %}<img class="thumb" src="{{ row.thumb }}" alt="ellipse">{% endif %}</td></tr>
+{% for row in rows %}<tr class="{{ row.css }}">{% for cell in row.cells %}<td class="{{ cell.css }}" data-v="{{ cell.sort }}">{% if cell.badge %}<span class="badge">{{ cell.badge }}</span>{% endif %}{{ cell.text }}</td>{% endfor %}<td>{% if row.thumb %}<img class="thumb" src="{{ row.thumb }}" alt="ellipse">{% endif %}</td></tr>
 {% endfor %}</tbody></table>
 </body></html>
 """)
@@ -115,11 +119,16 @@ def render_batch_page(rows: list[dict], columns: list[str], *, method: str, alph
         cells = []
         for c in columns:
             text, sort = _fmt(r.get(c))
-            cells.append({"text": text, "sort": sort, "css": "" if isinstance(r.get(c), (int, float)) else "text"})
-        css = "failed" if r.get("error") else ("flagged" if r.get("flag") else "")
+            cell = {"text": text, "sort": sort, "css": "" if isinstance(r.get(c), (int, float)) else "text", "badge": ""}
+            if c == "warnings" and text:
+                n = len(text.split(" | "))
+                cell.update(badge=f"{n} warning{'s' if n > 1 else ''}", css="text warn")
+            cells.append(cell)
+        css = "failed" if r.get("error") else ("flagged" if r.get("flag") else ("warned" if r.get("warnings") else ""))
         body.append({"cells": cells, "css": css, "thumb": r.get("thumbnail")})
     n_failed = sum(1 for r in rows if r.get("error"))
     return _BATCH.render(rows=body, columns=columns, n_total=len(rows), n_ok=len(rows) - n_failed, n_failed=n_failed,
+                         n_warned=sum(1 for r in rows if r.get("warnings")),
                          n_flagged=sum(1 for r in rows if r.get("flag")), method=method, alpha=alpha,
                          min_ratio=min_ratio, holm=holm, figures=[{"uri": figure_data_uri(f), "caption": c}
                                                                    for c, f in figures],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import inspect
 import os
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RecordingError, plain
+from ..errors import RecordingError, SpringlikeError, plain, shown
 from ..quality import warn_on_damage
 from ..recording import Recording
 from .c3d import read_c3d, write_c3d
@@ -23,7 +24,7 @@ from .rosbag import read_bag
 from .tf import parse_pose_frame
 from .units import parse_units
 
-__all__ = ["read_recording", "write_recording", "READERS", "WRITERS", "LFS_POINTER"]
+__all__ = ["read_recording", "write_recording", "output_files", "READERS", "WRITERS", "LFS_POINTER"]
 
 READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap, ".db3": read_bag, ".bag": read_bag,
            "rosbag2 folder": read_bag, ".c3d": read_c3d, ".zip": read_kinarm_zip, ".mat": read_mat}
@@ -109,9 +110,82 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     if extra:
         what = "folders" if suffix == "rosbag2 folder" else f"{suffix} files"
         raise RecordingError(f"{path}: option(s) {', '.join(extra)} do not apply to {what}")
-    recording = reader(path, **given)
+    try:
+        recording = reader(path, **given)
+    except SpringlikeError as exc:
+        raise _naming(exc, path) from None
+    except _damage_classes() as exc:  # a library met damage its reader did not expect: the file's fault, named
+        raise RecordingError(f"{shown(path)}: damaged or not a valid {_format_name(suffix)} ({_damage(exc)})") from None
+    except OSError as exc:
+        raise RecordingError(f"{shown(path)}: cannot be read ({exc.strerror or type(exc).__name__})") from None
     warn_on_damage(recording, str(path))
     return recording
+
+
+def _format_name(suffix: str) -> str:
+    return suffix if suffix == "rosbag2 folder" else f"{suffix} file"
+
+
+@functools.cache
+def _damage_classes() -> tuple[type[BaseException], ...]:
+    """The exceptions by which libraries say a file is damaged (evaluated only once an exception is raised)."""
+    import lzma
+    import sqlite3
+    import struct
+    import zipfile
+    import zlib
+
+    found: tuple[type[BaseException], ...] = (zlib.error, lzma.LZMAError, sqlite3.DatabaseError, struct.error, EOFError,
+                                               UnicodeDecodeError, zipfile.BadZipFile, OverflowError)
+    try:  # rosbags reads sqlite3 bags through apsw, whose errors are its own
+        import apsw
+
+        found += (apsw.Error,)
+    except ImportError:
+        pass
+    return found
+
+
+
+def _damage(exc: BaseException) -> str:
+    """What a library's exception says about the file, in springlike's words."""
+    import sqlite3
+    import zlib
+
+    if isinstance(exc, zlib.error):
+        return "a compressed block does not decompress"
+    if isinstance(exc, sqlite3.DatabaseError) or type(exc).__module__.startswith("apsw"):
+        return "its sqlite3 database is malformed"
+    if isinstance(exc, UnicodeDecodeError):
+        return "text in it is not valid UTF-8"
+    if isinstance(exc, (EOFError,)):
+        return "it ends inside a record"
+    return "a record in it cannot be decoded"
+
+
+def _naming(exc: SpringlikeError, path: Path) -> SpringlikeError:
+    """`exc` with the file named at the start of its message when the message does not name it already."""
+    message = str(exc)
+    if str(path) in message or path.name in message or shown(path) in message:
+        return exc
+    try:
+        named = type(exc)(f"{shown(path)}: {message}")
+    except TypeError:  # an exception class with its own constructor: keep it as it is
+        return exc
+    return named
+
+
+#: The writers that put the metadata in a sidecar JSON beside the data file.
+_SIDECAR_WRITERS = (".csv", ".parquet", ".c3d", ".mat")
+
+
+def output_files(path: str | os.PathLike) -> list[Path]:
+    """Every file `write_recording(rec, path)` writes: the data file and, for the table, C3D and MATLAB
+    writers, its sidecar JSON (so a command can check them all before it does any work)."""
+    from ..jsonutil import sidecar_path
+
+    path = Path(path)
+    return [path, sidecar_path(path)] if path.suffix.lower() in _SIDECAR_WRITERS else [path]
 
 
 def write_recording(recording: Recording, path: str | os.PathLike, **options: Any) -> Path:

@@ -90,8 +90,17 @@ def test_optimal_directions():
         return sigma[0, 0] * c[1, 1] + sigma[1, 1] * c[0, 0]
 
     assert curl_var(c_opt) < 0.9 * curl_var(even)
+    # the analytic optimum of this sigma: D^T D = (n/2) [[1 + z, 0], [0, 1 - z]] minimises
+    # (1 + z + 9 (1 - z)) / (1 - z^2) at z = 1/2, a variance 0.8 of the balanced design's
+    assert curl_var(c_opt) == pytest.approx(0.8 * curl_var(even), rel=1e-6)
     with pytest.raises(DesignError):
         optimal_directions(1)
+    for n in (2, 7, 200):  # any number of epochs, at once (200 took over 5 minutes by Nelder-Mead in n angles)
+        a = np.radians(optimal_directions(n, criterion="D"))
+        u = np.column_stack([np.cos(a), np.sin(a)])
+        np.testing.assert_allclose(u.T @ u, n / 2 * np.eye(2), atol=1e-9)
+        assert curl_var(np.radians(optimal_directions(n, criterion="curl", sigma=sigma))) == pytest.approx(
+            0.8 * curl_var(np.radians(np.arange(n) * 180.0 / n)), rel=1e-6)
 
 
 def test_dynamic_prediction_matches_repeated_fits():

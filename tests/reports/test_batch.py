@@ -102,13 +102,34 @@ def test_fit_report_page(tmp_path, recordings, capsys):
 
 
 def test_dask_cluster_on_loopback(tmp_path, recordings):
+    """The cluster's rows equal the local ones, the warnings column included (issue 24: a damaged sample's
+    warning is kept on Dask too)."""
+    from protocols import read_recording
+
+    from .test_batch_warnings import _spiked
+
     distributed = pytest.importorskip("dask.distributed")
+    damaged = write_recording(_spiked(read_recording(recordings[1])), tmp_path / "damaged.csv")
+    paths = recordings + [damaged]
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True,
                                   dashboard_address=None) as cluster:
-        res = run_batch(recordings, tmp_path / "dask", scheduler=cluster.scheduler_address)
-    local = run_batch(recordings, tmp_path / "local", workers=1)
+        res = run_batch(paths, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    local = run_batch(paths, tmp_path / "local", workers=1)
     assert [r["Kxx"] for r in res.rows] == [r["Kxx"] for r in local.rows]
+    assert [r["warnings"] for r in res.rows] == [r["warnings"] for r in local.rows]
+    assert "isolated spike" in res.rows[-1]["warnings"] and res.n_warned >= 1
     assert res.n_failed == 1
+
+
+def test_an_unreachable_scheduler_is_refused_before_anything_is_made(tmp_path, recordings, capsys):
+    """Issue 24: `--scheduler tcp://127.0.0.1:1` (nobody listening) left progress.jsonl behind, so the next
+    run was refused as 'holds an earlier batch'."""
+    pytest.importorskip("dask.distributed")
+    out = tmp_path / "never"
+    assert main(["report", str(recordings[0]), "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler tcp://127.0.0.1:1: no Dask scheduler answered" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 def _chromium() -> str | None:

@@ -29,7 +29,10 @@ def test_protocol_options_are_bounded(tmp_path, capsys, argv, match):
     (["--curl-ratio", "0"], "--curl-ratio: expected a number in [0.001, 10]"),
     (["--curl-ratio", "-1"], "--curl-ratio: expected a number in [0.001, 10]"),
     (["--curl-ratio", "nan"], "--curl-ratio: expected a number in [0.001, 10]"),
-    (["--force-noise", "0"], "--force-noise: expected a number in (0, 100] N"),
+    (["--force-noise", "0"], "--force-noise: expected a number in [1e-06, 100] N"),
+    (["--force-noise", "1e-300"], "--force-noise: expected a number in [1e-06, 100] N"),  # was a ZeroDivisionError
+    (["--alpha", "1e-320"], "--alpha: expected a number in [1e-12, 0.5]"),
+    (["--max-seconds", "5"], "--max-seconds bounds the simulated fits of --cascade"),
     (["--directions", "0"], "--directions: expected an integer in [2, 360]"),
     (["--repetitions", "0"], "--repetitions: expected an integer in [1, 1000]"),
     (["--optimal", "1e6"], "--optimal: expected an integer in [2, 200]"),
@@ -50,6 +53,8 @@ def test_design_of_a_zero_stiffness_is_a_clear_error(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, match", [
     (["--min-ratio", "-1"], "--min-ratio: expected a number in [0, 10]"),
+    (["--alpha", "1e-320"], "--alpha: expected a number in [1e-12, 0.5]"),  # leaked "invalid value encountered in log"
+    (["--alpha", "0.7"], "--alpha: expected a number in [1e-12, 0.5]"),
     (["--min-ratio", "inf"], "--min-ratio: expected a number in [0, 10]"),
     (["--method", "dynamic", "--delay", "nan"], "--delay: expected a number in [-1, 1] s"),
     (["--handle-mass", "0.3"], "--handle-mass applies to the dynamic, frf and irf methods"),
@@ -138,3 +143,23 @@ def test_a_failing_command_says_one_line_even_after_a_warning(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "springlike: warning:" in captured.err and "dropped that epoch" in captured.err
     assert "springlike static fit" in captured.out
+
+
+def test_design_is_bounded_in_time(capsys):
+    """Issue 24, item 5: `--optimal 200` gave no output after 5 minutes and `--cascade --estimate-delay
+    --draws 10000` would have taken about 30 minutes with no warning. The first is now computed over the two
+    numbers it depends on; the second is refused, before any work, with the largest --draws that fits."""
+    assert main(["design", "--cascade", "--estimate-delay", "--draws", "10000"]) == 2
+    line = _one_line_error(capsys, "simulated fits of 30 s records) would take about")
+    assert "more than the limit of 600 s (--max-seconds); at most --draws" in line
+    assert main(["design", "--cascade", "--duration", "3600"]) == 2
+    _one_line_error(capsys, "a --duration of at most")
+    assert main(["design", "--optimal", "200"]) == 0
+    assert "D-optimal directions for 200 epochs" in capsys.readouterr().out
+
+
+def test_design_with_the_quietest_noise_and_no_encoder_noise(capsys):
+    """--force-noise near 0 with --position-noise 0 failed in the root finding ('f(a) and f(b) must have
+    different signs', exit 1)."""
+    assert main(["design", "--force-noise", "1e-6", "--position-noise", "0"]) == 0
+    assert "min ratio" in capsys.readouterr().out

@@ -114,6 +114,8 @@ def _fit_damaged(capsys, path, good, kind):
     out = path.with_name("fit.json")
     code = main(["fit", str(path), "--json", str(out)])
     err = _check(capsys, code)
+    if code == 2:
+        assert path.name in err, err  # every error line names the file (ten MCAP messages did not)
     if code == 0 and "warning" not in err:
         fit = json.loads(out.read_text())
         K, K0 = np.array(fit["K"]), np.array(good["K"])
@@ -187,3 +189,77 @@ def test_fit_options(tmp_path_factory, capsys, intact, method, data):
     opts = data.draw(st.dictionaries(st.sampled_from(FIT_OPTIONS[method]), NUMBERS, max_size=3))
     argv = ["fit", str(folder / "rec.csv"), "--method", method] + [x for k, v in opts.items() for x in (k, str(v))]
     _check(capsys, main(argv))
+
+
+def _bag_files(folder, rec):
+    """`rec` as a rosbag2 sqlite3 file and a ROS 1 bag, written by rosbags (tests/protocols/bag_helpers)."""
+    import shutil
+
+    from tests.protocols.bag_helpers import messages, write_rosbag1, write_rosbag2
+
+    write_rosbag2(messages(rec), folder / "bag2")
+    shutil.copy(next((folder / "bag2").glob("*.db3")), folder / "rec.db3")
+    write_rosbag1(messages(rec, ros1=True), folder / "rec.bag")
+    return {".db3": (folder / "rec.db3").read_bytes(), ".bag": (folder / "rec.bag").read_bytes()}
+
+
+@pytest.fixture(scope="module")
+def intact_formats(tmp_path_factory):
+    """One intact recording in every other format a reader takes, with the intact fit of each."""
+    from protocols import ramp_and_hold, write_recording
+    from synthetic import LinearSubject
+
+    folder = tmp_path_factory.mktemp("formats")
+    rec = LinearSubject.from_arm(np.radians([45.0, 90.0])).simulate(ramp_and_hold(repetitions=2, seed=3), seed=3)
+    files = {}
+    for suffix in (".mat", ".c3d", ".parquet"):
+        path = write_recording(rec, folder / f"rec{suffix}")
+        files[suffix] = (path.read_bytes(), path.with_suffix(".json").read_bytes())
+        path.with_suffix(".json").unlink()
+    files.update({k: (v, None) for k, v in _bag_files(folder, rec).items()})
+    fits = {}
+    for suffix, (data, side) in files.items():
+        sub = folder / suffix[1:]
+        sub.mkdir()
+        (sub / f"rec{suffix}").write_bytes(data)
+        if side:
+            (sub / "rec.json").write_bytes(side)
+        assert main(["fit", str(sub / f"rec{suffix}"), "--json", str(sub / "fit.json")]) == 0
+        fits[suffix] = json.loads((sub / "fit.json").read_text())
+    return _Intact((files, fits))
+
+
+@FUZZ
+@given(suffix=st.sampled_from([".mat", ".c3d", ".parquet", ".db3", ".bag"]),
+       kind=st.sampled_from(["flip", "flip", "truncate", "zero_run"]), where=st.floats(0.0, 1.0), bit=st.integers(0, 7))
+def test_damaged_lab_files(tmp_path_factory, capsys, intact_formats, suffix, kind, where, bit):
+    """Issue 24, item 4: byte flips, truncations and zeroed runs of a MATLAB (compressed), C3D, Parquet,
+    sqlite3 bag and ROS 1 bag file. A compressed .mat gave 'internal error: Error -3 while decompressing
+    data' (24 of 42 mutants) and a sqlite3 bag 'CorruptError: database disk image is malformed' (3 of 42):
+    now exit 2 naming the file, or a fit that is the intact one within its errors unless it warns."""
+    files, fits = intact_formats
+    data, side = files[suffix]
+    data = bytearray(data)
+    if kind == "flip":
+        data[int(where * (len(data) - 1))] ^= 1 << bit
+    elif kind == "truncate":
+        data = data[: int(where * len(data))]
+    else:
+        start = int(where * (len(data) - 1))
+        data[start : start + 64] = bytes(len(data[start : start + 64]))
+    folder = tmp_path_factory.mktemp("lab")
+    path = folder / f"rec{suffix}"
+    path.write_bytes(bytes(data))
+    if side:
+        (folder / "rec.json").write_bytes(side)
+    out = folder / "fit.json"
+    code = main(["fit", str(path), "--json", str(out)])
+    err = _check(capsys, code)
+    if code == 2:
+        assert str(path) in err, err  # every error line names the file
+    elif "warning" not in err:
+        fit = json.loads(out.read_text())
+        good = fits[suffix]
+        K, K0 = np.array(fit["K"]), np.array(good["K"])
+        se = np.maximum(np.array(good["K_se"]), np.array(fit["K_se"]))
+        assert np.all(np.abs(K - K0) <= 4 * se + 1e-9), (suffix, kind, K - K0, se)
