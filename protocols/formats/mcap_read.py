@@ -38,11 +38,12 @@ from ..errors import DataWarning, RecordingError, TruncatedFileWarning
 from ..metadata import validate_metadata
 from .mcap_scan import McapIndex, iter_chunks, message_fields, open_index
 from ..recording import Recording
-from .tf import TF_TYPE, TransformBuffer
-from .streams import GrowingArray, Streams, assemble, select_topic, topics_text
-from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_joint_state_fixed, decode_stamped
+from .tf import TF_TYPE
+from .streams import Streams, assemble, select_topic, topics_text
+from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE
+from .ros2_decode import ChannelBuffers, cdr_frame_id, decode_batch, streams_of
 
-__all__ = ["read_mcap", "TIME_SOURCES", "METADATA_NAME"]
+__all__ = ["read_mcap", "mcap_streams", "TIME_SOURCES", "METADATA_NAME", "cdr_frame_id"]
 
 TIME_SOURCES = ("header", "log")
 METADATA_NAME = "springlike"
@@ -69,71 +70,10 @@ def _all_roles(idx: McapIndex, force_topic, pose_topic, joint_topic, phase_topic
             for role in _ROLES}
 
 
-class _Streams:
-    """Per-channel decoded values, appended chunk by chunk into buffers that grow in place.
-
-    Only what the Recording needs is kept: one time base (header stamps or log
-    times), x and y (z too for a force that TF will rotate), and the running
-    range of the handle's z for the planarity check.
-    """
-
-    def __init__(self, source: str, *, pick: int = 0, counts: dict[int, int] | None = None) -> None:
-        self.times: dict[int, GrowingArray] = {}
-        self.values: dict[int, list[GrowingArray]] = {}  # per channel, one buffer per part that `add` is given
-        self.z_range: dict[int, tuple[float, float]] = {}
-        self.frames: dict[int, str] = {}  # each stamped channel's header.frame_id (its first message's)
-        self.transforms = TransformBuffer(source)
-        self.pick, self.counts = pick, counts or {}
-
-    def add(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, *parts: np.ndarray) -> None:
-        """Append one chunk's messages of channel `cid`: the chosen time base and each part's values."""
-        if cid not in self.times:
-            hint = self.counts.get(cid, 0)
-            self.times[cid] = GrowingArray(np.int64, 0, hint)
-            self.values[cid] = [GrowingArray(np.float64, 0, hint) for _ in parts]
-        self.times[cid].append(stamps if self.pick == 0 else log_t)
-        for buf, part in zip(self.values[cid], parts):
-            buf.append(part)
-
-    def add_pose(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray) -> None:
-        """x and y kept as two columns (interpolated one at a time), z as its range."""
-        if values.shape[0]:
-            lo, hi = float(values[:, 2].min()), float(values[:, 2].max())
-            old = self.z_range.get(cid, (lo, hi))
-            self.z_range[cid] = (min(lo, old[0]), max(hi, old[1]))
-        self.add(cid, stamps, log_t, values[:, 0], values[:, 1])
-
-    def get(self, ids: list[int], *empty: tuple[int, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
-        """(times ns, [values of each part]) of the channels `ids`, in their order; the buffers are handed
-        over, not copied, when there is one channel. `empty`: each part's shape when no message came."""
-        ids = [cid for cid in ids if cid in self.times]
-        if not ids:
-            return np.zeros(0, np.int64), [np.zeros(shape) for shape in empty]
-        times = [self.times.pop(cid).take() for cid in ids]
-        parts = [[buf.take() for buf in self.values.pop(cid)] for cid in ids]
-        if len(ids) == 1:
-            return times[0], parts[0]
-        return np.concatenate(times), [np.concatenate([p[k] for p in parts]) for k in range(len(empty))]
-
-    def z_of(self, ids: list[int]) -> tuple[float, float] | None:
-        ranges = [self.z_range[cid] for cid in ids if cid in self.z_range]
-        return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else None
-
-
 def _generic_decoder(schema):
     from mcap_ros2.decoder import DecoderFactory
 
     return DecoderFactory().decoder_for("cdr", schema)
-
-
-def cdr_frame_id(buf: np.ndarray, data: int, size: int) -> str:
-    """header.frame_id of one little-endian CDR stamped message ('' when it cannot be read)."""
-    if size < 16:
-        return ""
-    n = int(np.frombuffer(buf[data + 12 : data + 16].tobytes(), "<u4")[0])
-    if n < 1 or 16 + n > size:
-        return ""
-    return buf[data + 16 : data + 15 + n].tobytes().decode(errors="replace")
 
 
 def _tf_channels(idx: McapIndex) -> list[int]:
@@ -142,9 +82,9 @@ def _tf_channels(idx: McapIndex) -> list[int]:
 
 
 def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False, *, pick: int = 0,
-                 force_width: int = 2) -> tuple[_Streams, dict[int, list]]:
+                 force_width: int = 2) -> tuple[ChannelBuffers, dict[int, list]]:
     counts = idx.channel_counts if log_range is None else None  # exact sizes for a whole-file read
-    streams, strings = _Streams(str(idx.path), pick=pick, counts=counts), {}
+    streams, strings = ChannelBuffers(str(idx.path), pick=pick, counts=counts), {}
     decoders: dict[int, Any] = {}
     for chunk in iter_chunks(idx, log_range if "tf" not in want.values() else None):
         for cid, offs in chunk.offsets.items():
@@ -156,45 +96,14 @@ def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = Fal
             if role is None or offs.size == 0:
                 continue
             log_t, data, size = message_fields(chunk.buf, offs)
-            schema = idx.schemas[idx.channels[cid].schema_id]
-            if role == "tf":
-                dec = decoders.setdefault(cid, _generic_decoder(schema))
-                static = idx.channels[cid].topic.endswith("tf_static")
-                for d, sz in zip(data, size):
-                    streams.transforms.add_message(dec(chunk.buf[d : d + sz].tobytes()), static)
-                continue
-            if role in ("force", "pose"):
-                if cid not in streams.frames:
-                    streams.frames[cid] = cdr_frame_id(chunk.buf, int(data[0]), int(size[0]))
-                stamps, values, ok = decode_stamped(chunk.buf, data, size, 3)
-                if not ok.all():
-                    dec = decoders.setdefault(cid, _generic_decoder(schema))
-                    for i in np.flatnonzero(~ok):
-                        msg = dec(chunk.buf[data[i] : data[i] + size[i]].tobytes())
-                        stamps[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                        vec = msg.wrench.force if role == "force" else (
-                            msg.pose.position if hasattr(msg, "pose") else msg.point)
-                        values[i] = (vec.x, vec.y, vec.z)
-                if role == "force":
-                    streams.add(cid, stamps, log_t, values[:, :force_width])
-                else:
-                    streams.add_pose(cid, stamps, log_t, values)
-            elif role == "joint":
-                fixed = decode_joint_state_fixed(chunk.buf, data, size)
-                if fixed is None:
-                    dec = decoders.setdefault(cid, _generic_decoder(schema))
-                    msgs = [dec(chunk.buf[d : d + s].tobytes()) for d, s in zip(data, size)]
-                    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs], np.int64)
-                    k = {len(m.position) for m in msgs}
-                    if len(k) != 1:
-                        raise RecordingError(f"{idx.path}: JointState messages carry different numbers of joints {sorted(k)}")
-                    fixed = (stamps, np.array([list(m.position) for m in msgs], dtype=float))
-                streams.add(cid, fixed[0], log_t, fixed[1])  # (messages, joints)
-            else:  # phase markers: few messages
-                for d, s, lt in zip(data, size, log_t):
-                    raw = chunk.buf[d : d + s].tobytes()
-                    n = int(np.frombuffer(raw, "<u4", 1, 4)[0]) if len(raw) >= 8 else 0
-                    strings.setdefault(cid, []).append((int(lt), raw[8 : 8 + max(n - 1, 0)].decode(errors="replace")))
+
+            def decoder(cid=cid):
+                if cid not in decoders:
+                    decoders[cid] = _generic_decoder(idx.schemas[idx.channels[cid].schema_id])
+                return decoders[cid]
+
+            decode_batch(streams, strings, cid, role, chunk.buf, data, size, log_t, decoder, source=str(idx.path),
+                         force_width=force_width, static=idx.channels[cid].topic.endswith("tf_static"))
     return streams, strings
 
 
@@ -375,20 +284,8 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
                                                                          use_log=time_source == "log")
         return Streams(source=source, force_t=stamps_f, force=force, pose_t=stamps_p, pose=pos, joints=joints,
                        markers=markers, meta=meta, t0=t0, time_source="json", declared_units={})
-    f_t, (force,) = streams.get(roles["force"], (0, force_width))
-    out = Streams(source=source, force_t=f_t, force=force, meta=meta, t0=t0,
-                  time_source=time_source, markers=[m for cid in roles["phase"] for m in strings.get(cid, [])])
-    if roles["pose"] and pose_frame is None:
-        out.pose_z_range = streams.z_of(roles["pose"])
-        out.pose_t, out.pose = streams.get(roles["pose"], (0,), (0,))
-    if roles["joint"]:
-        j_t, (q,) = streams.get(roles["joint"], (0, 0))
-        if q.size:
-            out.joints = (j_t, q)
-    if pose_frame is not None:
-        out.transforms = streams.transforms
-        out.force_frame = streams.frames.get(roles["force"][0], "") if roles["force"] else ""
-    return out
+    return streams_of(streams, roles, strings, source=source, meta=meta, t0=t0, time_source=time_source,
+                      force_width=force_width, pose_frame=pose_frame)
 
 
 def _assemble_json(idx: McapIndex, msgs, columns: dict[str, str], t0, source: str, *, use_log: bool = False):

@@ -3,12 +3,13 @@
 - A rosbag2 folder is read in the order its ``metadata.yaml`` lists the files
   (``ros2 bag record --max-bag-size`` writes several). With MCAP storage each
   file goes through springlike's own MCAP reader (the fast path); with sqlite3
-  storage (``.db3``, the default before Iron) the messages come from rosbags.
-  A folder without ``metadata.yaml`` is accepted when it holds one .mcap file.
-- A single ``.db3`` file and a ROS 1 ``.bag`` are read through rosbags'
-  AnyReader.
+  storage (``.db3``, the default before Iron) through `sqlite_bag` (the
+  standard library's sqlite3 and the same numpy CDR gathers). A folder
+  without ``metadata.yaml`` is accepted when it holds one .mcap file.
+- A single ``.db3`` file goes through `sqlite_bag` too; a ROS 1 ``.bag``
+  through rosbags' AnyReader.
 
-Through rosbags the raw payloads of the force and pose topics are gathered
+For ROS 1, through rosbags the raw payloads of the force and pose topics are gathered
 into one buffer per topic and decoded by numpy gathers, as the MCAP fast path
 does (little-endian CDR for ROS 2; for ROS 1 a header ``uint32 seq, uint32
 sec, uint32 nsec, string frame_id`` without padding, then float64s);
@@ -31,6 +32,7 @@ from ..recording import Recording
 from .mcap_read import TIME_SOURCES, cdr_frame_id, mcap_streams
 from .mcap_scan import gather
 from .ros2_cdr import FORCE_TYPE, JOINT_TYPE, POSE_TYPES, STRING_TYPE, decode_stamped
+from .sqlite_bag import sqlite_streams
 from .streams import Streams, assemble, merge_streams, select_topic
 from .tf import TF_TYPE, TransformBuffer
 
@@ -40,8 +42,9 @@ _ROLES = {"force": (FORCE_TYPE,), "pose": POSE_TYPES, "joint": (JOINT_TYPE,), "p
 _MARGIN_NS = 1_000_000_000
 
 
-def bag_files(folder: Path) -> tuple[str, list[Path]]:
-    """(storage identifier, files in recording order) of a rosbag2 folder, from its metadata.yaml."""
+def bag_files(folder: Path) -> tuple[str, list[Path], int | None]:
+    """(storage identifier, files in recording order, starting time ns or None) of a rosbag2 folder, from its
+    metadata.yaml."""
     from ruamel.yaml import YAML
     from ruamel.yaml.error import YAMLError
 
@@ -50,14 +53,16 @@ def bag_files(folder: Path) -> tuple[str, list[Path]]:
         info = YAML(typ="safe").load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
         storage = str(info["storage_identifier"])
         files = [folder / str(p) for p in info["relative_file_paths"]]
-    except (OSError, YAMLError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        starting = (info.get("starting_time") or {}).get("nanoseconds_since_epoch")
+        start_ns = int(starting) if isinstance(starting, int) and info.get("message_count") else None
+    except (OSError, YAMLError, KeyError, TypeError, UnicodeDecodeError, AttributeError) as exc:
         raise RecordingError(f"{meta_path}: not a readable rosbag2 metadata.yaml ({type(exc).__name__}: {exc})") from None
     if not files:
         raise RecordingError(f"{meta_path}: lists no storage files")
     missing = [p.name for p in files if not p.is_file()]
     if missing:
         raise RecordingError(f"{folder}: metadata.yaml lists {', '.join(missing)}, which the folder does not hold")
-    return storage, files
+    return storage, files, start_ns
 
 
 def read_bag(path: str | os.PathLike, *, force_topic: str | None = None, pose_topic: str | None = None,
@@ -74,8 +79,9 @@ def read_bag(path: str | os.PathLike, *, force_topic: str | None = None, pose_to
     topics = dict(force_topic=force_topic, pose_topic=pose_topic, joint_topic=joint_topic, phase_topic=phase_topic)
     ranged = start is not None or end is not None
     if path.is_dir():
+        start_ns = None
         if (path / "metadata.yaml").is_file():
-            storage, files = bag_files(path)
+            storage, files, start_ns = bag_files(path)
         else:
             files = sorted(path.glob("*.mcap"))
             if len(files) != 1:
@@ -90,9 +96,13 @@ def read_bag(path: str | os.PathLike, *, force_topic: str | None = None, pose_to
             if len(parts) > 1:
                 streams.meta = parts[0].meta or read_sidecar(path)
         elif storage == "sqlite3":
-            streams = _any_streams(path, time_source, start, end, pose_frame, **topics)
+            streams = sqlite_streams(files, source=str(path), start_ns=start_ns, time_source=time_source, start=start,
+                                     end=end, pose_frame=pose_frame, sidecar=path, **topics)
         else:
             raise RecordingError(f"{path}: rosbag2 storage {storage!r} is not supported; expected mcap or sqlite3")
+    elif path.suffix.lower() == ".db3":
+        streams = sqlite_streams([path], source=str(path), time_source=time_source, start=start, end=end,
+                                 pose_frame=pose_frame, **topics)
     else:
         streams = _any_streams(path, time_source, start, end, pose_frame, **topics)
     return assemble(streams, start=start, end=end, force_sign=force_sign, planar_tol=planar_tol, units=units,
@@ -119,6 +129,7 @@ def _open_any(path: Path):
 
 
 def _any_streams(path: Path, time_source: str, start, end, pose_frame, **topics) -> Streams:
+    from rosbags.highlevel import AnyReaderError
     from rosbags.rosbag1 import ReaderError as Ros1Error
     from rosbags.rosbag2 import ReaderError as Ros2Error
 
@@ -129,8 +140,8 @@ def _any_streams(path: Path, time_source: str, start, end, pose_frame, **topics)
         raise
     except sqlite3.DatabaseError as exc:
         raise RecordingError(f"{path}: corrupt sqlite3 database ({exc})") from None
-    except (Ros1Error, Ros2Error, ValueError, KeyError, IndexError, AssertionError, EOFError) as exc:
-        raise RecordingError(f"{path}: corrupt bag ({type(exc).__name__}: {exc})") from None
+    except (AnyReaderError, Ros1Error, Ros2Error, ValueError, KeyError, IndexError, AssertionError, EOFError) as exc:
+        raise RecordingError(f"{path}: corrupt bag (a message cannot be decoded: {type(exc).__name__})") from None
     finally:
         reader.close()
 

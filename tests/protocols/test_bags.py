@@ -164,3 +164,55 @@ def test_cli_reads_bags_with_tf_and_refuses_bad_reader_options(tmp_path, recordi
     with pytest.warns(DataWarning, match="declares position in m, but --units says mm"):
         rec = read_recording(bag, pose_frame="base_link:tool0", units="position=mm")
     np.testing.assert_allclose(rec.position, 1e-3 * read_recording(bag, pose_frame="base_link:tool0").position)
+
+
+def _through_rosbags(path, **options):
+    """The recording as the reader before issue 28 built it: rosbags' AnyReader, message by message."""
+    from protocols.formats.rosbag import _any_streams
+    from protocols.formats.streams import assemble
+
+    topics = {k: options.pop(k, None) for k in ("force_topic", "pose_topic", "joint_topic", "phase_topic")}
+    streams = _any_streams(path, options.get("time_source", "header"), options.get("start"), options.get("end"),
+                           None, **topics)
+    return assemble(streams, start=options.get("start"), end=options.get("end"),
+                    ranged_read=options.get("start") is not None or options.get("end") is not None)
+
+
+@pytest.mark.parametrize("options", [{}, {"time_source": "log"}, {"start": 1.0, "end": 3.5}])
+def test_sqlite3_reader_equals_the_rosbags_reader_to_the_bit(tmp_path, msgs, options):
+    """Issue 28, item 3: .db3 files are read with the standard library's sqlite3 and the MCAP path's numpy
+    gathers; the recording is the one rosbags' message-by-message reader gave, to the last bit."""
+    import warnings
+
+    db = write_rosbag2(msgs, tmp_path / "bag", "sqlite3") / "bag.db3"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DataWarning)  # a range that cuts an epoch warns in both
+        new, old = read_recording(db, **options), _through_rosbags(db, **dict(options))
+    for name in ("t", "position", "force", "phase", "epoch"):
+        np.testing.assert_array_equal(getattr(new, name), getattr(old, name), err_msg=name)
+
+
+def test_split_sqlite3_bag_without_type_definitions(tmp_path, msgs, recording, csv_K):
+    """Issue 25, item 5: rosbag2's own split test bag carries no type definitions, and rosbags refused it
+    ('Bag contains no type definitions. Instantiate AnyReader with a default_typestore argument'). The
+    fixed-layout messages need none; the bag is read as the one with definitions."""
+    with_defs = read_recording(write_split(msgs, tmp_path / "defs", parts=3))
+    split = write_split(msgs, tmp_path / "split", parts=3)
+    for db in split.glob("*.db3"):
+        with sqlite3.connect(db) as conn:
+            conn.execute("DROP TABLE IF EXISTS message_definitions")
+            conn.execute("UPDATE topics SET type_description_hash = ''")
+    text = (split / "metadata.yaml").read_text()
+    (split / "metadata.yaml").write_text(text.replace("type_description_hash", "unused_hash"))
+    rec = read_recording(split)
+    np.testing.assert_array_equal(rec.force, with_defs.force)
+    np.testing.assert_array_equal(rec.position, with_defs.position)
+    _check(rec, recording, csv_K)
+
+
+def test_a_bag_without_a_force_topic_says_so_in_its_own_words(tmp_path, msgs):
+    """No third-party advice reaches the user: the error names what the bag holds and what is missing."""
+    bag = write_rosbag2([m for m in msgs if m[0] != "/ft"], tmp_path / "bag", "sqlite3")
+    with pytest.raises(RecordingError, match=r"no geometry_msgs/msg/WrenchStamped topic for the force; topics are:") as err:
+        read_recording(bag)
+    assert "AnyReader" not in str(err.value) and "typestore" not in str(err.value)
