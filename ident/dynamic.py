@@ -102,6 +102,21 @@ _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stenc
 _D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
 
 
+def _differences(shifted: list[NDArray], dt: float) -> tuple[NDArray, NDArray]:
+    """The fourth-order central first and second differences from the five shifted series x(i - 2)..x(i + 2),
+    summed term by term (a stack of the five shifted copies took 5 times the series' memory)."""
+    v = np.zeros_like(shifted[0])
+    a = np.zeros_like(shifted[0])
+    for c1, c2, z in zip(_D1, _D2, shifted):
+        if c1:
+            v += c1 * z
+        if c2:
+            a += c2 * z
+    v /= dt
+    a /= dt * dt
+    return v, a
+
+
 def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 2,
                         at: NDArray | None = None):
     """Zero-phase low-pass of position and force with one filter, then fourth-order central differences.
@@ -121,21 +136,18 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
     if n < 16:
         raise RecordingError(f"{n} samples are too few to filter and differentiate")
     sos = signal.butter(order, cutoff, fs=rate, output="sos")
-    stacked = np.empty((2 if f is None else 4, n))
-    stacked[:2] = x.T
-    if f is not None:
-        stacked[2:] = f.T
-    both = signal.sosfiltfilt(sos, stacked, axis=-1)  # (4, n): contiguous rows filter fastest
+    both = np.empty((2 if f is None else 4, n))  # (4, n): contiguous rows
+    for row, column in enumerate([x[:, 0], x[:, 1]] + ([] if f is None else [f[:, 0], f[:, 1]])):
+        both[row] = signal.sosfiltfilt(sos, column)  # a channel at a time: the filter's copies are of one channel
     idx = np.arange(2, n - 2) if at is None else np.asarray(at)
     steps = np.diff(idx)
     if idx.size > 1 and np.all(steps == steps[0]):  # a regular grid: strided views instead of gathers
         lo, st = int(idx[0]), int(steps[0])
         hi = int(idx[-1]) + 1
-        shifted = np.stack([both[:2, lo + k : hi + k : st] for k in range(-2, 3)])
+        shifted = [both[:2, lo + k : hi + k : st] for k in range(-2, 3)]
     else:
-        shifted = np.stack([both[:2, idx + k] for k in range(-2, 3)])  # (5, 2, m)
-    v = np.tensordot(_D1, shifted, axes=1) / dt
-    a = np.tensordot(_D2, shifted, axes=1) / (dt * dt)
+        shifted = [both[:2, idx + k] for k in range(-2, 3)]  # 5 x (2, m)
+    v, a = _differences(shifted, dt)
     ff = None if f is None else both[2:]
     if at is not None:
         return both[:2, idx].T, v.T, a.T, None if ff is None else ff[:, idx].T

@@ -162,22 +162,28 @@ class FrfFit(KbmFitMixin):
 _SEGMENT_BLOCK = 32
 
 
-def _cross_spectra(x: NDArray, fs: float, nperseg: int, noverlap: int, window: str):
-    """Every cross-spectrum of the columns of x (n, c): (frequencies, G (n_f, c, c)), G[f, j, i] =
-    scipy.signal.csd(x_j, x_i)'s one-sided density (Welch: linear detrending, the window, mean over segments).
-    Each channel's segments are transformed once, a block of segments at a time, where a csd call per pair
-    transforms both of its channels again."""
+def _cross_spectra(x, fs: float, nperseg: int, noverlap: int, window: str):
+    """Every cross-spectrum of the columns of x (n, c), or of a list of (n, c_k) arrays taken side by side (no
+    copy of them all is made): (frequencies, G (n_f, c, c)), G[f, j, i] = scipy.signal.csd(x_j, x_i)'s
+    one-sided density (Welch: linear detrending, the window, mean over segments). Each channel's segments are
+    transformed once, a block of segments at a time, where a csd call per pair transforms both of its channels
+    again."""
+    parts = [np.asarray(a) for a in (x if isinstance(x, (list, tuple)) else [x])]
+    parts = [a[:, None] if a.ndim == 1 else a for a in parts]
+    c = sum(a.shape[1] for a in parts)
     win = signal.get_window(window, nperseg)
     step = nperseg - noverlap
-    segs = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=0)[::step]  # (n_seg, c, nperseg), a view
+    views = [np.lib.stride_tricks.sliding_window_view(a, nperseg, axis=0)[::step] for a in parts]  # (n_seg, c_k, nperseg)
+    n_seg = views[0].shape[0]
     weight = np.full(nperseg // 2 + 1, 2.0)  # one-sided: every bin but 0 (and Nyquist, for an even length) twice
     weight[0] = 1.0
     if nperseg % 2 == 0:
         weight[-1] = 1.0
-    scale = weight / (fs * np.sum(win**2) * segs.shape[0])
-    total = np.zeros((weight.size, x.shape[1], x.shape[1]), dtype=complex)
-    for lo in range(0, segs.shape[0], _SEGMENT_BLOCK):
-        spec = np.fft.rfft(signal.detrend(segs[lo:lo + _SEGMENT_BLOCK], type="linear", axis=-1) * win, axis=-1)
+    scale = weight / (fs * np.sum(win**2) * n_seg)
+    total = np.zeros((weight.size, c, c), dtype=complex)
+    for lo in range(0, n_seg, _SEGMENT_BLOCK):
+        block = np.concatenate([v[lo:lo + _SEGMENT_BLOCK] for v in views], axis=1)
+        spec = np.fft.rfft(signal.detrend(block, type="linear", axis=-1) * win, axis=-1)
         total += np.einsum("sjf,sif->fji", spec.conj(), spec)
     return np.fft.rfftfreq(nperseg, 1.0 / fs), total * scale[:, None, None]
 
@@ -236,10 +242,9 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
         raise DesignError(f"invalid value for the 'band' parameter: the band must lie below {fs / 2:g} Hz and hold at "
                           f"least 4 bins of {1 / segment:g} Hz")
     noverlap = int(round(overlap * nperseg))
-    d = recording.position - recording.position.mean(axis=0)
-    f_force = recording.force
-    channels = [d, f_force] + ([recording.commanded - recording.commanded.mean(axis=0)] if use == "command" else [])
-    freqs, G = _cross_spectra(np.hstack(channels), fs, nperseg, noverlap, window)  # d 0:2, f 2:4, command 4:6
+    # each segment is detrended, so the channels need no mean removed first (and are not copied)
+    channels = [recording.position, recording.force] + ([recording.commanded] if use == "command" else [])
+    freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window)  # d 0:2, f 2:4, command 4:6
     G_dd, G_df, G_ff = G[:, 0:2, 0:2], G[:, 0:2, 2:4], G[:, 2:4, 2:4]
     keep = freqs > 0
     freqs, G_dd, G_df, G_ff = freqs[keep], G_dd[keep], G_df[keep], G_ff[keep]
@@ -327,7 +332,16 @@ def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use
 
 def _vaf(recording: Recording, K, B, M, *, cutoff: float) -> float:
     x, v, a, f = filtered_kinematics(recording.t, recording.position, recording.force, cutoff=cutoff)
-    d = x - x.mean(axis=0)
-    pred = -(d @ K.T + v @ B.T + a @ M.T)
-    resid = (f - f.mean(axis=0)) - (pred - pred.mean(axis=0))
-    return float(100.0 * (1.0 - np.sum(resid**2) / np.sum((f - f.mean(axis=0)) ** 2)))
+    # in place: a 10-minute record's kinematics are 4 x 9 MB, and each temporary as much again
+    x -= x.mean(axis=0)
+    pred = x @ K.T
+    del x
+    pred += v @ B.T
+    del v
+    pred += a @ M.T
+    del a
+    pred -= pred.mean(axis=0)
+    f -= f.mean(axis=0)
+    total = float(np.einsum("ij,ij->", f, f))
+    f += pred  # the residual: the force minus the model's -K d - B v - M a
+    return float(100.0 * (1.0 - float(np.einsum("ij,ij->", f, f)) / total))

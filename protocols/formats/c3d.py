@@ -205,6 +205,10 @@ def read_c3d(path: str | os.PathLike, *, columns: dict[str, str] | None = None, 
                               ranged=start is not None)
 
 
+#: The most frames a C3D file's header can count (a 16-bit word); ezc3d silently wrote only these many.
+MAX_C3D_FRAMES = 65535
+
+
 def write_c3d(recording: Recording, path: str | os.PathLike, *, force: bool = False, arm: str = "Right") -> Path:
     """Write `recording` as a KINARM-style C3D (analog channels ``Right_HandX``, ``Right_FS_ForceX``...,
     SI units, no markers) plus a sidecar JSON with the metadata; atomic, no overwrite unless `force`.
@@ -220,6 +224,10 @@ def write_c3d(recording: Recording, path: str | os.PathLike, *, force: bool = Fa
     if np.ptp(dt) > 1e-6 * dt.mean():
         raise RecordingError(f"{path}: C3D needs a uniform sampling rate; this recording's steps vary "
                              f"from {dt.min():.6g} to {dt.max():.6g} s")
+    if recording.t.size > MAX_C3D_FRAMES:  # ezc3d writes the header's 16-bit frame count and cuts the rest
+        raise RecordingError(f"{path}: a C3D file holds at most {MAX_C3D_FRAMES:,} frames (its header's frame "
+                             f"count is 16 bits); this recording has {recording.t.size:,} samples: write it as "
+                             ".mcap, .parquet or .csv, or split it")
     rate = 1.0 / dt.mean()
     channels = {f"{arm}_HandX": (recording.position[:, 0], "m"), f"{arm}_HandY": (recording.position[:, 1], "m"),
                 f"{arm}_FS_ForceX": (recording.force[:, 0], "N"), f"{arm}_FS_ForceY": (recording.force[:, 1], "N")}

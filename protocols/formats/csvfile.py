@@ -25,7 +25,8 @@ from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
 from . import units as _units
 
-__all__ = ["read_csv", "write_csv", "parse_columns", "time_range", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS"]
+__all__ = ["read_csv", "write_csv", "parse_columns", "time_range", "compact_frame", "REQUIRED_COLUMNS",
+           "OPTIONAL_COLUMNS"]
 
 REQUIRED_COLUMNS = ("t", "x", "y", "fx", "fy")
 OPTIONAL_COLUMNS = ("x_cmd", "y_cmd", "epoch", "phase")
@@ -101,7 +102,7 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
     meta["units_in_file"] = _units.in_file(resolved)
     meta["source"] = source
     qcols = sorted((c for c in frame.columns if re.fullmatch(r"q\d+", str(c))), key=lambda c: int(str(c)[1:]))
-    commanded = frame[["x_cmd", "y_cmd"]].to_numpy(float) if {"x_cmd", "y_cmd"} <= set(frame.columns) else None
+    commanded = _stacked(frame, ["x_cmd", "y_cmd"]) if {"x_cmd", "y_cmd"} <= set(frame.columns) else None
     epoch = None
     if "epoch" in frame.columns:
         ep = pd.to_numeric(frame["epoch"], errors="coerce")
@@ -112,28 +113,51 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
         epoch = ep.fillna(-1).to_numpy(np.int64)
     phase = None
     if "phase" in frame.columns:  # an empty cell is rest (the column may even be all empty, hence float)
-        phase = np.where(frame["phase"].isna().to_numpy(), "rest", frame["phase"].astype(str).to_numpy())
+        phase = _labels_of(frame["phase"])
     if ranged and phase is not None:
         phase, epoch = drop_leading_partial(phase, epoch)
     if phase is not None:
         phase, epoch = drop_trailing_partial(phase, epoch, source=source, t=frame["t"].to_numpy(float))
+    force = _stacked(frame, ["fx", "fy"])
+    arrays = {"t": _stacked(frame, ["t"])[:, 0].copy(), "position": _stacked(frame, ["x", "y"]),
+              "force": force if float(sign) == 1.0 else -force, "commanded": commanded,
+              "joint_angles": _stacked(frame, qcols) if qcols else None, "epoch": epoch, "phase": phase}
+    for a in arrays.values():  # owned and frozen: the Recording keeps them without another copy
+        if a is not None:
+            a.setflags(write=False)
     try:
-        return Recording(
-            t=frame["t"].to_numpy(float),
-            position=frame[["x", "y"]].to_numpy(float),
-            force=float(sign) * frame[["fx", "fy"]].to_numpy(float),
-            commanded=commanded,
-            joint_angles=frame[qcols].to_numpy(float) if qcols else None,
-            epoch=epoch,
-            phase=phase,
-            metadata=meta,
-        )
+        return Recording(**arrays, metadata=meta)
     except RecordingError as exc:
         raise RecordingError(f"{source}: {exc}") from None
 
 
+def _stacked(frame: pd.DataFrame, names: list[str]) -> np.ndarray:
+    """The columns `names` as one C-ordered float64 array (n, len(names)) that owns its data (pandas'
+    to_numpy of several columns is a transposed view, which the Recording would copy once more)."""
+    out = np.empty((len(frame), len(names)), dtype=np.float64)
+    for j, name in enumerate(names):
+        out[:, j] = frame[name].to_numpy(float)
+    return out
+
+
+def _labels_of(column: pd.Series) -> np.ndarray:
+    """A phase column as a numpy string array, empty cells 'rest': through its categories when it has them (a
+    code per sample, not a Python string per sample)."""
+    if not isinstance(column.dtype, pd.CategoricalDtype):
+        if pd.api.types.is_numeric_dtype(column) and column.isna().all():  # an all-empty column
+            return np.full(len(column), "rest")
+        column = column.astype(str).where(column.notna()).astype("category")
+    cat = column.array
+    names = np.array([str(c) for c in cat.categories] + ["rest"])
+    codes = np.asarray(cat.codes)
+    return names[np.where(codes < 0, len(names) - 1, codes)]
+
+
 def time_range(frame: pd.DataFrame, start: float | None, end: float | None) -> pd.DataFrame:
-    """The rows with start <= t <= end (either bound optional), renumbered from 0."""
+    """The rows with start <= t <= end (either bound optional), renumbered from 0; `frame` itself when no
+    bound is given (no copy)."""
+    if start is None and end is None:
+        return frame
     keep = np.ones(len(frame), bool)
     if start is not None:
         keep &= frame["t"].to_numpy() >= start
@@ -173,21 +197,99 @@ def read_csv(path: str | os.PathLike, *, columns: dict[str, str] | None = None,
         raise RecordingError(f"{path}: no such file")
     tcol = (columns or {}).get("t", "t")
     try:
-        if start is None and end is None:
-            frame = pd.read_csv(path)
-        else:
-            parts = []
-            for block in pd.read_csv(path, chunksize=200_000):
-                if tcol not in block.columns:
-                    raise RecordingError(f"{path}: missing required column(s) {tcol}; cannot select a time range")
-                tt = pd.to_numeric(block[tcol], errors="coerce")
-                keep = (tt >= start if start is not None else True) & (tt <= end if end is not None else True)
-                parts.append(block[keep | tt.isna()])
-            frame = pd.concat(parts, ignore_index=True)
+        frame = _read_compact(path, tcol, (columns or {}).get("phase", "phase"), start, end)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path}: not a readable CSV file ({str(exc).splitlines()[0]})") from None
     return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,
                               ranged=start is not None, units=units)
+
+
+#: Rows parsed at a time: the reader's memory is the finished columns plus one block's table.
+_BLOCK_ROWS = 50_000
+
+
+def _count_rows(path: Path) -> int:
+    """An upper bound on the data rows: the lines after the header, counted 1 MiB at a time (exact for a file
+    without blank lines or quoted newlines)."""
+    n, last = 0, b"\n"
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            n, last = n + block.count(b"\n"), block[-1:]
+    return max(n - (1 if last == b"\n" else 0), 0)
+
+
+class _Column:
+    """One column filled block by block: a preallocated float64 array while the blocks are numeric, else
+    pieces joined at the end (a text column, or a numeric one a damaged block turned to text)."""
+
+    def __init__(self, capacity: int | None):
+        self.capacity, self.n, self.buffer, self.pieces = capacity, 0, None, None
+
+    def add(self, piece: np.ndarray) -> None:
+        if self.pieces is None and piece.dtype.kind in "fiu" and self.capacity is not None:
+            if self.buffer is None:
+                self.buffer = np.empty(self.capacity, dtype=np.float64)
+            if self.n + piece.size <= self.buffer.size:
+                self.buffer[self.n : self.n + piece.size] = piece
+                self.n += piece.size
+                return
+        if self.pieces is None:  # from here on, pieces
+            self.pieces = [] if self.buffer is None else [self.buffer[: self.n]]
+            self.buffer = None
+        self.pieces.append(piece)
+
+    def finish(self) -> np.ndarray:
+        if self.pieces is None:
+            if self.buffer is None:
+                return np.empty(0)
+            if self.n < self.buffer.size:  # blank lines or quoted newlines: shrink in place, no copy
+                self.buffer.resize(self.n, refcheck=False)
+            return self.buffer
+        out = np.concatenate(self.pieces) if len(self.pieces) > 1 else np.asarray(self.pieces[0])
+        self.pieces = None
+        return out
+
+
+def _read_compact(path: Path, tcol: str, phase_col: str, start: float | None, end: float | None) -> pd.DataFrame:
+    """The CSV as a table of plain numpy columns (the phase labels categorical), read in blocks. pandas' own
+    whole-file parse peaked at 2.6 times the finished table; here each block's values go straight into
+    columns preallocated at the file's line count (a whole-file read), so the peak is the finished table plus
+    one block."""
+    capacity = _count_rows(path) if start is None and end is None else None
+    return compact_frame(pd.read_csv(path, chunksize=_BLOCK_ROWS), capacity, str(path), tcol=tcol,
+                         phase_col=phase_col, start=start, end=end)
+
+
+def compact_frame(blocks, capacity: int | None, source: str, *, tcol: str = "t", phase_col: str = "phase",
+                  start: float | None = None, end: float | None = None) -> pd.DataFrame:
+    """One table from per-sample `blocks` (DataFrames, in order): numeric columns filled into arrays of
+    `capacity` rows (None: unknown, joined at the end), text columns as object arrays, the phase column
+    categorical; with `start`/`end`, only the rows with start <= t <= end (and those whose t is not a
+    number, for the checks that follow to name). Shared by the CSV and Parquet readers."""
+    cols: dict[str, _Column] = {}
+    phases: list = []
+    for block in blocks:
+        if start is not None or end is not None:
+            if tcol not in block.columns:
+                raise RecordingError(f"{source}: missing required column(s) {tcol}; cannot select a time range")
+            tt = pd.to_numeric(block[tcol], errors="coerce")
+            keep = (tt >= start if start is not None else True) & (tt <= end if end is not None else True)
+            block = block[keep | tt.isna()]
+        names = [n for n in block.columns if n != phase_col]
+        if (cols or phases) and (names != list(cols) or (phase_col in block.columns) != bool(phases)):
+            raise RecordingError(f"{source}: not a readable table (the columns change within the file)")
+        for name in names:
+            col = block[name]
+            numeric = pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col)
+            cols.setdefault(name, _Column(capacity)).add(col.to_numpy() if numeric else col.to_numpy(dtype=object))
+        if phase_col in block.columns:
+            phases.append(pd.Categorical(block[phase_col].astype("string")))
+    if not cols and not phases:
+        raise pd.errors.EmptyDataError("No columns to parse from file")
+    data = {name: col.finish() for name, col in cols.items()}
+    if phases:
+        data[phase_col] = pd.api.types.union_categoricals(phases) if len(phases) > 1 else phases[0]
+    return pd.DataFrame(data, copy=False)
 
 
 def recording_to_frame(recording: Recording) -> pd.DataFrame:

@@ -157,17 +157,23 @@ def read_kinarm_trials(trials: list, source: str, *, mapping: dict[str, str] | N
         if tr.links is not None:
             meta.setdefault("link_lengths_m", tr.links)
     first = parts[0][0]
-    cat = lambda get: None if any(get(r) is None for r, _ in parts) else np.concatenate([get(r) for r, _ in parts])  # noqa: E731
+
+    def cat(get):  # one trial's arrays are kept as they are (frozen: the Recording does not copy them)
+        if any(get(r) is None for r, _ in parts):
+            return None
+        return get(first) if len(parts) == 1 else np.concatenate([get(r) for r, _ in parts])
+
     epoch, base = [], 0
     for r, _ in parts:
         epoch.append(np.where(r.epoch >= 0, r.epoch + base, -1))
         base += len(r.epochs)
-    phase = np.concatenate([r.phase for r, _ in parts])
+    phase = cat(lambda r: r.phase)
     meta = {**first.metadata, **{k: v for k, v in meta.items() if k not in ("source", "units", "units_in_file")}}
     meta.update(source=source, trials=infos, epoch_trials=epoch_trials, events=all_events)
     if len(parts) > 1:
         meta["epochs_from"] = first.metadata.get("epochs_from", "detected") + " per trial"
-    rec = Recording(t=np.concatenate([r.t + s for r, s in parts]), position=cat(lambda r: r.position),
+    t = first.t if len(parts) == 1 and parts[0][1] == 0 else np.concatenate([r.t + s for r, s in parts])
+    rec = Recording(t=t, position=cat(lambda r: r.position),
                     force=cat(lambda r: r.force), commanded=cat(lambda r: r.commanded),
                     joint_angles=cat(lambda r: r.joint_angles), epoch=np.concatenate(epoch), phase=phase,
                     metadata=meta)

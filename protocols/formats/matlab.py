@@ -191,7 +191,7 @@ def read_mat(path: str | os.PathLike, *, columns: dict[str, str] | None = None, 
     if len(set(lengths.values())) != 1:
         raise RecordingError(f"{path}: the columns have different lengths: "
                              + ", ".join(f"{k} {n}" for k, n in lengths.items()))
-    frame = time_range(pd.DataFrame(data), start, end)
+    frame = time_range(pd.DataFrame(data, copy=False), start, end)
     return frame_to_recording(frame, read_sidecar(path), str(path), force_sign=force_sign,
                               units=units, ranged=start is not None)
 

@@ -9,9 +9,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pandas as pd
 
-from .csvfile import frame_to_recording, write_table
+from .csvfile import compact_frame, frame_to_recording, write_table
 from ..errors import RecordingError
 from ..jsonutil import read_sidecar
 from ..recording import Recording
@@ -26,10 +25,20 @@ def read_parquet(path: str | os.PathLike, *, columns: dict[str, str] | None = No
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     tcol = (columns or {}).get("t", "t")
-    filters = [(tcol, ">=", float(start))] if start is not None else []
-    filters += [(tcol, "<=", float(end))] if end is not None else []
     try:
-        frame = pd.read_parquet(path, engine="pyarrow", filters=filters or None)
+        import pyarrow.parquet as pq
+
+        # batch by batch into the finished columns (whole-file reads are preallocated at the row count the
+        # footer gives), the file read through a 1 MiB buffer rather than all at once: pd.read_parquet
+        # peaked at 4.8 times a 10-minute record's arrays
+        pf = pq.ParquetFile(path, pre_buffer=False, buffer_size=1 << 20)
+        ranged = start is not None or end is not None
+        batches = (b.to_pandas() for b in pf.iter_batches(batch_size=65536, use_threads=False))
+        frame = compact_frame(batches, None if ranged else pf.metadata.num_rows, str(path), tcol=tcol,
+                              phase_col=(columns or {}).get("phase", "phase"), start=start, end=end)
+        del batches, pf
+    except RecordingError:
+        raise
     except Exception as exc:  # pyarrow raises ArrowInvalid/OSError and friends for corrupt files
         raise RecordingError(f"{path}: not a readable Parquet file ({str(exc).splitlines()[0]})") from None
     return frame_to_recording(frame, read_sidecar(path), str(path), columns=columns, force_sign=force_sign,

@@ -300,3 +300,17 @@ def test_truncated_c3d_keeps_the_frames_before_the_cut(tmp_path, recording):
     path.write_bytes(data[:1024])  # the parameters, no data
     with pytest.raises(RecordingError, match="ends before its second frame"):
         read_recording(path)
+
+
+def test_c3d_writer_refuses_more_frames_than_the_header_counts(tmp_path):
+    """ezc3d wrote the first 65,535 frames of a 100 s recording and dropped the rest without a word (the C3D
+    header's frame count is 16 bits): the writer now refuses, and writes nothing."""
+    from protocols import Recording, RecordingError, write_recording
+
+    n = 70_000
+    t = np.arange(n) / 1000.0
+    rec = Recording(t=t, position=np.column_stack([1e-3 * np.sin(t), 0.45 + 1e-3 * np.cos(t)]),
+                    force=np.column_stack([np.sin(3 * t), np.cos(2 * t)]))
+    with pytest.raises(RecordingError, match="a C3D file holds at most 65,535 frames"):
+        write_recording(rec, tmp_path / "long.c3d")
+    assert list(tmp_path.iterdir()) == []
