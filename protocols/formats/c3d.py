@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import tempfile
 import warnings
 from pathlib import Path
 import numpy as np
@@ -33,7 +35,8 @@ from ..recording import Recording
 from . import units as _units
 from .csvfile import REQUIRED_COLUMNS, frame_to_recording, time_range
 
-__all__ = ["read_c3d", "write_c3d", "open_c3d", "c3d_frame", "KINARM_UNITS"]
+__all__ = ["read_c3d_channels", "write_c3d", "open_c3d", "c3d_frame", "events", "label", "parameter", "KINARM_UNITS",
+           "MAX_C3D_FRAMES"]
 
 #: ANALOG:UNITS strings and the quantity they measure.
 _ANALOG_UNITS = {"N": ("force", "N"), "m": ("position", "m"), "mm": ("position", "mm"), "cm": ("position", "cm"),
@@ -44,8 +47,12 @@ _QUANTITY = {"t": "time", "x": "position", "y": "position", "x_cmd": "position",
              "fx": "force", "fy": "force"}
 
 
-def _label(s: str) -> str:
+def label(s: str) -> str:
+    """A C3D label without KINARM's underscore padding and blanks."""
     return str(s).strip().rstrip("_").strip()
+
+
+_label = label
 
 
 def open_c3d(path: str | os.PathLike, source: str | None = None):
@@ -58,19 +65,62 @@ def open_c3d(path: str | os.PathLike, source: str | None = None):
     integer format), and against the last-frame word of the 512-byte header (words 4-5) when it holds
     the count (fewer than 65535 frames).
     """
-    import ezc3d
-
     source = source or str(path)
-    try:
-        c = ezc3d.c3d(str(path))
-    except (RuntimeError, ValueError, IndexError, OSError, MemoryError) as exc:
-        raise RecordingError(f"{source}: not a readable C3D file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+    c, repaired = _open_lenient(Path(path), source)
+    if repaired:
+        c.springlike_repaired = repaired  # noqa: B010 - read by the KINARM reader into the metadata
     with open(path, "rb") as f:
         header = f.read(512)
         f.seek(max(header[0] - 1, 0) * 512 + 3 if header else 0)
         processor = f.read(1)  # 84 Intel, 85 DEC (both little-endian words), 86 MIPS (big-endian)
     _trim_truncated(c, Path(path).stat().st_size, header, processor == b"\x56", source)
     return c
+
+
+#: ezc3d's refusal of a parameter of another type than it reads, e.g. "OFFSET parameter is not an INT".
+_TYPE_REFUSAL = re.compile(r"(\w+) parameter is not an? (INT|FLOAT)")
+#: The groups ezc3d reads its typed parameters from.
+_READ_GROUPS = ("ANALOG", "POINT")
+
+
+def _open_lenient(path: Path, source: str):
+    """(ezc3d object, ['GROUP:NAME stored as float', ...]): a file ezc3d refuses because a parameter it reads
+    has another numeric type (Dexterit-E writes ANALOG:OFFSET as floats) is opened from a copy whose
+    parameter section has that parameter converted (`c3d_params.retype`); the user's file is not touched."""
+    import ezc3d
+
+    from .c3d_params import retype
+
+    data, repaired = None, []
+    target = path
+    with tempfile.TemporaryDirectory(prefix="springlike-c3d-") as tmp:
+        for _ in range(8):  # one parameter per refusal; a file has only a few that ezc3d reads typed
+            try:
+                return ezc3d.c3d(str(target)), repaired
+            except (RuntimeError, ValueError, IndexError, OSError, MemoryError) as exc:
+                text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                found = _TYPE_REFUSAL.search(text)
+                if found is None:
+                    raise RecordingError(f"{source}: not a readable C3D file ({text})") from None
+            name, want = found.group(1), {"INT": 2, "FLOAT": 4}[found.group(2)]
+            if data is None:
+                data = path.read_bytes()
+            for group in _READ_GROUPS:
+                try:
+                    fixed = retype(data, group, name, want, source)
+                except RecordingError:
+                    continue
+                if fixed != data:
+                    data = fixed
+                    repaired.append(f"{group}:{name} stored as {'float' if want == 2 else 'an integer'}, read as "
+                                    f"{'int16' if want == 2 else 'float'}")
+                    break
+            else:
+                raise RecordingError(f"{source}: not a readable C3D file (its {name} parameter has a type that "
+                                     "cannot be converted)")
+            target = Path(tmp) / "repaired.c3d"
+            target.write_bytes(data)
+    raise RecordingError(f"{source}: not a readable C3D file (too many parameters of unexpected types)")
 
 
 def _trim_truncated(c, size: int, header: bytes, big_endian: bool, source: str) -> None:
@@ -101,11 +151,15 @@ def _trim_truncated(c, size: int, header: bytes, big_endian: bool, source: str) 
     c["data"]["analogs"] = np.asarray(c["data"]["analogs"])[:, :, : keep * ratio]
 
 
-def _param(c, group: str, name: str, default=None):
+def parameter(c, group: str, name: str, default=None):
+    """GROUP:NAME's value of an ezc3d object, or `default`."""
     try:
         return c["parameters"][group][name]["value"]
     except KeyError:
         return default
+
+
+_param = parameter
 
 
 def events(c) -> list[tuple[str, float]]:
@@ -139,8 +193,10 @@ def c3d_frame(c, source: str, columns: dict[str, str]) -> tuple[pd.DataFrame, di
     for ours, name in columns.items():
         if ours == "t":
             raise RecordingError(f"{source}: a C3D file's time comes from its rates; do not map 't'")
-        marker, sep, coord = name.partition(":")
-        if sep:
+        # MARKER:x, where the marker's label may hold colons itself (Vicon's Subject:Marker): the coordinate
+        # is what follows the last colon
+        marker, sep, coord = name.rpartition(":")
+        if sep and _label(name) not in analog_labels:
             if _label(marker) not in point_labels:
                 raise RecordingError(f"{source}: no marker {marker!r}; the markers are: {', '.join(point_labels) or 'none'}")
             if coord not in ("x", "y", "z"):
@@ -181,26 +237,21 @@ def c3d_frame(c, source: str, columns: dict[str, str]) -> tuple[pd.DataFrame, di
     return pd.DataFrame(data), declared
 
 
-def read_c3d(path: str | os.PathLike, *, columns: dict[str, str] | None = None, arm: str = "right",
-             force_sign: float | None = None, units: dict[str, str] | None = None, start: float | None = None,
-             end: float | None = None, onset_event: str | None = None) -> Recording:
-    """Read a C3D file (see the module docstring); KINARM files need no mapping (`arm` picks the side)."""
-    from .kinarm import kinarm_columns, read_kinarm_trials
-
+def read_c3d_channels(path: str | os.PathLike, *, columns: dict[str, str], force_sign: float | None = None,
+                      units: dict[str, str] | None = None, start: float | None = None,
+                      end: float | None = None) -> Recording:
+    """Read the channels `columns` names from a C3D file (see the module docstring; ``kinarm.read_c3d``,
+    which ``read_recording`` uses, reads KINARM trials without a mapping and builds on this)."""
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     c = open_c3d(path)
-    if not columns or onset_event is not None:  # a KINARM trial: its epochs, events and link lengths
-        labels = [_label(s) for s in (_param(c, "ANALOG", "LABELS") or [])]
-        mapping = columns or kinarm_columns(labels, arm, str(path))
-        return read_kinarm_trials([(path.stem, c)], str(path), mapping=mapping, arm=arm, force_sign=force_sign,
-                                  units=units, start=start, end=end, onset_event=onset_event,
-                                  meta=read_sidecar(path))
     frame, declared = c3d_frame(c, str(path), dict(columns))
     frame = time_range(frame, start, end)
     meta = read_sidecar(path)
     meta["events"] = [list(e) for e in events(c)]
+    if getattr(c, "springlike_repaired", None):
+        meta["c3d_repaired"] = list(c.springlike_repaired)
     return frame_to_recording(frame, meta, str(path), force_sign=force_sign, units=units, declared_units=declared,
                               ranged=start is not None)
 

@@ -13,9 +13,9 @@ import numpy as np
 from ..errors import RecordingError, SpringlikeError, plain, shown
 from ..quality import warn_on_damage
 from ..recording import Recording
-from .c3d import read_c3d, write_c3d
+from .c3d import write_c3d
 from .csvfile import read_csv, write_csv
-from .kinarm import read_kinarm_zip
+from .kinarm import read_c3d, read_kinarm_zip
 from .matlab import read_mat, write_mat
 from .mcap_read import read_mcap
 from .mcap_write import write_mcap

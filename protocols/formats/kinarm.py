@@ -13,7 +13,17 @@ springlike's own convention (force_sign 1). If your rig reports the force the
 handle applies to the hand, pass ``--force-sign -1``: a static fit then shows
 a positive-definite K instead of a negative one, which is the check to make.
 
-Trials are joined in file order (natural order of the names in a zip) into
+A Dexterit-E exam zip is read by its structure: the trial files are the
+``.c3d`` files of its ``raw/`` folder (``NN_MM_KK.c3d``, in natural order),
+without ``raw/common.c3d``, which holds the parameters the trials share (its
+link lengths stand for a trial's own when the trial has none), and without
+``analysis/``, images, ``.dat`` and ``exam_info_*.txt``. A zip without a
+``raw/`` folder has its ``.c3d`` files read, again without ``common.c3d`` and
+``analysis/``. Parameters that ezc3d refuses for their type (Dexterit-E writes
+ANALOG:OFFSET as floats) are converted in a copy (`c3d.open_c3d`), and named
+in ``metadata["c3d_repaired"]``.
+
+Trials are joined in that order into
 one Recording. Each trial's epochs are found within the trial (so every
 trial's baseline stays whole): from the displacement detector, or with
 ``onset_event`` at each event of that name (e.g. ``E_PERTURBATION_RIGHT``),
@@ -37,12 +47,13 @@ import pandas as pd
 
 from ..detect import with_epochs
 from ..epochs import label_epochs
-from ..errors import RecordingError
+from ..errors import RecordingError, shown
 from ..jsonutil import read_sidecar
 from ..recording import Recording
+from .c3d import c3d_frame, events, label, open_c3d, parameter, read_c3d_channels
 from .csvfile import frame_to_recording
 
-__all__ = ["ARMS", "kinarm_columns", "read_kinarm_zip", "read_kinarm_trials", "Trial"]
+__all__ = ["ARMS", "kinarm_columns", "read_c3d", "read_kinarm_zip", "read_kinarm_trials", "exam_members", "Trial"]
 
 ARMS = ("right", "left")
 
@@ -59,7 +70,9 @@ def kinarm_columns(labels: list[str], arm: str, source: str) -> dict[str, str]:
     want = {"x": f"{side}_HandX", "y": f"{side}_HandY", "fx": f"{side}_FS_ForceX", "fy": f"{side}_FS_ForceY"}
     missing = [v for v in want.values() if v not in labels]
     if missing:
-        raise RecordingError(f"{source}: no {', '.join(missing)} (KINARM's {arm} arm); the channels are: "
+        why = (", the force sensor's: without them no stiffness can be fitted" if all("_FS_" in m for m in missing)
+               else "")
+        raise RecordingError(f"{source}: no {', '.join(missing)} (KINARM's {arm} arm){why}; the channels are: "
                              f"{', '.join(labels) or 'none'} (name others with --columns x=...,fx=...)")
     for ours, name in (("x_cmd", f"{side}_HandX_cmd"), ("y_cmd", f"{side}_HandY_cmd"),
                        ("q1", f"{side}_L1Ang"), ("q2", f"{side}_L2Ang")):
@@ -84,15 +97,17 @@ def _natural(name: str):
     return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", name)]
 
 
-def _c3d_trial(name: str, c, source: str, mapping: dict[str, str], arm: str) -> Trial:
-    from .c3d import _param, c3d_frame, events
-
-    frame, declared = c3d_frame(c, source, mapping)
-    links = None
+def _links(c, arm: str) -> list[float] | None:
     group = f"{_arm(arm).upper()}_KINARM"
-    l1, l2 = _param(c, group, "L1_L"), _param(c, group, "L2_L")
+    l1, l2 = parameter(c, group, "L1_L"), parameter(c, group, "L2_L")
     if l1 is not None and l2 is not None and len(l1) and len(l2):
-        links = [float(l1[0]), float(l2[0])]
+        return [float(l1[0]), float(l2[0])]
+    return None
+
+
+def _c3d_trial(name: str, c, source: str, mapping: dict[str, str], arm: str, common=None) -> Trial:
+    frame, declared = c3d_frame(c, source, mapping)
+    links = _links(c, arm) or (_links(common, arm) if common is not None else None)
     return Trial(name, frame, declared, events(c), links)
 
 
@@ -118,21 +133,25 @@ def _onsets(rec: Recording, times: list[float], trial: str, event: str) -> Recor
 def read_kinarm_trials(trials: list, source: str, *, mapping: dict[str, str] | None = None, arm: str = "right",
                        force_sign: float | None = None, units: dict[str, str] | None = None,
                        start: float | None = None, end: float | None = None, onset_event: str | None = None,
-                       meta: dict[str, Any] | None = None) -> Recording:
-    """Join trials (`Trial`, or (name, ezc3d object) pairs) into one Recording (see the module docstring)."""
-    from .c3d import _label, _param
-
+                       meta: dict[str, Any] | None = None, common=None) -> Recording:
+    """Join trials (`Trial`, or (name, ezc3d object) pairs) into one Recording (see the module docstring).
+    `common`: the exam's common.c3d (its link lengths stand for a trial's own)."""
     built: list[Trial] = []
+    repaired: list[str] = []
     for item in trials:
         if isinstance(item, Trial):
             built.append(item)
             continue
         name, c = item
-        m = mapping or kinarm_columns([_label(s) for s in (_param(c, "ANALOG", "LABELS") or [])], arm, f"{source}: {name}")
-        built.append(_c3d_trial(name, c, f"{source}: {name}", m, arm))
+        m = mapping or kinarm_columns([label(s) for s in (parameter(c, "ANALOG", "LABELS") or [])], arm,
+                                      f"{source}: {name}")
+        built.append(_c3d_trial(name, c, f"{source}: {name}", m, arm, common))
+        repaired += [f"{name}: {r}" for r in getattr(c, "springlike_repaired", [])]
     if not built:
         raise RecordingError(f"{source}: no trials found")
     meta = dict(meta or {})
+    if repaired:
+        meta["c3d_repaired"] = repaired
     parts, infos, epoch_trials, all_events = [], [], [], []
     offset = 0.0
     for tr in built:
@@ -192,12 +211,22 @@ def read_kinarm_trials(trials: list, source: str, *, mapping: dict[str, str] | N
     return rec
 
 
+def exam_members(names: list[str]) -> tuple[list[str], str | None]:
+    """(trial files in order, common.c3d or None) of a Dexterit-E exam zip's member names (module docstring)."""
+    from pathlib import PurePosixPath
+
+    c3ds = [n for n in names if n.lower().endswith(".c3d") and not n.endswith("/")]
+    parts = {n: [p.lower() for p in PurePosixPath(n).parts] for n in c3ds}
+    common = next((n for n in c3ds if parts[n][-1] == "common.c3d"), None)
+    trials = [n for n in c3ds if n != common and "analysis" not in parts[n][:-1]]
+    raw = [n for n in trials if "raw" in parts[n][:-1]]
+    return sorted(raw or trials, key=_natural), common
+
+
 def read_kinarm_zip(path: str | os.PathLike, *, arm: str = "right", columns: dict[str, str] | None = None,
                     force_sign: float | None = None, units: dict[str, str] | None = None,
                     start: float | None = None, end: float | None = None, onset_event: str | None = None) -> Recording:
-    """Read a Dexterit-E exam ``.zip``: its per-trial ``.c3d`` files, joined in natural name order."""
-    from .c3d import open_c3d
-
+    """Read a Dexterit-E exam ``.zip``: its trial files (`exam_members`), joined in trial order."""
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
@@ -206,17 +235,42 @@ def read_kinarm_zip(path: str | os.PathLike, *, arm: str = "right", columns: dic
     except (zipfile.BadZipFile, OSError) as exc:
         raise RecordingError(f"{path}: not a readable zip file ({exc})") from None
     with zf, tempfile.TemporaryDirectory(prefix="springlike-kinarm-") as tmp:
-        names = sorted((n for n in zf.namelist() if n.lower().endswith(".c3d") and not n.endswith("/")), key=_natural)
+        all_names = zf.namelist()
+        names, common_name = exam_members(all_names)
         if not names:
-            raise RecordingError(f"{path}: the zip holds no .c3d trial files; it has: "
-                                 f"{', '.join(zf.namelist()[:10]) or 'nothing'}")
-        trials = []
-        for k, name in enumerate(names):
+            binary = any(n.lower().endswith((".position", ".kinematics")) for n in all_names)
+            hint = ("; it looks like a newer Dexterit-E exam of binary trial data: export the exam as C3D"
+                    if binary else "")
+            raise RecordingError(f"{shown(path)}: the zip holds no .c3d trial files{hint}; it has: "
+                                 f"{', '.join(all_names[:10]) or 'nothing'}")
+
+        def extract(name: str, k: int):
             target = Path(tmp) / f"{k}.c3d"
             try:
                 target.write_bytes(zf.read(name))
             except (zipfile.BadZipFile, OSError, EOFError) as exc:
-                raise RecordingError(f"{path}: {name}: cannot be extracted ({exc})") from None
-            trials.append((Path(name).stem, open_c3d(target, f"{path}: {name}")))
+                raise RecordingError(f"{shown(path)}: {name}: cannot be extracted ({exc})") from None
+            return open_c3d(target, f"{path}: {name}")
+
+        common = extract(common_name, -1) if common_name else None
+        trials = [(Path(name).stem, extract(name, k)) for k, name in enumerate(names)]
         return read_kinarm_trials(trials, str(path), mapping=columns, arm=arm, force_sign=force_sign, units=units,
-                                  start=start, end=end, onset_event=onset_event, meta=read_sidecar(path))
+                                  start=start, end=end, onset_event=onset_event, meta=read_sidecar(path),
+                                  common=common)
+
+
+def read_c3d(path: str | os.PathLike, *, columns: dict[str, str] | None = None, arm: str = "right",
+             force_sign: float | None = None, units: dict[str, str] | None = None, start: float | None = None,
+             end: float | None = None, onset_event: str | None = None) -> Recording:
+    """Read a C3D file: the channels `columns` names (`c3d.read_c3d_channels`), or without a mapping (or with
+    `onset_event`) a KINARM trial, its epochs, events and link lengths (`arm` picks the side)."""
+    path = Path(path)
+    if columns and onset_event is None:
+        return read_c3d_channels(path, columns=columns, force_sign=force_sign, units=units, start=start, end=end)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    c = open_c3d(path)
+    labels = [label(s) for s in (parameter(c, "ANALOG", "LABELS") or [])]
+    mapping = columns or kinarm_columns(labels, arm, str(path))
+    return read_kinarm_trials([(path.stem, c)], str(path), mapping=mapping, arm=arm, force_sign=force_sign,
+                              units=units, start=start, end=end, onset_event=onset_event, meta=read_sidecar(path))

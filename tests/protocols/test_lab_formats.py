@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from ident import fit_static
-from protocols import RecordingError, ramp_and_hold, read_recording, with_epochs, write_csv, write_recording
-from synthetic import LinearSubject
+from protocols import RecordingError, read_recording, with_epochs, write_recording
 
 #: C3D stores float32: 0.45 m to 3e-8 m, 8 mm steps to ~4e-6 relative, so K agrees to 1e-4 of its size.
 C3D_RTOL = 1e-4
@@ -19,31 +18,6 @@ CSV_RTOL = 1e-8
 def _close(K, ref, rel):
     """K equals ref to `rel` of ref's largest entry (an off-diagonal entry has no scale of its own)."""
     assert np.abs(np.asarray(K) - ref).max() <= rel * np.abs(ref).max(), (K, ref)
-
-
-@pytest.fixture(scope="module")
-def recording():
-    return LinearSubject(K=[[310, 12], [-22, 205]], name="S03").simulate(
-        ramp_and_hold(directions=4, repetitions=2, seed=8), seed=21)
-
-
-@pytest.fixture(scope="module")
-def csv_K(recording, tmp_path_factory):
-    """K from the recording as a CSV without phase labels: epochs detected, as they are in C3D and .mat files."""
-    from protocols import Recording
-
-    bare = Recording(t=recording.t, position=recording.position, force=recording.force, metadata=recording.metadata)
-    return fit_static(with_epochs(read_recording(write_csv(bare, tmp_path_factory.mktemp("csv") / "r.csv")))).K
-
-
-@pytest.fixture(scope="module")
-def csv_K_cmd(recording, tmp_path_factory):
-    """As `csv_K`, with the commanded position kept (the detector then works on the command)."""
-    from protocols import Recording
-
-    bare = Recording(t=recording.t, position=recording.position, force=recording.force,
-                     commanded=recording.commanded, metadata=recording.metadata)
-    return fit_static(with_epochs(read_recording(write_csv(bare, tmp_path_factory.mktemp("csv") / "c.csv")))).K
 
 
 def _kinarm_c3d(path, rec, arm="Right", events=(), marker_mm=False, point_rate=None):
@@ -228,7 +202,7 @@ def test_generic_mat_paths_v5_and_v73(tmp_path, recording, csv_K):
     hand = recording.position
     rig = {"force": recording.force, "time": recording.t}
     scipy.io.savemat(tmp_path / "rig.mat", {"hand": hand, "rig": rig, "phase_unused": 1.0})
-    cols = {"t": "rig.time", "x": "hand:1", "y": "hand:2", "fx": "rig.force:1", "fy": "rig.force:2"}
+    cols = {"t": "rig.time", "x": "hand:0", "y": "hand(:,2)", "fx": "rig.force:0", "fy": "rig.force(:,2)"}
     rec = with_epochs(read_recording(tmp_path / "rig.mat", columns=cols))
     _close(fit_static(rec).K, csv_K, CSV_RTOL)
     with h5py.File(tmp_path / "rig73.mat", "w") as f:
@@ -238,10 +212,10 @@ def test_generic_mat_paths_v5_and_v73(tmp_path, recording, csv_K):
     rec73 = read_recording(tmp_path / "rig73.mat", columns=cols)
     np.testing.assert_array_equal(rec73.force, rec.force)
     with pytest.raises(RecordingError, match=r"no field of rig 'forces' .*its fields are: force, time"):
-        read_recording(tmp_path / "rig.mat", columns={**cols, "fx": "rig.forces:1"})
+        read_recording(tmp_path / "rig.mat", columns={**cols, "fx": "rig.forces:0"})
     with pytest.raises(RecordingError, match=r"no variable 'handle' .*the variables are: hand, rig, phase_unused"):
-        read_recording(tmp_path / "rig.mat", columns={**cols, "x": "handle:1"})
-    with pytest.raises(RecordingError, match=r"'hand' is a \d+x2 matrix; name a column \(hand:1\)"):
+        read_recording(tmp_path / "rig.mat", columns={**cols, "x": "handle:0"})
+    with pytest.raises(RecordingError, match=r"'hand' is a \d+x2 matrix; name a column \(hand:0, counting from 0\)"):
         read_recording(tmp_path / "rig.mat", columns={**cols, "x": "hand"})
 
 
