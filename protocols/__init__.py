@@ -8,7 +8,7 @@ from .budget import BudgetError
 from .metadata import validate_metadata
 from .version import SPRINGLIKE_VERSION
 from .formats.csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
-from .detect import detect_phases, labels_from_schedule, with_command, with_epochs
+from .detect import detect_phases, labels_from_schedule, perturbation_kind, with_command, with_epochs
 from .formats.dispatch import READERS, WRITERS, output_files, read_recording, write_recording
 from .epochs import EPOCH_PHASES, PHASES, Epoch, epochs_from_labels, label_epochs
 from .errors import (
@@ -28,8 +28,8 @@ from .jsonutil import read_sidecar, sidecar_path, to_jsonable
 from .formats.mcap_read import TIME_SOURCES, read_mcap
 from .formats.mcap_write import PROFILES, write_mcap
 from .formats.parquetfile import read_parquet, write_parquet
-from .formats.c3d import read_c3d, write_c3d
-from .formats.kinarm import read_kinarm_zip
+from .formats.c3d import write_c3d
+from .formats.kinarm import read_c3d, read_kinarm_zip
 from .formats.matlab import read_mat, write_mat
 from .formats.rosbag import read_bag
 from .formats.tf import parse_pose_frame
@@ -42,7 +42,7 @@ __all__ = [
     "Schedule", "ramp_and_hold", "stochastic", "multisine", "STOCHASTIC_KINDS", "min_jerk",
     "read_schedule", "write_schedule", "schedule_files",
     "Recording", "Epoch", "epochs_from_labels", "label_epochs", "PHASES", "EPOCH_PHASES",
-    "detect_phases", "labels_from_schedule", "with_command", "with_epochs",
+    "detect_phases", "perturbation_kind", "labels_from_schedule", "with_command", "with_epochs",
     "read_recording", "write_recording", "output_files", "READERS", "WRITERS",
     "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
     "read_bag", "read_c3d", "write_c3d", "read_kinarm_zip", "read_mat", "write_mat", "parse_units", "parse_pose_frame",

@@ -177,6 +177,11 @@ class Recording:
             If the recording has no phase labels.
         """
         if self.phase is None:
+            if self.metadata.get("perturbation") == "continuous":
+                raise RecordingError(
+                    f"{self.source}: a continuous perturbation (stochastic or multisine), without ramp-and-hold "
+                    "epochs; fit it with --method dynamic, frf, irf, cascade or timevarying"
+                )
             raise RecordingError(
                 f"{self.source}: no 'phase' labels, so its epochs are unknown; "
                 "add a 'phase' column (baseline, ramp, hold, return, rest)"
