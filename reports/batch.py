@@ -29,7 +29,7 @@ from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
 
 __all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult", "WARNING_SEPARATOR"]
 
-COLUMNS = ["file", "subject", "posture", "method", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
+COLUMNS = ["file", "subject", "posture", "method", "options", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
            "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
            "Bxx", "Bxy", "Byx", "Byy", "Mxx", "Mxy", "Myx", "Myy", "mean_coherence", "warnings", "error", "springlike_version"]
 #: How the warnings of one recording are joined in its row.
@@ -62,6 +62,11 @@ def _posture_text(meta: dict) -> str | None:
     return None
 
 
+def _plain_options(options: dict) -> dict:
+    """The options as JSON values (tuples as lists)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}
+
+
 def _without_file(message: str, path: str) -> str:
     """`message` without a leading file name: the file column names the file already."""
     for prefix in (f"{path}: ", f"{Path(path).name}: ", f"{shown(path)}: "):
@@ -82,34 +87,47 @@ def _kept(caught, path: str) -> list[str]:
     return out
 
 
+def _read(path: str, reader: dict):
+    """A recording as `fit` reads it: the reader options, a schedule's command and epochs, else detected."""
+    from protocols import read_recording, read_schedule, with_command, with_epochs
+
+    reader = dict(reader)
+    schedule = read_schedule(reader.pop("schedule")) if reader.get("schedule") else None
+    rec = read_recording(path, **reader)
+    if schedule is not None and rec.commanded is None:
+        rec = with_command(rec, schedule)
+    return with_epochs(rec, schedule if rec.phase is None else None)
+
+
 def fit_one(path: str, method: str = "static", options: dict | None = None, alpha: float = 0.05,
             min_ratio: float = 0.05, thumbnail: bool = True, reader: dict | None = None,
-            strict: bool = False) -> dict[str, Any]:
+            strict: bool = False, request=None) -> dict[str, Any]:
     """Read and fit one recording; return its table row (never raises).
 
     `reader`: the reader options (``read_recording``'s, plus ``schedule``, a schedule file for logs
-    without phase labels), as ``springlike report`` takes them from its command line. Every warning of the
-    reading and the fit goes into the row's ``warnings``; with `strict` a warning makes the row an error row.
+    without phase labels), as ``springlike report`` takes them from its command line. `request` (a
+    `fitting.FitRequest`, as the command line builds it) is the fit, calibration and handle mass included;
+    without it, `method` and its keyword `options`. Every warning of the reading and the fit goes into the
+    row's ``warnings``; with `strict` a warning makes the row an error row.
     """
     import warnings
 
-    from protocols import SPRINGLIKE_VERSION, SpringlikeError, read_recording, read_schedule, with_command, with_epochs
+    from protocols import SPRINGLIKE_VERSION, SpringlikeError
 
-    from .pages import run_fit
+    from .fitting import FitRequest, run_request
 
+    if request is None:
+        request = FitRequest(method, dict(options or {}), options={"method": method, **(options or {})})
     row: dict[str, Any] = {c: None for c in COLUMNS}
-    row.update(file=str(path), method=method, flag=False, warnings="", springlike_version=SPRINGLIKE_VERSION)
+    row.update(file=str(path), method=request.method, flag=False, warnings="", springlike_version=SPRINGLIKE_VERSION,
+               options=json.dumps(_plain_options(request.options), sort_keys=True))
     caught: list = []
+    reader = dict(reader or {})
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            reader = dict(reader or {})
-            schedule = read_schedule(reader.pop("schedule")) if reader.get("schedule") else None
-            rec = read_recording(path, **reader)
-            if schedule is not None and rec.commanded is None:
-                rec = with_command(rec, schedule)
-            rec = with_epochs(rec, schedule if rec.phase is None else None)
-            fit = run_fit(rec, method, **(options or {}))
+            rec = _read(path, reader)
+            fit = run_request(request, rec, lambda other: _read(other, reader))
             d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
         kept = _kept(caught, str(path))
         row["warnings"] = WARNING_SEPARATOR.join(kept)
@@ -210,8 +228,8 @@ def _connect(scheduler: str, timeout_s: float = 5.0):
                               f"({type(exc).__name__}); is it running at that address?") from None
 
 
-def _iter_rows(paths, method, options, alpha, min_ratio, workers, client, reader=None, strict=False):
-    args = dict(method=method, options=options, alpha=alpha, min_ratio=min_ratio, reader=reader or {}, strict=strict)
+def _iter_rows(paths, request, alpha, min_ratio, workers, client, reader=None, strict=False):
+    args = dict(request=request, alpha=alpha, min_ratio=min_ratio, reader=reader or {}, strict=strict)
     if client is not None:
         from dask.distributed import as_completed
 
@@ -280,7 +298,8 @@ def _pool_rows(paths, args, workers, fit=None):
                     row = ex.submit(fit, p, **args).result()
                 except BrokenProcessPool:
                     row = {c: None for c in COLUMNS}
-                    row.update(file=str(p), method=args["method"], flag=False,
+                    req = args.get("request")
+                    row.update(file=str(p), method=req.method if req is not None else args.get("method"), flag=False,
                                error="the worker process died while fitting this recording")
             remaining.remove(p)
             yield row
@@ -290,17 +309,23 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
               options: dict | None = None, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, use_holm: bool = False, alpha: float = 0.05,
               min_ratio: float = 0.05, progress: bool | None = None, reader: dict | None = None,
-              strict: bool = False) -> BatchResult:
+              strict: bool = False, request=None) -> BatchResult:
     """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html.
 
-    `reader` holds the reader options every recording is read with (see `fit_one`); with `strict` a
-    recording whose fit warns is an error row. Everything is checked (the outputs, the Dask scheduler)
+    `reader` holds the reader options every recording is read with (see `fit_one`); `request` (a
+    `fitting.FitRequest`) is the fit, else `method` and its keyword `options`; with `strict` a recording
+    whose fit warns is an error row. Everything is checked (the outputs, the Dask scheduler)
     before anything is made, so a refused batch leaves nothing behind.
     """
     from tqdm import tqdm
 
     from protocols import SpringlikeError, check_outputs
 
+    from .fitting import FitRequest
+
+    if request is None:
+        request = FitRequest(method, dict(options or {}), options={"method": method, **(options or {})})
+    method = request.method
     out = Path(out)
     log = out / "progress.jsonl"
     finals = [out / "results.csv", out / "results.parquet", out / "report.html"]
@@ -328,7 +353,7 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
         show = sys.stderr.isatty() if progress is None else progress
         with open(log, "a", encoding="utf-8") as fh, tqdm(total=len(paths), initial=len(paths) - len(todo),
                                                           unit="rec", disable=not show, file=sys.stderr) as bar:
-            for row in _iter_rows(todo, method, options or {}, alpha, min_ratio, workers, client, reader, strict):
+            for row in _iter_rows(todo, request, alpha, min_ratio, workers, client, reader, strict):
                 fh.write(json.dumps(row) + "\n")
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -356,7 +381,7 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm) -> No
     from .html import render_batch_page
 
     table = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in rows], columns=COLUMNS)
-    for col in ("subject", "posture", "warnings", "error", "file", "method"):
+    for col in ("subject", "posture", "options", "warnings", "error", "file", "method"):
         table[col] = table[col].astype("string")
     with atomic_path(out / "results.csv", force=True) as tmp:
         table.to_csv(tmp, index=False)

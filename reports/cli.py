@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import DYNAMIC_VARIANTS, REFLEX_NONLINEARITIES, fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static, remove_handle_mass, subtract_calibration, joint_stiffness, posture_from_metadata
-from ident.static import VARIANTS
+from ident import joint_stiffness, posture_from_metadata
 from protocols.budget import (BYTES_PER_SAMPLE, MAX_DESIGN_SECONDS, MAX_POPULATION_SAMPLES, check_budget,
                               check_free_space, check_simulation, largest_batch)
 from protocols import (
@@ -51,87 +50,17 @@ from protocols import (
 from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
 from synthetic import LinearSubject, load_subject
 
+from .argtypes import ALPHA as _ALPHA
+from .argtypes import Parser as _Parser
+from .argtypes import UsageError
+from .argtypes import fraction as _fraction
+from .argtypes import number as _number
+from .argtypes import path as _path
+from .argtypes import seed as _seed
 from .demo import run_demo
+from .fitting import add_fit_options, check_fit_options, fit_request, run_request
 
 __all__ = ["main", "build_parser"]
-
-
-class UsageError(SpringlikeError, ValueError):
-    """Bad command-line usage."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit status 2 (via main)
-        raise UsageError(f"{self.prog}: {message}")
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer seed, got {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    value = _positive(text)
-    if value >= 1:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
-    return value
-
-
-def _number(lo: float, hi: float, *, integer: bool = False, lo_open: bool = False, unit: str = ""):
-    """An argparse type: a finite number (an integer when `integer`) in [lo, hi] ((lo, hi] if `lo_open`)."""
-    left = "(" if lo_open else "["
-    want = f"{'an integer' if integer else 'a number'} in {left}{lo:g}, {hi:g}]{' ' + unit if unit else ''}"
-
-    def parse(text: str):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}") from None
-        ok = np.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
-        if integer:
-            ok = ok and float(value).is_integer()
-        if not ok:
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
-        return int(value) if integer else value
-
-    return parse
-
-
-def _path(text: str) -> str:
-    """An argparse type: a non-empty path (an empty one used to be ignored, or to mean the current folder)."""
-    if text == "":
-        raise argparse.ArgumentTypeError("expected a path, got an empty string")
-    return text
-
-
-#: The level of a test: below 1e-12 the critical values leave double precision; above 0.5 it is no test.
-_ALPHA = _number(1e-12, 0.5)
-
-
-def _band(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    try:
-        lo, hi = (float(v) for v in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI in Hz (0 <= LO < HI), got {text!r}") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi <= 1e4):
-        raise argparse.ArgumentTypeError(f"expected LO,HI in Hz (0 <= LO < HI <= 10000), got {text!r}")
-    return lo, hi
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -198,44 +127,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fit", help="fit the endpoint stiffness of a recording")
     p.add_argument("recording", type=_path)
-    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
-    p.add_argument("--variant", choices=sorted(set(VARIANTS) | set(DYNAMIC_VARIANTS)), default="unconstrained",
-                   help=f"static: {', '.join(VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
-    p.add_argument("--cutoff", type=_number(0.1, 500, unit="Hz"), default=30.0, help="dynamic/timevarying: low-pass on position and force, Hz")
-    p.add_argument("--delay", type=_number(-1, 1, unit="s"), default=0.0, help="dynamic: force lags position by this much, s")
-    p.add_argument("--cov", choices=["robust", "classical"], default="robust",
-                   help="static: CR2 sandwich over epochs with Bell-McCaffrey df (default) or Sigma (x) (D^T D)^-1")
-    p.add_argument("--instrument", choices=["auto", "command", "none"], default="auto",
-                   help="dynamic, frf, irf, cascade: the commanded position (x_cmd, y_cmd or --schedule) as "
-                        "instrument against encoder noise and servo feedback (auto: when there is one), or none")
-    p.add_argument("--calibration", type=_path, metavar="FILE",
-                   help="an empty-handle recording with the same protocol: its fit is subtracted, covariances added")
-    p.add_argument("--handle-mass", type=_number(0, 100, unit="kg"), metavar="KG",
-                   help="mass of the handle between the force sensor and the hand, removed from M (dynamic, frf, irf)")
-    p.add_argument("--band", type=_band, default=(0.5, 10.0), metavar="LO,HI",
-                   help="frf: frequencies over which K, B, M are fitted, Hz (default 0.5,10)")
-    p.add_argument("--max-lag", type=_number(0.001, 1.0, unit="s"), default=0.05,
-                   help="irf: the two-sided IRF's lags, -L to +L, s (default 0.05)")
-    p.add_argument("--segment", type=_number(0.1, 600, unit="s"), default=4.0,
-                   help="frf: Welch segment length, s (default 4)")
-    p.add_argument("--spectrum", choices=["auto", "welch", "lines"], default="auto",
-                   help="frf: a multisine's excited lines, or Welch's averaged segments (default auto: lines for a "
-                        "multisine)")
-    p.add_argument("--reflex-nonlinearity", choices=REFLEX_NONLINEARITIES, default=None,
-                   help="cascade: the reflex's static nonlinearity on the delayed velocity (default linear)")
-    p.add_argument("--reflex-delay", type=_number(0.001, 0.5, unit="s"), default=None, metavar="S",
-                   help="cascade: the reflex delay, s (default: profile likelihood over 10-100 ms)")
-    p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
-                   help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
-    p.add_argument("--process-noise", type=_number(1e-4, 3), help="timevarying kalman: one q per sqrt(s) for every drifting group (default: each group's q and the 2x2 noise covariance by maximum likelihood)")
+    add_fit_options(p)
     p.add_argument("--joint-space", action="store_true",
                    help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
     p.add_argument("--json", dest="json_out", type=_path, help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
-    p.add_argument("--alpha", type=_ALPHA, default=0.05, help="level of the curl test, in [1e-12, 0.5] (default 0.05)")
-    p.add_argument("--min-ratio", type=_number(0, 10), default=0.05, help="smallest ||Ka||/||Ks|| to flag (default 0.05)")
-    p.add_argument("--baseline-window", type=_number(0.001, 60, unit="s"), default=0.2, help="s before each onset (default 0.2)")
-    p.add_argument("--hold-fraction", type=_number(0, 1, lo_open=True), default=0.5, help="trailing fraction of the hold (default 0.5)")
     p.add_argument("--force", action="store_true", help="overwrite the --json file")
     p.add_argument("--report", type=_path, metavar="DIR", help="also write DIR/report.html with the figures and the summary")
     p.add_argument("--strict", action="store_true", help="treat every warning as an error (exit 2)")
@@ -244,8 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="fit many recordings: one table and one HTML page")
     p.add_argument("recordings", nargs="+", type=_path)
     p.add_argument("--out", type=_path, required=True, help="output folder (results.csv, results.parquet, report.html)")
-    p.add_argument("--method", choices=["static", "dynamic", "frf", "irf", "cascade", "timevarying"], default="static")
-    p.add_argument("--variant", default="unconstrained", help="the method's variant (as for fit)")
+    add_fit_options(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=_number(1, 256, integer=True), help="local worker processes (default: the number of cores)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (the dask extra)")
@@ -253,9 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--holm", action="store_true", help="Holm-correct the curl p-values across the batch")
     p.add_argument("--strict", action="store_true",
                    help="a recording whose fit warns becomes an error row (and the command exits 2)")
-    p.add_argument("--alpha", type=_ALPHA, default=0.05)
-    p.add_argument("--min-ratio", type=_number(0, 10), default=0.05)
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")
+    _reader_options(p)
+
+    p = sub.add_parser("info", help="what a recording file holds, and the fit command that reads it")
+    p.add_argument("files", nargs="+", type=_path, metavar="FILE")
+    p.add_argument("--format", choices=["text", "json"], default="text")
     _reader_options(p)
 
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")
@@ -316,6 +214,10 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
                    help="MCAP: skip the chunks' CRC-32 check (a damaged chunk then decodes silently)")
     g.add_argument("--schedule", type=_path, help="schedule file giving the epochs of a log without phase labels")
     g.add_argument("--units", help="the file's units, e.g. position=mm,force=N,angle=deg (wins over what the file declares)")
+    g.add_argument("--rate", type=_number(0, 1e6, lo_open=True, unit="Hz"), metavar="HZ",
+                   help="MATLAB: the sampling rate of arrays without a time vector, Hz")
+    g.add_argument("--start-time", type=_number(-1e7, 1e7, unit="s"), metavar="S",
+                   help="MATLAB, with --rate: the time of the first sample, s (default 0)")
     g.add_argument("--arm", choices=("right", "left"), help="KINARM (C3D, exam .zip, exam_load .mat): which arm (default right)")
     g.add_argument("--onset-event", metavar="NAME", help="KINARM: the event marking each perturbation's onset")
     g.add_argument("--pose-frame", metavar="PARENT:CHILD",
@@ -328,7 +230,7 @@ def _reader_kwargs(args) -> dict:
                 start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
                 joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
                 validate_crcs=args.validate_crcs, units=args.units, pose_frame=args.pose_frame,
-                arm=args.arm, onset_event=args.onset_event)
+                arm=args.arm, onset_event=args.onset_event, rate=args.rate, start_time=args.start_time)
 
 
 def _read(args, path=None):
@@ -438,76 +340,23 @@ def _cmd_synth(args) -> int:
     return 0
 
 
-def _check_variant(method: str, variant: str) -> None:
-    allowed = {"static": VARIANTS, "dynamic": DYNAMIC_VARIANTS, "frf": ("unconstrained",), "irf": ("unconstrained",),
-               "cascade": ("unconstrained",), "timevarying": ("unconstrained",)}[method]
-    if variant not in allowed:
-        raise UsageError(f"--variant {variant} does not apply to --method {method}; expected one of {', '.join(allowed)}")
-
-
-def _fit_options(args) -> dict:
-    """The options a fit used, for its JSON (provenance)."""
-    names = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
-             "dynamic": ("variant", "cutoff", "delay", "instrument"),
-             "frf": ("band", "segment", "instrument", "spectrum"),
-             "irf": ("max_lag", "instrument"),
-             "cascade": ("reflex_nonlinearity", "reflex_delay", "cutoff", "instrument"),
-             "timevarying": ("tv_method", "cutoff", "process_noise")}[args.method]
-    reader = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
-              "arm", "onset_event")
-    return {"method": args.method, **{n: getattr(args, n) for n in names},
-            **{n: getattr(args, n) for n in reader if getattr(args, n, None) is not None},
-            "alpha": args.alpha, "min_ratio": args.min_ratio}
-
-
-def _fit_with(args, recording):
-    """The fit the command line asks for, of `recording`."""
-    if args.method == "static":
-        return fit_static(recording, variant=args.variant, cov=args.cov, baseline_window=args.baseline_window,
-                          hold_fraction=args.hold_fraction)
-    if args.method == "dynamic":
-        return fit_dynamic(recording, variant=args.variant, cutoff=args.cutoff, delay=args.delay,
-                           instrument=args.instrument)
-    if args.method == "frf":
-        return fit_frf(recording, band=args.band, segment=args.segment, instrument=args.instrument,
-                       spectrum=args.spectrum)
-    if args.method == "irf":
-        return fit_irf(recording, max_lag=args.max_lag, instrument=args.instrument)
-    if args.method == "cascade":
-        return fit_cascade(recording, nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay,
-                           cutoff=args.cutoff, instrument=args.instrument)
-    if args.tv_method == "kalman":
-        return fit_kalman(recording, process_noise=args.process_noise, cutoff=args.cutoff)
-    return fit_ensemble(recording, cutoff=args.cutoff)
+def _reader_record(args) -> dict:
+    """The reader options given, for a fit's JSON and a batch row's options (provenance)."""
+    names = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
+             "arm", "onset_event", "rate", "start_time")
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
 
 
 def _cmd_fit(args) -> int:
-    _check_variant(args.method, args.variant)
-    if args.tv_method is not None and args.method != "timevarying":
-        raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
-    args.tv_method = args.tv_method or "kalman"
-    if (args.reflex_nonlinearity is not None or args.reflex_delay is not None) and args.method != "cascade":
-        raise UsageError("--reflex-nonlinearity and --reflex-delay apply to --method cascade only")
-    if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
-        raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
-    if args.calibration and args.method == "timevarying":
-        raise UsageError("--calibration applies to the static, dynamic, frf and irf methods")
-    if args.handle_mass is not None and args.method not in ("dynamic", "frf", "irf"):
-        raise UsageError(f"--handle-mass applies to the dynamic, frf and irf methods (the {args.method} fit has no M)")
-    if args.process_noise is not None and not (args.method == "timevarying" and args.tv_method == "kalman"):
-        raise UsageError("--process-noise applies to --method timevarying --tv-method kalman only")
+    check_fit_options(args)
     # every output is checked before any work, so a refused command leaves nothing behind
     check_outputs([args.json_out, Path(args.report) / "report.html" if args.report else None],
                   inputs=_inputs(args.recording, args.calibration, args.schedule), force=args.force)
+    request = fit_request(args, _reader_record(args))
     recording = _read(args)
-    fit = _fit_with(args, recording)
-    if args.calibration:
-        empty = _fit_with(args, _read(args, args.calibration))
-        fit = subtract_calibration(fit, empty)
-    if args.handle_mass is not None:
-        fit = remove_handle_mass(fit, args.handle_mass)
+    fit = run_request(request, recording, lambda other: _read(args, other))
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
-    obj["options"] = _fit_options(args)
+    obj["options"] = request.options
     if args.handle_mass is not None:
         obj["handle_mass_kg"] = args.handle_mass
     if args.calibration:
@@ -546,18 +395,18 @@ def _looks_like_address(text: str) -> bool:
 def _cmd_report(args) -> int:
     from .batch import run_batch
 
-    _check_variant(args.method, args.variant)
+    check_fit_options(args)
     if args.resume and args.force:
         raise UsageError("give --resume (continue the batch in --out) or --force (start it over), not both")
     if args.scheduler is not None and not _looks_like_address(args.scheduler):
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
-    options = {"variant": args.variant} if args.method in ("static", "dynamic") else {}
     reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
     parse_units(args.units)  # checked once here, not once per recording
     parse_pose_frame(args.pose_frame)
     if args.schedule:
         reader["schedule"] = args.schedule
-    result = run_batch(args.recordings, args.out, method=args.method, options=options, workers=args.workers,
+    request = fit_request(args, _reader_record(args))
+    result = run_batch(args.recordings, args.out, request=request, workers=args.workers,
                        scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,
                        alpha=args.alpha, min_ratio=args.min_ratio, reader=reader, strict=args.strict)
     n = len(result.rows)
@@ -572,6 +421,13 @@ def _cmd_report(args) -> int:
     return 2 if result.n_failed else 0
 
 
+def _cmd_info(args) -> int:
+    from .info_cli import run_info
+
+    reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
+    return run_info(args, reader)
+
+
 def _cmd_design(args) -> int:
     from .design_cli import run_design
 
@@ -579,7 +435,7 @@ def _cmd_design(args) -> int:
 
 
 _COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit,
-             "report": _cmd_report, "design": _cmd_design}
+             "report": _cmd_report, "info": _cmd_info, "design": _cmd_design}
 
 
 def _failure(exc: BaseException) -> int:

@@ -31,7 +31,10 @@ def run_fit(recording, method: str = "static", **options: Any):
         return fit_static(recording, **options)
     if method == "dynamic":
         return fit_dynamic(recording, **options)
-    if method in ("timevarying", "kalman"):
+    if method == "timevarying":  # tv_method: "kalman" (default) or "ensemble"
+        tv = options.pop("tv_method", "kalman")
+        return fit_kalman(recording, **options) if tv == "kalman" else fit_ensemble(recording, **options)
+    if method == "kalman":
         return fit_kalman(recording, **options)
     if method == "ensemble":
         return fit_ensemble(recording, **options)
