@@ -52,14 +52,10 @@ class FileInfo:
 def describe(path: str | os.PathLike, **reader: Any) -> FileInfo:
     """Describe a recording file (any format `read_recording` takes). Raises RecordingError for a file that
     cannot be read at all; a readable file without a perturbation is described, not refused."""
-    from .dispatch import READERS, _check_path, _suffix
+    from .dispatch import checked_format
 
     path = Path(path)
-    suffix = _suffix(path)
-    if suffix not in READERS:
-        raise RecordingError(f"{shown(path)}: unsupported recording format {suffix or '(no suffix)'!r}; expected one "
-                             f"of {', '.join(READERS)}")
-    _check_path(path)
+    suffix = checked_format(path)
     kind = {".csv": _csv, ".parquet": _parquet, ".mcap": _mcap, ".db3": _bag, ".bag": _bag, "rosbag2 folder": _bag,
             ".c3d": _c3d, ".zip": _zip, ".mat": _mat}[suffix]
     info = kind(path)

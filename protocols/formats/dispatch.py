@@ -24,7 +24,7 @@ from .rosbag import read_bag
 from .tf import parse_pose_frame
 from .units import parse_units
 
-__all__ = ["read_recording", "write_recording", "output_files", "READERS", "WRITERS", "LFS_POINTER"]
+__all__ = ["read_recording", "write_recording", "output_files", "checked_format", "READERS", "WRITERS", "LFS_POINTER"]
 
 READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap, ".db3": read_bag, ".bag": read_bag,
            "rosbag2 folder": read_bag, ".c3d": read_c3d, ".zip": read_kinarm_zip, ".mat": read_mat}
@@ -84,6 +84,19 @@ def _check_range(start, end) -> None:
         raise RecordingError(f"the time range is empty: --start {start:g} s is not before --end {end:g} s")
 
 
+def checked_format(path: Path) -> str:
+    """The reader key (`READERS`) of `path`, after checking that it is a readable file of that format (not
+    missing, not a device or a folder with a file's suffix, not a Git LFS pointer)."""
+    suffix = _suffix(path)
+    if suffix not in READERS:
+        raise RecordingError(f"{shown(path)}: unsupported recording format {suffix or '(no suffix)'!r}; "
+                             f"expected one of {', '.join(READERS)}")
+    _check_path(path)
+    if path.is_file():
+        _check_lfs(path)
+    return suffix
+
+
 def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     """Read a recording with the reader its suffix names (see `READERS`; a folder is a rosbag2 bag).
 
@@ -92,13 +105,7 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     """
     _check_range(options.get("start"), options.get("end"))
     path = Path(path)
-    suffix = _suffix(path)
-    if suffix not in READERS:
-        raise RecordingError(f"{path}: unsupported recording format {suffix or '(no suffix)'!r}; "
-                             f"expected one of {', '.join(READERS)}")
-    _check_path(path)
-    if path.is_file():
-        _check_lfs(path)
+    suffix = checked_format(path)
     reader = READERS[suffix]
     given = {k: v for k, v in options.items() if v is not None}
     if isinstance(given.get("units"), str):
