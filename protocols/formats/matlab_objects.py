@@ -52,26 +52,35 @@ def load_with_matio(path: Path) -> dict[str, Any]:
     return {str(k): _plain(v) for k, v in raw.items() if not str(k).startswith("__")}
 
 
-def _plain(value: Any) -> Any:
+#: How deep objects are unpacked; deeper (function handles' workspaces refer back to themselves) is a marker.
+_MAX_DEPTH = 32
+
+
+def _plain(value: Any, depth: int = 0) -> Any:
     import pandas as pd
     from matio.utils.matclass import MatlabOpaque
 
+    if depth > _MAX_DEPTH:
+        return "<nested too deeply>"
+    down = depth + 1
     if isinstance(value, MatlabOpaque):
-        out = {str(k): _plain(v) for k, v in (value.properties or {}).items()}
+        props = value.properties
+        out = ({str(k): _plain(v, down) for k, v in props.items()} if isinstance(props, dict)
+               else {"value": _plain(props, down)})  # Java and COM objects: an opaque array, not properties
         out[CLASS_KEY] = str(value.classname)
         return out
     if isinstance(value, pd.DataFrame):
-        out = {str(c): _plain(np.asarray(value[c])) for c in value.columns}
+        out = {str(c): _plain(np.asarray(value[c]), down) for c in value.columns}
         out[CLASS_KEY] = "table"
         return out
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): _plain(v, down) for k, v in value.items()}
     if isinstance(value, np.ndarray):
         if value.dtype.names:  # a struct or struct array
-            items = [{n: _plain(e[n]) for n in value.dtype.names} for e in value.ravel(order="F")]
+            items = [{n: _plain(e[n], down) for n in value.dtype.names} for e in value.ravel(order="F")]
             return items[0] if len(items) == 1 else items
         if value.dtype == object:  # a cell array
-            items = [_plain(e) for e in value.ravel(order="F")]
+            items = [_plain(e, down) for e in value.ravel(order="F")]
             return items[0] if len(items) == 1 else items
         if value.dtype.kind in "USOT":  # char and string arrays
             texts = [str(s) for s in value.ravel(order="F")]
