@@ -19,7 +19,7 @@ from scipy import stats
 
 from protocols.version import SPRINGLIKE_VERSION
 
-__all__ = ["satterthwaite_df", "t_test", "heteronymous_flag", "format_p", "fit_json"]
+__all__ = ["satterthwaite_df", "satterthwaite_sum_df", "t_test", "power", "heteronymous_flag", "format_p", "fit_json"]
 
 
 def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: float) -> float:
@@ -28,6 +28,13 @@ def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: flo
     num = np.trace(sq) ** 2
     den = np.trace(sq @ sq)
     return float(nu * num / den) if den > 0 else float(nu)
+
+
+def satterthwaite_sum_df(v1, df1, v2, df2):
+    """Welch-Satterthwaite df of a difference of two independent estimates with variances v1, v2."""
+    v1, df1, v2, df2 = (np.asarray(x, dtype=float) for x in (v1, df1, v2, df2))
+    den = v1**2 / df1 + v2**2 / df2
+    return np.where(den > 0, (v1 + v2) ** 2 / np.where(den > 0, den, 1.0), np.minimum(df1, df2))
 
 
 def t_test(estimate: float, se: float, df: float, *, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
@@ -70,3 +77,22 @@ def fit_json(*, method: str, n_epochs: int, stiffness, K_se, curl_se, curl_p, cu
         "heteronymous_feedback": heteronymous_flag(curl_p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
         "alpha": alpha, "min_ratio": min_ratio, "source": source, "springlike_version": SPRINGLIKE_VERSION,
     }
+
+
+def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se: float | None = None,
+          variance_df: float | None = None) -> float:
+    """Power of the two-sided t-test of curl = 0 when the true curl is `curl`.
+
+    `se` is the true SD of the estimate and `df` the test's degrees of freedom.
+    When the estimator's variance is not unbiased (`reported_se`, sqrt of its
+    expectation) or has other df than the test uses (`variance_df`), the
+    statistic is t'_nu(curl / se) / sqrt(reported_se^2 / se^2) (design step 6).
+    """
+    crit = stats.t.ppf(1 - alpha / 2, df)
+    nu = df if variance_df is None else variance_df
+    if reported_se is not None and se > 0:
+        crit = crit * reported_se / se
+    lam = abs(curl) / se
+    upper = float(stats.nct.sf(crit, nu, lam))
+    lower = float(stats.nct.cdf(-crit, nu, lam))  # the wrong-sign tail; scipy returns nan once it underflows
+    return min(1.0, upper + (lower if np.isfinite(lower) else 0.0))

@@ -48,7 +48,7 @@ _PROGRESS_AFTER_S = 60.0
 def _check_time(args, draws: int) -> None:
     """Refuse a cascade design whose simulated fits would take longer than --max-seconds, naming the largest
     --draws (or --duration) that fits."""
-    from ident.design_cascade import TABLE_FITS, design_seconds
+    from ident.timedomain.cascade_design import TABLE_FITS, design_seconds
     from protocols.budget import MAX_DESIGN_SECONDS, check_seconds
 
     limit = MAX_DESIGN_SECONDS if args.max_seconds is None else args.max_seconds
@@ -91,7 +91,7 @@ def _progress(seconds: float, total: int):
 
 def run_cascade_design(args, K: np.ndarray, noise) -> int:
     """``design --cascade``: the reflex pathway's precision on a stochastic protocol, and the bandwidth needed."""
-    from ident.design_cascade import TABLE_FITS, bandwidth_table, design_seconds, predict_cascade
+    from ident.timedomain.cascade_design import TABLE_FITS, bandwidth_table, design_seconds, predict_cascade
 
     built = [n for n in ("protocol", "directions", "amplitude", "repetitions", "hold", "optimal", "plot")
              if getattr(args, n, None) not in (None, False)]

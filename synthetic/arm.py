@@ -197,7 +197,12 @@ class Movement:
 
 @dataclass(frozen=True, eq=False)
 class ArmSubject(Subject):
-    """A synthetic subject: chain, posture, muscles, reflexes, robot, noise and optional movement."""
+    """A synthetic subject: chain, posture, muscles, reflexes, robot, noise and optional movement.
+
+    ``simulate(schedule, seed=...)`` runs it through `synthetic.simulator.simulate`, which registers itself.
+    """
+
+    kind = "arm"
 
     chain: PlanarChain = field(default_factory=PlanarChain.two_link_arm)
     q0: Any = (np.radians(45.0), np.radians(90.0))
@@ -314,8 +319,3 @@ class ArmSubject(Subject):
         """A copy with some fields replaced."""
         return replace(self, **changes)
 
-    def simulate(self, schedule, *, seed: int | None = 0, **options):
-        """Run `schedule` on this subject (see `synthetic.simulate`); returns one Recording."""
-        from .simulator import simulate
-
-        return simulate([self], schedule, seeds=[seed], **options)[0]

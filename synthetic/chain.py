@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from protocols.errors import SubjectError, plain
 
-__all__ = ["PlanarChain", "TWO_LINK_ARM"]
+__all__ = ["PlanarChain", "TWO_LINK_ARM", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY"]
 
 
 def _vector(name: str, value: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
@@ -182,3 +182,8 @@ class PlanarChain:
 
 
 TWO_LINK_ARM = PlanarChain.two_link_arm()
+
+#: Joint stiffness of the default arm, N m/rad (DESIGN.md; Shadmehr & Mussa-Ivaldi 1994).
+DEFAULT_JOINT_STIFFNESS = np.array([[15.0, 6.0], [6.0, 16.0]])
+#: Joint viscosity of the default arm, N m s/rad.
+DEFAULT_JOINT_VISCOSITY = np.array([[2.3, 0.9], [0.9, 2.4]])

@@ -23,16 +23,11 @@ from protocols.errors import SubjectError
 from protocols.recording import Recording
 from protocols.schedule import Schedule
 
-from .chain import PlanarChain
+from .chain import DEFAULT_JOINT_STIFFNESS, DEFAULT_JOINT_VISCOSITY, PlanarChain
 from .joint_space import joint_to_endpoint_stiffness
 from .subjects import Subject
 
 __all__ = ["Noise", "LinearSubject", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY"]
-
-#: Joint stiffness of the default arm, N m/rad (DESIGN.md; Shadmehr & Mussa-Ivaldi 1994).
-DEFAULT_JOINT_STIFFNESS = np.array([[15.0, 6.0], [6.0, 16.0]])
-#: Joint viscosity of the default arm, N m s/rad.
-DEFAULT_JOINT_VISCOSITY = np.array([[2.3, 0.9], [0.9, 2.4]])
 
 
 def _mat2(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -140,6 +135,8 @@ class LinearSubject(Subject):
         When given, the stiffness changes linearly from K at the schedule's start
         to K_final at its end (a time-varying subject); the truth then has K_t.
     """
+
+    kind = "linear"
 
     K: NDArray[np.float64]
     B: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))

@@ -316,3 +316,6 @@ def _metadata(s: ArmSubject, seed, schedule: Schedule, factors, R_trial, virtual
         "units": {"t": "s", "position": "m", "force": "N", "joint_angles": "rad"}, "force_sign": 1.0,
         "protocol": schedule.options, "seed": seed, "synthetic": True, "truth": truth,
     }
+
+
+ArmSubject.register_simulator(simulate)

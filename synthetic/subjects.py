@@ -3,6 +3,11 @@
 ``Subject.from_json(path_or_text)`` builds either kind; every subject's
 ``to_json()`` gives text that reads back to an equal description. Files are
 parsed as JSON, never evaluated.
+
+This module is the bottom of synthetic's subjects: it imports none of them. Each subject class names its
+JSON ``kind`` and registers itself by subclassing `Subject`; a simulator registers the function that runs
+a kind (`Subject.register_simulator`), so that ``subject.simulate(...)`` needs no import of the simulator
+by the subject's own module.
 """
 
 from __future__ import annotations
@@ -19,7 +24,30 @@ __all__ = ["Subject", "subject_from_dict", "load_subject", "SUBJECT_TYPES"]
 
 
 class Subject:
-    """Base of the synthetic subjects: JSON in and out."""
+    """Base of the synthetic subjects: JSON in and out, and ``simulate`` through the registered simulator."""
+
+    #: The JSON "type" of a subject class (set by each subclass).
+    kind: str = ""
+    _types: dict[str, type] = {}
+    _simulators: dict[type, Any] = {}
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("kind"):
+            Subject._types[cls.kind] = cls
+
+    @classmethod
+    def register_simulator(cls, simulate) -> None:
+        """Make ``subject.simulate(schedule, seed=...)`` of this class run ``simulate([subject], schedule,
+        seeds=[seed], **options)[0]``."""
+        Subject._simulators[cls] = simulate
+
+    def simulate(self, schedule, *, seed: int | None = 0, **options):
+        """Run `schedule` on this subject with its registered simulator; returns one Recording."""
+        run = Subject._simulators.get(type(self))
+        if run is None:
+            raise SubjectError(f"no simulator is registered for {type(self).__name__} (import synthetic)")
+        return run([self], schedule, seeds=[seed], **options)[0]
 
     def to_dict(self) -> dict[str, Any]:  # pragma: no cover - every subject defines it
         raise NotImplementedError
@@ -46,13 +74,6 @@ class Subject:
         return load_subject(source)
 
 
-def _types() -> dict[str, type]:
-    from .arm import ArmSubject
-    from .linear import LinearSubject
-
-    return {"linear": LinearSubject, "arm": ArmSubject}
-
-
 SUBJECT_TYPES = ("linear", "arm")
 
 
@@ -61,7 +82,7 @@ def subject_from_dict(obj: Any) -> Subject:
     if not isinstance(obj, dict):
         raise SubjectError(f"a subject must be a JSON object, but got {type(obj).__name__}")
     kind = obj.get("type", "linear")
-    types = _types()
+    types = Subject._types
     if kind not in types:
         raise SubjectError(f"invalid subject 'type' {kind!r}: expected one of {', '.join(types)}")
     return types[kind].from_dict(obj)

@@ -59,7 +59,7 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=200, help="the estimate_delay design's simulated fits")
     args = ap.parse_args()
     from ident.design import NoiseModel
-    from ident.design_cascade import predict_cascade
+    from ident.timedomain.cascade_design import predict_cascade
     from tests.ident.cascade_cases import BI, KI, M
 
     noise = NoiseModel(force_rms=0.2)

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests.ident, whe
 
 
 def main() -> None:
-    import ident.static as static_module
+    import ident.static.fit as static_module
     from ident import fit_static
     from tests.ident import calibration as cal
 

@@ -111,7 +111,7 @@ def test_rectified_reflex_vaf_matches_its_true_share():
     points lower. Force noise 0.5 N and no encoder noise: encoder noise enters the fit's measured regressors
     (through M times its acceleration), which the true forces do not carry, and lowered the fitted VAF by
     3.5 points at 20 um."""
-    from ident.dynamic import filtered_kinematics
+    from ident.kinematics import filtered_kinematics
 
     rec, f_i, f_r = cascade_recording(5, duration=30.0, rectify=True, parts=True, position_rms=0.0, force_rms=0.5)
     fit = fit_cascade(rec, nonlinearity="rectify")
@@ -181,7 +181,7 @@ def test_design_predicts_the_reflex_curl_se():
     """`predict_cascade`'s reflex curl SE against the spread of 40 fits of the same protocol (delay given, as
     the design assumes): within 25 %. Ignoring the encoder noise predicts 7.0 against about 11 N/m."""
     from ident.design import NoiseModel
-    from ident.design_cascade import predict_cascade
+    from ident.timedomain.cascade_design import predict_cascade
     from tests.ident.cascade_cases import BI, M
 
     kr = np.array([[40.0, -20.0], [20.0, 60.0]])

@@ -226,7 +226,7 @@ def test_instrumented_fit_filters_at_the_commands_band():
     import sys
     from pathlib import Path
 
-    from ident.dynamic import instrument_band
+    from ident.kinematics import instrument_band
 
     sys.path.insert(0, str(Path(__file__).parent))
     from kalman_cases import recording

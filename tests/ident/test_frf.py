@@ -6,7 +6,7 @@ import pytest
 from scipy import signal, stats
 
 from ident import fit_frf
-from ident.frf import welch_dof, window_moment
+from ident.frequency.frf import welch_dof, window_moment
 from protocols import DesignError, RecordingError, stochastic
 from synthetic import LinearSubject, Noise
 
@@ -37,7 +37,7 @@ def test_window_constants():
 def test_cross_spectra_are_scipy_csd(nperseg, noverlap):
     """Every pair of `_cross_spectra` equals scipy.signal.csd's (one call per pair) to 1e-13, odd and even
     segment lengths, with and without overlap, more segments than one block."""
-    from ident.frf import _SEGMENT_BLOCK, _cross_spectra
+    from ident.frequency.frf import _SEGMENT_BLOCK, _cross_spectra
 
     rng = np.random.default_rng(0)
     x = rng.standard_normal((40011, 3)).cumsum(axis=0) * 0.01 + rng.standard_normal((40011, 3))
@@ -148,7 +148,7 @@ def test_coherence_follows_theory_and_the_parameters_agree_with_the_dynamic_fit(
     falling with the noise; and K, B, M from the frequency response agree with the time-domain dynamic fit of
     the same record within 2 of the frf SEs (the issue's target)."""
     from ident import fit_dynamic
-    from ident.frf import _cross_spectra
+    from ident.frequency.frf import _cross_spectra
 
     sched = stochastic(rms=0.002, bandwidth=10.0, duration=60.0, seed=3)
     clean = LinearSubject(K=K, B=B, M=M, noise=Noise(0.0, 0.0)).simulate(sched, seed=103)

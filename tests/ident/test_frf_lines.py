@@ -1,4 +1,4 @@
-"""The frequency response of a multisine at its excited lines (ident.frf_lines): issue 12's multisine
+"""The frequency response of a multisine at its excited lines (ident.frequency.lines): issue 12's multisine
 targets, on linear subjects with known K, B, M."""
 
 import numpy as np

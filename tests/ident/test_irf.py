@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ident import fit_irf, remove_handle_mass
-from ident.irf import mdl_rank
+from ident.frequency.irf import mdl_rank
 from protocols import DesignError, RecordingError, stochastic
 from synthetic import LinearSubject, Noise
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ident import fit_kalman, kalman_loglik
-from ident.kalman import _noise_cov, _smooth
+from ident.timedomain.kalman import _noise_cov, _smooth
 
 from .kalman_cases import recording, run
 

@@ -7,7 +7,7 @@ import pytest
 
 from ident import fit_static
 from ident.robust import cr2_cov
-from ident.static_variants import bootstrap_ls, fit_tls
+from ident.static.variants import bootstrap_ls, fit_tls
 from protocols import DataWarning, Recording, ramp_and_hold
 from synthetic import LinearSubject, Noise
 from tests.ident import calibration as cal

@@ -61,51 +61,21 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize, stats
+from scipy import optimize
 
 from protocols.errors import DesignError
 from protocols.schedule import Schedule, ramp_and_hold
 
-from .exact import ExactReference
-from .robust import _adjustments, bm_df
-from .stiffness import Stiffness
+from ..exact import ExactReference
+from ..inference import power
+from ..noise import MIN_FORCE_RMS, NoiseModel
+from ..robust import _adjustments, bm_df
+from ..stiffness import Stiffness
 
 __all__ = ["NoiseModel", "MIN_FORCE_RMS", "StaticDesign", "predict_static", "power", "min_detectable_ratio", "repetitions_needed",
            "optimal_directions", "predict_dynamic", "compare_protocols", "default_candidates"]
 
 _C = np.array([0.0, -1.0, 1.0, 0.0])
-#: The quietest force noise a design takes, N: a micro-Newton is far below any force sensor's, and the predicted
-#: standard errors, which scale with it, underflow a few decades further down.
-MIN_FORCE_RMS = 1e-6
-
-
-@dataclass(frozen=True)
-class NoiseModel:
-    """Force noise (RMS N, white when bandwidth is None, else a first-order low-pass corner in Hz),
-    encoder noise (RMS m, white) and trial-to-trial stiffness variability (coefficient of variation)."""
-
-    force_rms: float = 0.1
-    force_bandwidth: float | None = None
-    position_rms: float = 20e-6
-    stiffness_cv: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("force_rms", "position_rms", "stiffness_cv"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-                raise DesignError(f"invalid value for the noise '{name}' parameter: expected >= 0, but got {v!r}")
-        if self.force_rms < MIN_FORCE_RMS:  # every predicted SE scales with it: below this they underflow
-            raise DesignError(f"invalid value for the noise 'force_rms' parameter: expected at least "
-                              f"{MIN_FORCE_RMS:g} N (no force sensor is quieter), but got {self.force_rms!r}")
-        if self.force_bandwidth is not None and not self.force_bandwidth > 0:
-            raise DesignError(f"invalid value for 'force_bandwidth': expected > 0 Hz or None, but got {self.force_bandwidth!r}")
-
-    def rho(self, lag_s: NDArray) -> NDArray:
-        """Autocorrelation of the force noise at lags (s)."""
-        if self.force_bandwidth is None:
-            return (np.asarray(lag_s) == 0).astype(float)
-        return np.exp(-2.0 * np.pi * self.force_bandwidth * np.abs(lag_s))
-
 
 def _window_sums(rho, times_a: NDArray, times_b: NDArray) -> float:
     """sum_{j in A, k in B} rho(t_j - t_k) for evenly spaced windows, via the distribution of lags."""
@@ -211,25 +181,6 @@ def predict_static(schedule: Schedule, K: ArrayLike, noise: NoiseModel = NoiseMo
     return StaticDesign(cov=cov, sigma=sigma_mean, curl_se=curl_se, curl_df=df_est, n_epochs=n, K=K,
                         protocol=dict(schedule.options), reported_se=reported, variance_df=df_v,
                         reference=ExactReference(d, _C, omegas))
-
-
-def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se: float | None = None,
-          variance_df: float | None = None) -> float:
-    """Power of the two-sided t-test of curl = 0 when the true curl is `curl`.
-
-    `se` is the true SD of the estimate and `df` the test's degrees of freedom.
-    When the estimator's variance is not unbiased (`reported_se`, sqrt of its
-    expectation) or has other df than the test uses (`variance_df`), the
-    statistic is t'_nu(curl / se) / sqrt(reported_se^2 / se^2) (design step 6).
-    """
-    crit = stats.t.ppf(1 - alpha / 2, df)
-    nu = df if variance_df is None else variance_df
-    if reported_se is not None and se > 0:
-        crit = crit * reported_se / se
-    lam = abs(curl) / se
-    upper = float(stats.nct.sf(crit, nu, lam))
-    lower = float(stats.nct.cdf(-crit, nu, lam))  # the wrong-sign tail; scipy returns nan once it underflows
-    return min(1.0, upper + (lower if np.isfinite(lower) else 0.0))
 
 
 def _smallest_ratio(f) -> float:
@@ -355,7 +306,7 @@ def optimal_directions(n_epochs: int, *, criterion: str = "D", sigma: ArrayLike 
 def predict_dynamic(schedule: Schedule, K: ArrayLike, B: ArrayLike, M: ArrayLike, noise: NoiseModel = NoiseModel(),
                     *, cutoff: float = 30.0) -> dict[str, NDArray[np.float64]]:
     """Predicted standard errors of the dynamic estimate's K, B and M ({'K_se': (2, 2), ...})."""
-    from .dynamic import filtered_kinematics
+    from ..kinematics import filtered_kinematics
 
     t = schedule.t
     rate = schedule.rate
@@ -409,11 +360,14 @@ def compare_protocols(schedules: dict[str, Schedule], K: ArrayLike, noise: Noise
 
 
 def _dynamic_row(name, sched, K, noise, ratio, alpha, target, B, M) -> dict[str, Any]:
-    if B is None or M is None:
-        from synthetic.linear import LinearSubject
+    if B is None or M is None:  # the default arm's, linearised at (45, 90) deg
+        from synthetic.chain import DEFAULT_JOINT_VISCOSITY, PlanarChain
+        from synthetic.joint_space import joint_to_endpoint_stiffness
 
-        arm = LinearSubject.from_arm(np.radians([45.0, 90.0]))
-        B, M = arm.B if B is None else B, arm.M if M is None else M
+        chain, q = PlanarChain.two_link_arm(), np.radians([45.0, 90.0])
+        m_arm = np.linalg.inv(chain.endpoint_mobility(q))
+        B = joint_to_endpoint_stiffness(DEFAULT_JOINT_VISCOSITY, q, chain) if B is None else B
+        M = (m_arm + m_arm.T) / 2 if M is None else M
     pred = predict_dynamic(sched, K, B, M, noise)
     delta = float(np.sqrt(2.0) * ratio * np.linalg.norm(Stiffness(K).Ks))
     big = 10_000.0  # the dynamic fit's degrees of freedom are in the thousands: a normal reference

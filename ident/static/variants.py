@@ -13,7 +13,7 @@ K (2 x 2, N/m) and the covariance of vec K = (Kxx, Kxy, Kyx, Kyy).
   sqrt(1/n_hold + 1/n_baseline)), then K comes from the SVD of the scaled
   matrix. Covariance by epoch bootstrap: resamples whose displacements do
   not identify K (all on one line, condition number above
-  `ident.static.COND_RANK`) are left out and counted (a DataWarning above
+  `ident.static.limits.COND_RANK`) are left out and counted (a DataWarning above
   5 %). The curl test takes the Bell-McCaffrey df of the least-squares fit
   (sizes 0.04-0.05 at 8-24 epochs; scaling the bootstrap variance by
   n / (n - 2), as HC1 does, made it conservative, 0.02 at 8 epochs).
@@ -65,7 +65,7 @@ def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int
 
     from protocols.errors import DataWarning
 
-    from .static import COND_RANK
+    from .limits import COND_RANK
 
     k = _tls(d, f, sd_d, sd_f)
     if n_boot < 2:

@@ -9,7 +9,7 @@ Two estimators:
   -K(t) (x_r - <x>) - B(t) (v_r - <v>) - M(t) (a_r - <a>), across trials r. It
   needs more trials than the 6 regressors of each force row; its bands take
   t quantiles with R - 7 degrees of freedom (R trials).
-- `fit_kalman` (in `ident.kalman`): one recording, (F0, K, B, M) as a random
+- `fit_kalman` (in `ident.timedomain.kalman`): one recording, (F0, K, B, M) as a random
   walk with per-group process noise and a 2x2 measurement covariance by
   maximum likelihood, coloured noise pre-whitened; filterpy's KalmanFilter
   and RTS smoother. Its result is a `TimeVaryingFit` too.
@@ -26,9 +26,9 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .dynamic import filtered_kinematics
-from .stiffness import Stiffness
+from ..checks import check_excitation
+from ..kinematics import filtered_kinematics
+from ..stiffness import Stiffness
 
 __all__ = ["TimeVaryingFit", "fit_ensemble"]
 _Z95 = 1.959963984540054
@@ -78,7 +78,7 @@ class TimeVaryingFit:
         return np.stack([lo, hi], axis=-1)
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
-        from .inference import fit_json
+        from ..inference import fit_json
 
         lo, hi = self.bands(alpha)
         out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness,

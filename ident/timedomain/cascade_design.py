@@ -38,9 +38,10 @@ from protocols.errors import DesignError
 from protocols.recording import Recording
 
 from .cascade import fit_cascade
-from .design import NoiseModel, power
-from .inference import t_test
-from .stiffness import Stiffness
+from ..inference import power
+from ..noise import NoiseModel
+from ..inference import t_test
+from ..stiffness import Stiffness
 
 __all__ = ["CascadeDesign", "predict_cascade", "bandwidth_table", "design_seconds", "DELAYS_S", "BANDWIDTHS_HZ",
            "SECONDS_PER_SAMPLE", "TABLE_FITS"]

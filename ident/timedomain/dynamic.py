@@ -49,18 +49,19 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal, stats
+from scipy import optimize, stats
 
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .hac import _bartlett_moving, conditional_hac
-from .inference import fit_json
-from .stiffness import Stiffness
+from ..checks import check_excitation
+from ..hac import _bartlett_moving, conditional_hac
+from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
+                          filtered_noise_gain, instrument_band)
+from ..inference import fit_json
+from ..stiffness import Stiffness
 
-__all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "filtered_kinematics", "filtered_noise_gain",
-           "encoder_noise_sd", "encoder_noise_var_se", "instrument_band", "MIN_SAMPLES"]
+__all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "MIN_SAMPLES"]
 
 DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
 _NAMES = ("F0", "K", "B", "M")
@@ -69,113 +70,6 @@ COND_WARN, COND_RANK = 1e4, 1e8
 #: Fewest regression samples (after trimming and thinning): 25 per parameter, so the HAC covariance
 #: (and its t reference) has room; 100 samples gave 80 % coverage of nominal 95 % intervals.
 MIN_SAMPLES = 350
-#: Largest share of a regressor's filtered variance that encoder noise may make up before the
-#: errors-in-variables correction is refused.
-MAX_NOISE_SHARE = 0.5
-
-
-#: Share of the command's acceleration power below the instrumented fit's filter corner (`instrument_band`).
-INSTRUMENT_BAND_SHARE = 0.99
-
-
-def instrument_band(command: NDArray[np.float64], rate: float) -> float:
-    """Frequency (Hz) below which `INSTRUMENT_BAND_SHARE` of the command's acceleration power lies.
-
-    With the command as instrument the estimate uses only what the command excites; above its band the
-    measured kinematics carry encoder noise alone (twice differentiated, so it grows as f^2). That noise
-    does not bias the instrumented estimate, but its product with the band-limited instruments has a
-    long-run variance far below its variance, which the HAC's short automatic bandwidth overstates (with
-    0.4 N of force noise on x and 0.05 N on y, the y row's SEs were 3 times its errors' SD at a 30 Hz
-    cutoff, 1.1-1.2 times at the command's band). So the instrumented fit filters at this band when it
-    lies below --cutoff. A ramp-and-hold command's steps are broadband, and leave the cutoff alone.
-    """
-    d = command - command.mean(axis=0)
-    power = np.sum(np.abs(np.fft.rfft(d, axis=0)) ** 2, axis=1)
-    f = np.fft.rfftfreq(d.shape[0], 1.0 / rate)
-    cum = np.cumsum(power * f**4)
-    if not cum[-1] > 0:
-        return rate / 2
-    return float(f[min(int(np.searchsorted(cum, INSTRUMENT_BAND_SHARE * cum[-1])), f.size - 1)])
-
-
-_D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2
-_D2 = np.array([-1.0, 16.0, -30.0, 16.0, -1.0]) / 12.0
-
-
-def _differences(shifted: list[NDArray], dt: float) -> tuple[NDArray, NDArray]:
-    """The fourth-order central first and second differences from the five shifted series x(i - 2)..x(i + 2),
-    summed term by term (a stack of the five shifted copies took 5 times the series' memory)."""
-    v = np.zeros_like(shifted[0])
-    a = np.zeros_like(shifted[0])
-    for c1, c2, z in zip(_D1, _D2, shifted):
-        if c1:
-            v += c1 * z
-        if c2:
-            a += c2 * z
-    v /= dt
-    a /= dt * dt
-    return v, a
-
-
-def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 2,
-                        at: NDArray | None = None):
-    """Zero-phase low-pass of position and force with one filter, then fourth-order central differences.
-
-    Returns (x_f, v, a, f_f), each (n, 2), or only at the sample indices `at`
-    (which must be at least 2 samples from either end). The samples must be
-    evenly spaced (within 1 %).
-    """
-    n = t.size
-    dt = float(t[-1] - t[0]) / max(n - 1, 1)
-    dt_all = np.diff(t)
-    if dt_all.min() < 0.99 * dt or dt_all.max() > 1.01 * dt:
-        raise RecordingError("the dynamic fit needs evenly spaced samples; resample the recording first")
-    rate = 1.0 / dt
-    if not 0 < cutoff < rate / 2:
-        raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
-    if n < 16:
-        raise RecordingError(f"{n} samples are too few to filter and differentiate")
-    sos = signal.butter(order, cutoff, fs=rate, output="sos")
-    both = np.empty((2 if f is None else 4, n))  # (4, n): contiguous rows
-    for row, column in enumerate([x[:, 0], x[:, 1]] + ([] if f is None else [f[:, 0], f[:, 1]])):
-        both[row] = signal.sosfiltfilt(sos, column)  # a channel at a time: the filter's copies are of one channel
-    idx = np.arange(2, n - 2) if at is None else np.asarray(at)
-    steps = np.diff(idx)
-    if idx.size > 1 and np.all(steps == steps[0]):  # a regular grid: strided views instead of gathers
-        lo, st = int(idx[0]), int(steps[0])
-        hi = int(idx[-1]) + 1
-        shifted = [both[:2, lo + k : hi + k : st] for k in range(-2, 3)]
-    else:
-        shifted = [both[:2, idx + k] for k in range(-2, 3)]  # 5 x (2, m)
-    v, a = _differences(shifted, dt)
-    ff = None if f is None else both[2:]
-    if at is not None:
-        return both[:2, idx].T, v.T, a.T, None if ff is None else ff[:, idx].T
-    pad = lambda z: np.concatenate([np.repeat(z[:, :1], 2, 1), z, np.repeat(z[:, -1:], 2, 1)], axis=1).T  # noqa: E731
-    return both[:2].T, pad(v), pad(a), None if ff is None else ff.T
-
-
-def filtered_noise_gain(rate: float, cutoff: float, order: int = 2, *, lags: NDArray | None = None
-                        ) -> NDArray[np.float64]:
-    """3 x 3 covariance of (x, v, a) of unit-variance white position noise after `filtered_kinematics`.
-
-    The impulse response of the zero-phase filter and of the two stencils, squared and summed;
-    x and a are negatively correlated, v is uncorrelated with both (odd against even responses).
-    With `lags` (samples, >= 0): the autocovariances E[n_t n_(t-l)^T], (len(lags), 3, 3).
-    """
-    half = int(np.ceil(40.0 * rate / cutoff)) + (0 if lags is None else int(np.max(lags, initial=0)))
-    imp = np.zeros(2 * half + 1)
-    imp[half] = 1.0
-    h = signal.sosfiltfilt(signal.butter(order, cutoff, fs=rate, output="sos"), imp)
-    dt = 1.0 / rate
-    hv = np.convolve(h, _D1[::-1], mode="same") / dt
-    ha = np.convolve(h, _D2[::-1], mode="same") / (dt * dt)
-    cols = np.stack([h, hv, ha])
-    if lags is None:
-        return cols @ cols.T
-    return np.stack([cols[:, : cols.shape[1] - lag] @ cols[:, lag:].T for lag in np.asarray(lags, dtype=int)])
-
-
 def _axis_blocks(gain: NDArray[np.float64], variances) -> NDArray[np.float64]:
     """7 x 7 over the design's columns (1, dx, dy, vx, vy, ax, ay): each axis's (x, v, a) block the 3 x 3
     `gain` times that axis's variance, zero across axes and for the intercept."""
@@ -204,26 +98,6 @@ def _eiv_meat(theta_s, noise_sd, scale, n, rate, cutoff, step, lags):
                 for r2 in range(2):
                     out[7 * r : 7 * r + 7, 7 * r2 : 7 * r2 + 7] += n * np.outer(left[:, r2], right[r])
     return out
-
-
-def encoder_noise_var_se(position: NDArray[np.float64], blocks: int = 20) -> NDArray[np.float64]:
-    """Standard error of `encoder_noise_sd`'s square per axis, m^2: the spread of the estimate over
-    `blocks` contiguous blocks of the record, divided by sqrt(blocks)."""
-    parts = np.array_split(np.asarray(position, dtype=float), blocks)
-    est = np.array([encoder_noise_sd(p_) ** 2 for p_ in parts if p_.shape[0] > 50])
-    if est.shape[0] < 2:
-        return np.zeros(np.shape(position)[1])
-    return est.std(axis=0, ddof=1) / np.sqrt(est.shape[0])
-
-
-def encoder_noise_sd(position: NDArray[np.float64]) -> NDArray[np.float64]:
-    """White position-noise SD per axis from fifth differences, 1.4826 MAD / sqrt(252), m.
-
-    A perturbation at f Hz logged at rate r leaks (2 pi f / r)^5 of its amplitude into
-    the fifth difference: about 1 nm for a 4 mm, 12 Hz signal at 1 kHz.
-    """
-    d5 = np.diff(position, n=5, axis=0)
-    return 1.4826 * np.median(np.abs(d5 - np.median(d5, axis=0)), axis=0) / np.sqrt(252.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,7 +184,7 @@ class DynamicFit:
 
     def curl_test(self, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
         """Two-sided t-test of curl = 0 (HAC standard error, t with `df`) and its (1 - alpha) CI."""
-        from .inference import t_test
+        from ..inference import t_test
 
         return t_test(self.stiffness.curl, self.curl_se, self.df, alpha=alpha)
 
@@ -323,9 +197,27 @@ class DynamicFit:
             out[name] = np.stack([est - z * se, est + z * se], axis=-1)
         return out
 
+    def minus_calibration(self, empty: "DynamicFit") -> "DynamicFit":
+        """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
+        import dataclasses
+
+        from ..inference import satterthwaite_sum_df
+
+        df = float(satterthwaite_sum_df(self.curl_se**2, self.df, empty.curl_se**2, empty.df))
+        return dataclasses.replace(self, params=self.params - empty.params, cov=self.cov + empty.cov, df=df,
+                                   metadata={**self.metadata, "calibration": empty.source})
+
+    def without_handle_mass(self, mass: float) -> "DynamicFit":
+        """This fit with a handle of `mass` kg removed from M (`ident.robot.remove_handle_mass`)."""
+        import dataclasses
+
+        params = self.params.copy()
+        params[5:7] += mass * np.eye(2)  # rows 5, 6: coefficients of ax, ay, which are -M^T
+        return dataclasses.replace(self, params=params, metadata={**self.metadata, "handle_mass_kg": mass})
+
     def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
         """One-row pandas DataFrame for batch tables."""
-        from .frames import fit_row
+        from ..frames import fit_row
 
         return fit_row(self, alpha=alpha, min_ratio=min_ratio)
 

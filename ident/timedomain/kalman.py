@@ -1,7 +1,7 @@
 """Kalman K(t): random-walk parameters, measurement and process noise by maximum likelihood.
 
 Model, at the filter's instants k (position and force filtered and
-differentiated as in `ident.dynamic`, thinned to `rate` Hz):
+differentiated as in `ident.timedomain.dynamic`, thinned to `rate` Hz):
 
     z_k = H_k theta_k + e_k,      theta_k = theta_{k-1} + w_k,
 
@@ -49,8 +49,9 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from .dynamic import MAX_NOISE_SHARE, encoder_noise_sd, filtered_kinematics, fit_dynamic
-from .hac import MAX_VAR_EIGENVALUE, _var_fit
+from ..kinematics import MAX_NOISE_SHARE, encoder_noise_sd, filtered_kinematics
+from .dynamic import fit_dynamic
+from ..hac import MAX_VAR_EIGENVALUE, _var_fit
 
 __all__ = ["fit_kalman", "kalman_loglik", "PROCESS_NOISE_GROUPS", "Q_FLOOR", "MAX_AR_ORDER"]
 
@@ -327,7 +328,7 @@ def fit_kalman(recording: Recording, *, process_noise: float | None = None, cuto
     whiten : bool
         Pre-whiten coloured measurement noise by a VAR model of the residuals (default True).
     """
-    from .timevarying import TimeVaryingFit
+    from .ensemble import TimeVaryingFit
 
     if process_noise is not None and not (np.isfinite(process_noise) and Q_FLOOR <= process_noise <= Q_CEIL):
         raise DesignError(f"invalid value for the 'process_noise' parameter: expected in [{Q_FLOOR:g}, {Q_CEIL:g}] "

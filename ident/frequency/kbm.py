@@ -9,10 +9,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .inference import fit_json, format_p, t_test
-from .stiffness import Stiffness
+from ..inference import fit_json, format_p, t_test
+from ..stiffness import Stiffness
 
 __all__ = ["KbmFitMixin"]
+
+
+def kbm_minus(fit, empty) -> dict:
+    """K, B, M of a `KbmFitMixin` fit minus the calibration's, and their SEs (and the curl's) in quadrature."""
+    out = {"curl_se": float(np.hypot(fit.curl_se, empty.curl_se))}
+    for name in ("K", "B", "M"):
+        out[name] = getattr(fit, name) - getattr(empty, name)
+        out[f"{name}_se"] = np.hypot(getattr(fit, f"{name}_se"), getattr(empty, f"{name}_se"))
+    return out
 
 
 @dataclass(frozen=True, eq=False)

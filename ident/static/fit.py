@@ -27,7 +27,7 @@ Covariance (``cov``):
 Variants: ``unconstrained`` (4 parameters), ``symmetric`` (3; Kxy = Kyx,
 feasible GLS with the unconstrained Sigma-hat), ``pd`` (Ks positive
 semi-definite), ``tls`` (total least squares) and ``huber`` (robust); see
-`ident.static_variants`. The curl test (see `ident.inference`) is that of the
+`ident.static.variants`. The curl test (see `ident.inference`) is that of the
 unconstrained fit, except for ``huber``, whose weighted fit gives its own.
 The classical nested F-test of the symmetric against the unconstrained model
 (`StaticFit.curl_f_test`) is the same hypothesis; `StaticFit.curl_bootstrap_ci`
@@ -48,24 +48,18 @@ from protocols.epochs import Epoch
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .inference import satterthwaite_df, t_test
-from .exact import ExactReference
-from .robust import bm_df, cr2_cov, leverages, working_model
-from .stiffness import Stiffness
+from ..checks import check_excitation
+from ..inference import satterthwaite_df, t_test
+from ..exact import ExactReference
+from ..robust import bm_df, cr2_cov, leverages, working_model
+from ..stiffness import Stiffness
+from .limits import COND_RANK, COND_WARN
 
 __all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS", "COV_TYPES"]
 
 VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
 COV_TYPES = ("robust", "classical")
 _ENTRY = np.eye(4)  # contrasts picking Kxx, Kxy, Kyx, Kyy
-#: Condition number of the displacement design above which a ConditioningWarning is issued
-#: (two directions less than about 4 deg apart).
-COND_WARN = 30.0
-#: Condition number above which the design is treated as rank deficient. Measured displacements
-#: are never exactly collinear (encoder noise of a few micrometres against millimetre steps gives
-#: condition numbers of thousands), so the test is relative, not exact.
-COND_RANK = 1e3
 _C_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # curl = Kyx - Kxy on vec K
 _CURL_INDEX = 4  # the curl's row in the exact reference's contrasts (after the four entries)
 
@@ -319,22 +313,38 @@ class StaticFit:
 
     def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
         """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit."""
-        from .static_variants import bootstrap_ls
+        from .variants import bootstrap_ls
 
         kb = bootstrap_ls(self.means.displacement, self.means.force, n_boot, seed)
         curls = kb[:, 1, 0] - kb[:, 0, 1]
         lo, hi = np.quantile(curls, [alpha / 2, 1 - alpha / 2])
         return float(lo), float(hi)
 
+    def minus_calibration(self, empty: "StaticFit") -> "StaticFit":
+        """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
+        import dataclasses
+
+        from ..inference import satterthwaite_sum_df
+
+        k_df = None
+        if self.K_df is not None and empty.K_df is not None:
+            k_df = satterthwaite_sum_df(self.K_se**2, self.K_df, empty.K_se**2, empty.K_df)
+        return dataclasses.replace(
+            self, params=self.params - empty.params, cov=self.cov + empty.cov,
+            metadata={**self.metadata, "calibration": empty.source}, K_df=k_df,
+            reference=None,  # each fit's exact reference is of its own statistic, not of the difference's: t
+            curl_se=float(np.hypot(self.curl_se, empty.curl_se)),
+            curl_df=float(satterthwaite_sum_df(self.curl_se**2, self.curl_df, empty.curl_se**2, empty.curl_df)))
+
     def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
         """One-row pandas DataFrame for batch tables."""
-        from .frames import fit_row
+        from ..frames import fit_row
 
         return fit_row(self, alpha=alpha, min_ratio=min_ratio)
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
         """The JSON object of the command line (DESIGN.md)."""
-        from .inference import fit_json
+        from ..inference import fit_json
 
         p, ci = self.curl_test(alpha)
         out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
@@ -407,7 +417,7 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     sigma = resid.T @ resid / (n - 2)
     k, weights, boot_dropped, reference = k_unc, None, 0, None
     if variant == "huber":
-        from .static_variants import fit_huber
+        from .variants import fit_huber
 
         k, work, weights = fit_huber(d, f)
     else:
@@ -435,11 +445,11 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     if variant == "symmetric":
         k, cov_k = _symmetric_gls(d, f, sigma, robust=cov == "robust")
     elif variant == "pd":
-        from .static_variants import fit_pd
+        from .variants import fit_pd
 
         k = fit_pd(d, f, sigma)
     elif variant == "tls":
-        from .static_variants import fit_tls
+        from .variants import fit_tls
 
         k, cov_k, boot_dropped = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1], source=recording.source)
         cov_type = "bootstrap"

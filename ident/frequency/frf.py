@@ -1,6 +1,6 @@
 """Nonparametric 2x2 endpoint impedance: frequency response with coherence, then K, B, M fitted to it.
 
-A multisine is evaluated at its excited lines instead (`spectrum`, `ident.frf_lines`); below, Welch.
+A multisine is evaluated at its excited lines instead (`spectrum`, `ident.frequency.lines`); below, Welch.
 
 Sign: Z(jw) = -F(jw) D(jw)^-1, so Z = K + jwB - w^2 M for a linear subject
 (F the force the hand exerts, D the displacement).
@@ -64,15 +64,15 @@ from scipy import signal, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .dynamic import filtered_kinematics
-from .frf_lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
+from ..checks import check_excitation
+from ..kinematics import filtered_kinematics
+from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
 from .kbm import KbmFitMixin
 
 __all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
 
 FRF_INSTRUMENTS = ("auto", "command", "none")
-#: 'lines': a multisine's excited lines (`ident.frf_lines`); 'welch': averaged segments; 'auto': lines for a multisine.
+#: 'lines': a multisine's excited lines (`ident.frequency.lines`); 'welch': averaged segments; 'auto': lines for a multisine.
 FRF_SPECTRA = ("auto", "welch", "lines")
 _CURL = np.array([0.0, -1.0, 1.0, 0.0])  # Kyx - Kxy on vec(K) row-major
 
@@ -114,7 +114,7 @@ class FrfFit(KbmFitMixin):
     n_averages: float
     metadata: dict[str, Any] = field(default_factory=dict)
     B_df: float = float("inf")  # df of B's SEs (n_b - 1; module docstring)
-    spectrum: str = "welch"  # or "lines": a multisine's excited lines (`ident.frf_lines`)
+    spectrum: str = "welch"  # or "lines": a multisine's excited lines (`ident.frequency.lines`)
 
     method = "frf"
 
@@ -145,6 +145,34 @@ class FrfFit(KbmFitMixin):
             return (f"the multisine's excited lines ({self.n_averages:.0f} periods); noise from the {NOISE_BINS} "
                     "nearest non-excited bins; weighted LS on each column's own lines")
         return f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin"
+
+    def minus_calibration(self, empty: "FrfFit") -> "FrfFit":
+        """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
+        import dataclasses
+
+        from ..inference import satterthwaite_sum_df
+        from .kbm import kbm_minus
+
+        if self.frequencies_hz.shape != empty.frequencies_hz.shape or not np.allclose(self.frequencies_hz,
+                                                                                       empty.frequencies_hz):
+            raise DesignError("the calibration's frequencies differ from the subject's; use the same --segment "
+                              "and sampling rate")
+        dof = float(satterthwaite_sum_df(np.median(self.impedance_var), self.dof, np.median(empty.impedance_var),
+                                         empty.dof))
+        pdf = float(satterthwaite_sum_df(self.curl_se**2, self.param_df, empty.curl_se**2, empty.param_df))
+        bdf = float(satterthwaite_sum_df(np.median(self.B_se**2), self.B_df, np.median(empty.B_se**2), empty.B_df))
+        return dataclasses.replace(
+            self, impedance=self.impedance - empty.impedance, impedance_var=self.impedance_var + empty.impedance_var,
+            dof=dof, param_df=pdf, B_df=bdf, metadata={**self.metadata, "calibration": empty.source},
+            **kbm_minus(self, empty))
+
+    def without_handle_mass(self, mass: float) -> "FrfFit":
+        """This fit with a handle of `mass` kg removed from M and Z (`ident.robot.remove_handle_mass`)."""
+        import dataclasses
+
+        w2 = (2 * np.pi * self.frequencies_hz) ** 2
+        return dataclasses.replace(self, M=self.M - mass * np.eye(2), metadata={**self.metadata, "handle_mass_kg": mass},
+                                   impedance=self.impedance + w2[:, None, None] * mass * np.eye(2))
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
@@ -203,7 +231,7 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     instrument : {'auto', 'command', 'none'}
         The commanded displacement as instrument (auto: when the recording has one).
     spectrum : {'auto', 'welch', 'lines'}
-        'lines': at a multisine's excited frequencies (`ident.frf_lines`; its protocol metadata names
+        'lines': at a multisine's excited frequencies (`ident.frequency.lines`; its protocol metadata names
         them); 'welch': averaged segments (`segment`, `overlap`, `window`); 'auto' (default): lines for a
         multisine (of at least 2 whole periods at full strength), else Welch.
     """

@@ -15,7 +15,7 @@ With the commanded position (`instrument`, by default when the recording has it)
 instruments the measured displacement, whose encoder noise otherwise biases the least-squares IRF (errors in
 variables: K's diagonal 0.4-0.5 SE low over 30 records of 60 s with 20 um) and, twice differentiated by the
 mass term, fills the residual with noise far above the perturbation's band. Position, force and command then
-pass through the low-pass at the command's band (`ident.dynamic.instrument_band`: 99 % of its acceleration
+pass through the low-pass at the command's band (`ident.kinematics.instrument_band`: 99 % of its acceleration
 power), which keeps the low-frequency derivatives of Z and so the moments. The instruments are the
 principal directions of the lagged command (its SVD, U S V^T), the rank r by MDL on the force's
 projections onto them (the command is noise-free, so the directions it does not excite carry noise alone),
@@ -48,9 +48,9 @@ from scipy import signal, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .dynamic import instrument_band
-from .hac import conditional_hac, hac_auto
+from ..checks import check_excitation
+from ..kinematics import instrument_band
+from ..hac import conditional_hac, hac_auto
 from .kbm import KbmFitMixin
 
 __all__ = ["IrfFit", "fit_irf", "mdl_rank", "IRF_INSTRUMENTS"]
@@ -96,6 +96,26 @@ class IrfFit(KbmFitMixin):
                 "instrument": self.instrument,
                 "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
                 "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
+
+    def minus_calibration(self, empty: "IrfFit") -> "IrfFit":
+        """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
+        import dataclasses
+
+        from ..inference import satterthwaite_sum_df
+        from .kbm import kbm_minus
+
+        if self.lags_s.shape != empty.lags_s.shape or not np.allclose(self.lags_s, empty.lags_s):
+            raise DesignError("the calibration's lags differ from the subject's; use the same --max-lag and "
+                              "sampling rate")
+        df = float(satterthwaite_sum_df(self.curl_se**2, self.df, empty.curl_se**2, empty.df))
+        return dataclasses.replace(self, h=self.h - empty.h, h_se=np.hypot(self.h_se, empty.h_se), df=df,
+                                   metadata={**self.metadata, "calibration": empty.source}, **kbm_minus(self, empty))
+
+    def without_handle_mass(self, mass: float) -> "IrfFit":
+        """M without a handle of `mass` kg (from the IRF's second moment; h keeps the handle's m delta'')."""
+        import dataclasses
+
+        return dataclasses.replace(self, M=self.M - mass * np.eye(2), metadata={**self.metadata, "handle_mass_kg": mass})
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         lines = [f"springlike impulse-response fit: {self.source}",

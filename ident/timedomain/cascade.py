@@ -20,7 +20,7 @@ nonlinearity:
   linear term.
 
 Filtering, derivatives, trimming and thinning are the dynamic fit's
-(`ident.dynamic.filtered_kinematics`); the delayed regressors are taken from
+(`ident.kinematics.filtered_kinematics`); the delayed regressors are taken from
 the same filtered series `lag` samples earlier (four-point Lagrange
 interpolation between samples). The delay maximises the profile likelihood
 (Gaussian, -n/2 log det of the 2x2 residual covariance of a least-squares fit
@@ -58,11 +58,12 @@ from scipy import optimize, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from .checks import check_excitation
-from .dynamic import MIN_SAMPLES, filtered_kinematics
-from .hac import HacResult, _bartlett_moving, conditional_hac
-from .inference import fit_json, format_p, t_test
-from .stiffness import Stiffness
+from ..checks import check_excitation
+from .dynamic import MIN_SAMPLES
+from ..kinematics import filtered_kinematics
+from ..hac import HacResult, _bartlett_moving, conditional_hac
+from ..inference import fit_json, format_p, t_test
+from ..stiffness import Stiffness
 
 __all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
            "FOLLOW_TOLERANCE", "curl_source"]
