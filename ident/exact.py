@@ -120,7 +120,7 @@ def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
 
 class ExactReference:
     """Null and alternative distributions of the CR2 t statistics of `contrasts` (rows of vec K) under the
-    working covariances `omega` ((n, 2, 2), or (2, 2) common to all epochs), with the fixed epoch weights `w`.
+    working covariances `omega` ((n, d, d), or (d, d) common to all epochs), with the fixed epoch weights `w`.
 
     ``sf(j, t)`` is the two-sided p-value P(|T_j| > |t|), ``critical(j, alpha)``
     the q with P(|T_j| > q) = alpha, and ``power(j, delta, alpha)`` the
@@ -131,16 +131,16 @@ class ExactReference:
     def __init__(self, d: NDArray, contrasts: NDArray, omega: NDArray, w: NDArray | None = None, *,
                  start_df: NDArray | None = None):
         _, dw, c = _weighted(np.asarray(d, dtype=float), w)
-        n = dw.shape[0]
+        n, dof = dw.shape
         omega = np.asarray(omega, dtype=float)
-        resid_maker, adj = _adjustments(dw, c, omega)
+        resid_maker, adj = _adjustments(dw, c, omega, dof)
         root = _sym_power(_per_epoch(omega, n), 0.5)  # symmetric roots: any L with L L^T = Omega serves
         forms = []
         for contrast in np.atleast_2d(np.asarray(contrasts, dtype=float)):
-            u = dw @ c @ contrast.reshape(2, 2).T  # (n, 2)
+            u = dw @ c @ contrast.reshape(dof, dof).T  # (n, d)
             ell = -np.einsum("irs,is->ir", root, u).ravel()  # a = L^T l
             a_i = np.einsum("isr,is->ir", adj, u)
-            h = (resid_maker[:, :, None] * np.einsum("ir,jrs->ijs", a_i, root)).reshape(n, 2 * n)  # H = B L
+            h = (resid_maker[:, :, None] * np.einsum("ir,jrs->ijs", a_i, root)).reshape(n, dof * n)  # H = B L
             # G = H^T H = V diag(sv^2) V^T; a's part outside V's span is a direction of G-eigenvalue 0
             _, sv, vt = np.linalg.svd(h, full_matrices=False)
             keep = sv > 1e-12 * max(sv[0], np.finfo(float).tiny)

@@ -19,7 +19,8 @@ from scipy import stats
 
 from protocols.version import SPRINGLIKE_VERSION
 
-__all__ = ["satterthwaite_df", "satterthwaite_sum_df", "t_test", "power", "heteronymous_flag", "format_p", "fit_json"]
+__all__ = ["satterthwaite_df", "satterthwaite_sum_df", "t_test", "power", "heteronymous_flag", "format_p", "fit_json",
+           "curl_covariance", "curl_test", "joint_curl_test"]
 
 
 def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: float) -> float:
@@ -47,6 +48,48 @@ def t_test(estimate: float, se: float, df: float, *, alpha: float = 0.05) -> tup
     return p, (estimate - half, estimate + half)
 
 
+def curl_covariance(cov: NDArray[np.float64], p: int, d: int, offset: int = 1) -> NDArray[np.float64] | None:
+    """Covariance of the curl's components from the covariance of a regression's coefficients.
+
+    The coefficients are (p, d), one column per force component, vectorised column by column (all of F1's
+    p, then F2's...), and K[i, j] is minus the coefficient of row `offset` + j in column i. None for d = 1.
+    """
+    from .stiffness import CURL_CONTRASTS
+
+    if d == 1:
+        return None
+    c = CURL_CONTRASTS[d]  # on vec K, row-major: index i d + j
+    rows = np.array([i * p + offset + j for i in range(d) for j in range(d)])
+    full = np.zeros((c.shape[0], cov.shape[0]))
+    full[:, rows] = -c
+    return full @ cov @ full.T
+
+
+def joint_curl_test(curl, curl_cov, df: float) -> float:
+    """p of the joint test of curl = 0 (3-D): W = c^T V^-1 c, W / 3 against F(3, df) (chi-square(3) / 3 for an
+    infinite df)."""
+    from .wald import wald_statistic
+
+    w = wald_statistic(np.asarray(curl, dtype=float), np.asarray(curl_cov, dtype=float))
+    if not np.isfinite(w):
+        return float("nan")
+    q = len(np.ravel(curl))
+    return float(stats.chi2.sf(w, q) if not np.isfinite(df) else stats.f.sf(w / q, q, df))
+
+
+def curl_test(curl, curl_cov, df: float, alpha: float = 0.05):
+    """The curl's test from its covariance and df: in the plane (p, (lo, hi)) of the two-sided t test; in
+    space (p of the joint F(3, df) test, (3, 2) t intervals per component); for a joint (None, None)."""
+    if curl is None or curl_cov is None:
+        return None, None
+    if np.ndim(curl) == 0:
+        return t_test(float(curl), float(np.sqrt(max(curl_cov[0, 0], 0.0))), df, alpha=alpha)
+    se = np.sqrt(np.clip(np.diag(curl_cov), 0.0, None))
+    crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
+    curl = np.asarray(curl, dtype=float)
+    return joint_curl_test(curl, curl_cov, df), np.column_stack([curl - crit * se, curl + crit * se])
+
+
 def heteronymous_flag(curl_p: float | None, antisym_ratio: float, *, alpha: float = 0.05,
                       min_ratio: float = 0.05) -> bool:
     """DESIGN.md's rule: the curl is significant (p < alpha) and not negligible (ratio >= min_ratio)."""
@@ -64,19 +107,37 @@ def format_p(p: float | None) -> str:
     return f"p = {p:.3g}"
 
 
+def _listed(x):
+    return None if x is None else (np.asarray(x).tolist() if not isinstance(x, (float, int)) else x)
+
+
 def fit_json(*, method: str, n_epochs: int, stiffness, K_se, curl_se, curl_p, curl_ci, alpha: float,
-             min_ratio: float, source: str, B=None, M=None) -> dict:
-    """DESIGN.md's `fit --json` object, with its keys in order (the estimators add their own after these)."""
+             min_ratio: float, source: str, B=None, M=None, coordinates: str = "endpoint") -> dict:
+    """DESIGN.md's `fit --json` object, with its keys in order (the estimators add their own after these).
+
+    By the degrees of freedom d: in the plane the curl (a number), its SE, CI and p, ka, k_ratio and the
+    ellipse; in space the curl vector, its SEs, one CI per component (3 x 2) and the p of the joint test
+    of Ka = 0, and the ellipsoid; for a joint (d = 1) no curl, no ellipse and no flag.
+    """
     k = stiffness
-    return {
-        "method": method, "n_epochs": n_epochs, "K": k.K.tolist(), "K_se": np.asarray(K_se).tolist(),
-        "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist(), "ka": k.ka, "curl": k.curl, "curl_se": curl_se,
-        "curl_ci": None if curl_ci is None else list(curl_ci), "curl_p": curl_p,
-        "antisym_ratio": k.antisym_ratio, "k_ratio": k.k_ratio, "ellipse": k.ellipse.to_dict(),
-        "B": None if B is None else np.asarray(B).tolist(), "M": None if M is None else np.asarray(M).tolist(),
-        "heteronymous_feedback": heteronymous_flag(curl_p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio),
-        "alpha": alpha, "min_ratio": min_ratio, "source": source, "springlike_version": SPRINGLIKE_VERSION,
-    }
+    d = k.dof
+    out = {"method": method, "dof": d, "coordinates": coordinates, "n_epochs": n_epochs, "K": k.K.tolist(),
+           "K_se": np.asarray(K_se).tolist(), "Ks": k.Ks.tolist(), "Ka": k.Ka.tolist()}
+    if d == 2:
+        out.update({"ka": k.ka, "curl": k.curl, "curl_se": curl_se, "curl_ci": None if curl_ci is None else list(curl_ci),
+                    "curl_p": curl_p})
+    elif d == 3:
+        out.update({"curl": k.curl.tolist(), "curl_se": _listed(curl_se), "curl_ci": _listed(curl_ci), "curl_p": curl_p})
+    out["antisym_ratio"] = k.antisym_ratio
+    if d == 2:
+        out.update({"k_ratio": k.k_ratio, "ellipse": k.ellipse.to_dict()})
+    elif d == 3:
+        out["ellipsoid"] = k.ellipsoid.to_dict()
+    out.update({"B": None if B is None else np.asarray(B).tolist(), "M": None if M is None else np.asarray(M).tolist()})
+    if d > 1:
+        out["heteronymous_feedback"] = heteronymous_flag(curl_p, k.antisym_ratio, alpha=alpha, min_ratio=min_ratio)
+    out.update({"alpha": alpha, "min_ratio": min_ratio, "source": source, "springlike_version": SPRINGLIKE_VERSION})
+    return out
 
 
 def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se: float | None = None,

@@ -67,7 +67,7 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
                         at: NDArray | None = None):
     """Zero-phase low-pass of position and force with one filter, then fourth-order central differences.
 
-    Returns (x_f, v, a, f_f), each (n, 2), or only at the sample indices `at`
+    Returns (x_f, v, a, f_f), each (n, d), or only at the sample indices `at`
     (which must be at least 2 samples from either end). The samples must be
     evenly spaced (within 1 %).
     """
@@ -82,23 +82,25 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
     if n < 16:
         raise RecordingError(f"{n} samples are too few to filter and differentiate")
     sos = signal.butter(order, cutoff, fs=rate, output="sos")
-    both = np.empty((2 if f is None else 4, n))  # (4, n): contiguous rows
-    for row, column in enumerate([x[:, 0], x[:, 1]] + ([] if f is None else [f[:, 0], f[:, 1]])):
+    d = x.shape[1]
+    both = np.empty((d if f is None else 2 * d, n))  # (2d, n): contiguous rows
+    channels = [x[:, j] for j in range(d)] + ([] if f is None else [f[:, j] for j in range(f.shape[1])])
+    for row, column in enumerate(channels):
         both[row] = signal.sosfiltfilt(sos, column)  # a channel at a time: the filter's copies are of one channel
     idx = np.arange(2, n - 2) if at is None else np.asarray(at)
     steps = np.diff(idx)
     if idx.size > 1 and np.all(steps == steps[0]):  # a regular grid: strided views instead of gathers
         lo, st = int(idx[0]), int(steps[0])
         hi = int(idx[-1]) + 1
-        shifted = [both[:2, lo + k : hi + k : st] for k in range(-2, 3)]
+        shifted = [both[:d, lo + k : hi + k : st] for k in range(-2, 3)]
     else:
-        shifted = [both[:2, idx + k] for k in range(-2, 3)]  # 5 x (2, m)
+        shifted = [both[:d, idx + k] for k in range(-2, 3)]  # 5 x (d, m)
     v, a = _differences(shifted, dt)
-    ff = None if f is None else both[2:]
+    ff = None if f is None else both[d:]
     if at is not None:
-        return both[:2, idx].T, v.T, a.T, None if ff is None else ff[:, idx].T
+        return both[:d, idx].T, v.T, a.T, None if ff is None else ff[:, idx].T
     pad = lambda z: np.concatenate([np.repeat(z[:, :1], 2, 1), z, np.repeat(z[:, -1:], 2, 1)], axis=1).T  # noqa: E731
-    return both[:2].T, pad(v), pad(a), None if ff is None else ff.T
+    return both[:d].T, pad(v), pad(a), None if ff is None else ff.T
 
 
 def filtered_noise_gain(rate: float, cutoff: float, order: int = 2, *, lags: NDArray | None = None

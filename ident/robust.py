@@ -71,7 +71,7 @@ def _adjust(h: NDArray) -> NDArray:
 
 
 def _sym_power(a: NDArray, power: float) -> NDArray:
-    """a^power for a stack of symmetric PSD 2 x 2 matrices; eigenvalues below 1e-12 of the largest count as 0."""
+    """a^power for a stack of symmetric PSD d x d matrices; eigenvalues below 1e-12 of the largest count as 0."""
     lam, vec = np.linalg.eigh(a)
     top = lam.max(axis=-1, keepdims=True)
     keep = lam > 1e-12 * np.maximum(top, np.finfo(float).tiny)
@@ -79,15 +79,18 @@ def _sym_power(a: NDArray, power: float) -> NDArray:
     return np.einsum("...ij,...j,...kj->...ik", vec, lam_p, vec)
 
 
-def _adjustments(dw: NDArray, c: NDArray, omega_w: NDArray | None) -> tuple[NDArray, NDArray]:
-    """(I - P) and the CR2 matrices A_i (n, 2, 2) for the working covariances `omega_w`: (n, 2, 2), one per
-    epoch; (2, 2) or None, one common to all, whose adjustment is 1 / sqrt(1 - h_i) whatever it is."""
+def _adjustments(dw: NDArray, c: NDArray, omega_w: NDArray | None, dof: int = 2) -> tuple[NDArray, NDArray]:
+    """(I - P) and the CR2 matrices A_i (n, d, d) for the working covariances `omega_w`: (n, d, d), one per
+    epoch; (d, d) or None, one common to all, whose adjustment is 1 / sqrt(1 - h_i) whatever it is. `dof`
+    (d) is the number of force rows; the covariances give it when they are per epoch."""
     n = dw.shape[0]
     resid_maker = np.eye(n) - dw @ c @ dw.T
+    if omega_w is not None:
+        dof = int(np.shape(omega_w)[-1])
     if omega_w is None or np.ndim(omega_w) == 2:
-        a = _adjust(1.0 - np.diag(resid_maker))[:, None, None] * np.eye(2)
+        a = _adjust(1.0 - np.diag(resid_maker))[:, None, None] * np.eye(dof)
         return resid_maker, a
-    m = ((resid_maker**2) @ omega_w.reshape(n, 4)).reshape(n, 2, 2)
+    m = ((resid_maker**2) @ omega_w.reshape(n, dof * dof)).reshape(n, dof, dof)
     s = _sym_power(omega_w, 0.5)
     inner = _sym_power(s @ m @ s, -0.5)
     return resid_maker, s @ inner @ s
@@ -95,7 +98,7 @@ def _adjustments(dw: NDArray, c: NDArray, omega_w: NDArray | None) -> tuple[NDAr
 
 def _per_epoch(omega: NDArray, n: int) -> NDArray:
     omega = np.asarray(omega, dtype=float)
-    return np.broadcast_to(omega, (n, 2, 2)) if omega.ndim == 2 else omega
+    return np.broadcast_to(omega, (n, *omega.shape)) if omega.ndim == 2 else omega
 
 
 def leverages(d: NDArray, w: NDArray | None = None) -> NDArray:
@@ -107,30 +110,51 @@ def leverages(d: NDArray, w: NDArray | None = None) -> NDArray:
 #: Epochs up to which the working model is fitted by REML (dense 2(n - 2) covariance); beyond, by moments
 #: (the leakage that the gain term corrects falls as 1 / n, and REML's cost as n^3).
 REML_MAX_EPOCHS = 150
-_SYM_BASIS = (np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]),
-              np.array([[0.0, 0.0], [0.0, 1.0]]))
 
 
-def _psd(theta: NDArray) -> NDArray:
-    """theta (Sigma_xx, Sigma_xy, Sigma_yy, v) with Sigma's eigenvalues floored at 1e-6 of its largest and v >= 0."""
-    lam, vec = np.linalg.eigh(np.array([[theta[0], theta[1]], [theta[1], theta[2]]]))
+def _sym_pairs(dof: int) -> list[tuple[int, int]]:
+    """The (row, column) of each free entry of a symmetric d x d matrix, row-major: (0, 0), (0, 1), (1, 1) for 2."""
+    return [(r, c) for r in range(dof) for c in range(r, dof)]
+
+
+def _sym_basis(dof: int) -> tuple[NDArray, ...]:
+    out = []
+    for r, c in _sym_pairs(dof):
+        e = np.zeros((dof, dof))
+        e[r, c] = e[c, r] = 1.0
+        out.append(e)
+    return tuple(out)
+
+
+def _sym_matrix(theta: NDArray, dof: int) -> NDArray:
+    m = np.zeros((dof, dof))
+    for value, (r, c) in zip(theta, _sym_pairs(dof)):
+        m[r, c] = m[c, r] = value
+    return m
+
+
+def _psd(theta: NDArray, dof: int = 2) -> NDArray:
+    """theta (Sigma's free entries, v) with Sigma's eigenvalues floored at 1e-6 of its largest and v >= 0."""
+    lam, vec = np.linalg.eigh(_sym_matrix(theta, dof))
     lam = np.clip(lam, 1e-6 * max(lam.max(), np.finfo(float).tiny), None)
     s = (vec * lam) @ vec.T
-    return np.array([s[0, 0], s[0, 1], s[1, 1], max(theta[3], 0.0)])
+    return np.array([*(s[r, c] for r, c in _sym_pairs(dof)), max(theta[-1], 0.0)])
 
 
 def _moments(q: NDArray, gg: NDArray, obs: NDArray) -> NDArray:
     """(Sigma, v) by least squares of the residuals' outer products on their expectations a_i Sigma + v G_i."""
-    n = q.shape[0]
+    n, dof = q.shape[0], obs.shape[-1]
+    pairs = _sym_pairs(dof)
+    k = len(pairs)
     a = q.sum(axis=1)  # 1 - h_i
-    big_g = (q @ gg.reshape(n, 4)).reshape(n, 2, 2)
-    scale = np.array([1.0, np.sqrt(2.0), 1.0])  # the off-diagonal entry counts twice in the Frobenius norm
-    lhs = np.zeros((n, 3, 4))
-    for e_, (r, s_) in enumerate([(0, 0), (0, 1), (1, 1)]):
+    big_g = (q @ gg.reshape(n, dof * dof)).reshape(n, dof, dof)
+    scale = np.array([1.0 if r == c else np.sqrt(2.0) for r, c in pairs])  # off-diagonals count twice (Frobenius)
+    lhs = np.zeros((n, k, k + 1))
+    for e_, (r, s_) in enumerate(pairs):
         lhs[:, e_, e_] = a * scale[e_]
-        lhs[:, e_, 3] = big_g[:, r, s_] * scale[e_]
-    rhs = np.stack([obs[:, 0, 0], obs[:, 0, 1], obs[:, 1, 1]], axis=1) * scale
-    sol, *_ = np.linalg.lstsq(lhs.reshape(3 * n, 4), rhs.ravel(), rcond=None)
+        lhs[:, e_, k] = big_g[:, r, s_] * scale[e_]
+    rhs = np.stack([obs[:, r, s_] for r, s_ in pairs], axis=1) * scale
+    sol, *_ = np.linalg.lstsq(lhs.reshape(k * n, k + 1), rhs.ravel(), rcond=None)
     return sol
 
 
@@ -142,9 +166,10 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
     1977). Steps are halved until the restricted likelihood rises (a full step can overshoot near v = 0).
     """
     n, m = null_basis.shape
+    dof = resid.shape[1]
     z = (null_basis.T @ resid).ravel()  # (contrast, force row)
-    w = (null_basis[:, :, None] * g[:, None, :]).transpose(1, 2, 0).reshape(2 * m, n)
-    parts = [np.kron(np.eye(m), e) for e in _SYM_BASIS] + [w @ w.T]
+    w = (null_basis[:, :, None] * g[:, None, :]).transpose(1, 2, 0).reshape(dof * m, n)
+    parts = [np.kron(np.eye(m), e) for e in _sym_basis(dof)] + [w @ w.T]
 
     def evaluate(theta):
         try:
@@ -166,7 +191,7 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
         f = np.array([[np.sum(a * b.T) for b in vp] for a in vp])
         target = np.linalg.lstsq(f, np.array([y @ p @ y for p in parts]), rcond=None)[0]
         for halving in range(30):
-            trial = _psd(theta + 0.5**halving * (target - theta))
+            trial = _psd(theta + 0.5**halving * (target - theta), dof)
             ll_trial, chol_trial = evaluate(trial)
             if ll_trial >= loglik:
                 break
@@ -180,58 +205,60 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
 
 
 def working_model(d: NDArray, resid: NDArray, k: NDArray) -> NDArray:
-    """Omega_i = Sigma + v (K d_i)(K d_i)^T (n, 2, 2) of an unweighted fit, from its residuals (module docstring)."""
-    n = d.shape[0]
+    """Omega_i = Sigma + v (K d_i)(K d_i)^T (n, dof, dof) of an unweighted fit, from its residuals (module
+    docstring)."""
+    n, dof = d.shape
     resid_maker = np.eye(n) - d @ np.linalg.inv(d.T @ d) @ d.T
     g = d @ np.asarray(k, dtype=float).T  # K d_j
     gg = np.einsum("jr,js->jrs", g, g)
     obs = np.einsum("ir,is->irs", resid, resid)
-    pooled = obs.sum(axis=0) / (n - 2)  # Sigma-hat = E^T E / (n - 2), the v = 0 solution
+    pooled = obs.sum(axis=0) / (n - dof)  # Sigma-hat = E^T E / (n - dof), the v = 0 solution
     if not np.all(np.linalg.eigvalsh(pooled) > 0):
-        return np.broadcast_to(pooled, (n, 2, 2))  # residuals on one line: no model to fit
+        return np.broadcast_to(pooled, (n, dof, dof))  # residuals on a subspace: no model to fit
+    pairs = _sym_pairs(dof)
+    rows, cols = [r for r, _ in pairs], [c for _, c in pairs]
     if n <= REML_MAX_EPOCHS:
         # the null-space basis from D's full SVD; started inside the cone, near the v = 0 solution
-        null_basis = np.linalg.svd(d, full_matrices=True)[0][:, 2:]
+        null_basis = np.linalg.svd(d, full_matrices=True)[0][:, dof:]
         v0 = 1e-3 * np.trace(pooled) / np.mean(np.sum(g**2, axis=1))
-        theta = _reml(null_basis, resid, g, np.array([*(0.9 * pooled[[0, 0, 1], [0, 1, 1]]), v0]))
+        theta = _reml(null_basis, resid, g, np.array([*(0.9 * pooled[rows, cols]), v0]))
     else:
-        theta = _psd(_moments(resid_maker**2, gg, obs))
-    sigma = np.array([[theta[0], theta[1]], [theta[1], theta[2]]])
-    return sigma[None, :, :] + theta[3] * gg
+        theta = _psd(_moments(resid_maker**2, gg, obs), dof)
+    return _sym_matrix(theta, dof)[None, :, :] + theta[-1] * gg
 
 
 def cr2_cov(d: NDArray, resid: NDArray, w: NDArray | None = None, omega: NDArray | None = None) -> NDArray:
-    """CR2 covariance (4 x 4) of vec K from the design `d` (n, 2; m), the residuals `resid` (n, 2; N), weights
-    and the working covariances `omega` ((n, 2, 2), one per epoch; (2, 2) or None, one common to all)."""
+    """CR2 covariance (d^2 x d^2) of vec K from the design `d` (n, d; m), the residuals `resid` (n, d; N),
+    weights and the working covariances `omega` ((n, d, d), one per epoch; (d, d) or None, one common)."""
     sw, dw, c = _weighted(d, w)
-    n = d.shape[0]
-    _, adj = _adjustments(dw, c, omega)
+    n, dof = d.shape
+    _, adj = _adjustments(dw, c, omega, dof)
     e = np.einsum("irs,is->ir", adj, resid * sw[:, None])
-    g = (e[:, :, None] * dw[:, None, :]).reshape(n, 4)
-    bread = np.kron(np.eye(2), c)
+    g = (e[:, :, None] * dw[:, None, :]).reshape(n, dof * dof)
+    bread = np.kron(np.eye(dof), c)
     return bread @ (g.T @ g) @ bread
 
 
 def bm_df(d: NDArray, contrast: NDArray, omega: NDArray, w: NDArray | None = None) -> float:
     """Bell-McCaffrey df of the CR2 variance of ``contrast @ vec K``.
 
-    `omega` is the working residual covariance of the epochs: one (2, 2) matrix
-    for all, or (n, 2, 2), one per epoch (N^2). The CR2 adjustment is the one
+    `omega` is the working residual covariance of the epochs: one (d, d) matrix
+    for all, or (n, d, d), one per epoch (N^2). The CR2 adjustment is the one
     `cr2_cov` makes with the same `omega` (for one common matrix, 1 / sqrt(1 - h_i)).
     """
     sw, dw, c = _weighted(d, w)
-    n = d.shape[0]
+    n, dof = d.shape
     omega = np.asarray(omega, dtype=float)
-    resid_maker, adj = _adjustments(dw, c, omega)
-    cvec = np.asarray(contrast, dtype=float).reshape(2, 2)  # [force row, displacement column]
+    resid_maker, adj = _adjustments(dw, c, omega, dof)
+    cvec = np.asarray(contrast, dtype=float).reshape(dof, dof)  # [force row, displacement column]
     u = dw @ c @ cvec.T  # u[i, r] = d~_i^T C c_r
     a = np.einsum("isr,is->ir", adj, u)  # A_i^T u_i
     omega_w = _per_epoch(omega, n)
-    # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: four BLAS products, not an n^3 einsum
+    # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: d^2 BLAS products, not an n^3 einsum
     m = np.zeros((n, n))
-    for r in range(2):
-        for s_ in range(2):
+    for r in range(dof):
+        for s_ in range(dof):
             m += np.outer(a[:, s_], a[:, r]) * ((resid_maker * omega_w[:, r, s_]) @ resid_maker.T)
     num = np.trace(m) ** 2
     den = float(np.sum(m * m.T))
-    return float(num / den) if den > 0 else float(n - 2)
+    return float(num / den) if den > 0 else float(n - dof)

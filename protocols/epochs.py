@@ -39,9 +39,12 @@ class Epoch:
     end : float
         Time of the last sample of the epoch (end of the return), s.
     direction_deg : float or None
-        Direction of the commanded hold displacement from +x, degrees, if known.
+        Direction of the commanded hold displacement from +x, degrees, if known (in space, its azimuth in
+        the x-y plane; for a joint, 0 or 180).
     amplitude : float or None
         Magnitude of the commanded hold displacement, m, if known.
+    direction : tuple of float or None
+        The hold displacement's unit vector (d components), if known.
     """
 
     index: int
@@ -51,6 +54,7 @@ class Epoch:
     end: float
     direction_deg: float | None = None
     amplitude: float | None = None
+    direction: tuple[float, ...] | None = None
 
     @property
     def hold_duration(self) -> float:
@@ -138,7 +142,7 @@ def epochs_from_labels(
         Epoch number per sample, -1 outside epochs.
     phase : array_like of str, shape (n,)
         Phase label per sample.
-    displacement : array_like, shape (n, 2), optional
+    displacement : array_like, shape (n, d), optional
         Commanded displacement, m; when given, each epoch's direction and
         amplitude are its mean hold displacement.
 
@@ -162,11 +166,13 @@ def epochs_from_labels(
         hold = idx[phase[idx] == "hold"]
         if hold.size == 0:
             raise RecordingError(f"epoch {k} (from t = {t[idx[0]]:.3f} s) has no 'hold' samples")
-        direction = amplitude = None
+        direction = amplitude = unit = None
         if displacement is not None:
-            d = np.asarray(displacement, dtype=float)[hold].mean(axis=0)
-            amplitude = float(np.hypot(*d))
-            direction = float(np.degrees(np.arctan2(d[1], d[0])))
+            d = np.asarray(displacement, dtype=float)
+            d = (d[:, None] if d.ndim == 1 else d)[hold].mean(axis=0)
+            amplitude = float(np.linalg.norm(d))
+            direction = float(np.degrees(np.arctan2(d[1] if d.size > 1 else 0.0, d[0])))
+            unit = tuple(float(v) for v in (d / amplitude if amplitude > 0 else d))
         out.append(
             Epoch(
                 index=int(k),
@@ -176,6 +182,7 @@ def epochs_from_labels(
                 end=float(t[idx[-1]]),
                 direction_deg=direction,
                 amplitude=amplitude,
+                direction=unit,
             )
         )
     return tuple(out)

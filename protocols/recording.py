@@ -3,6 +3,10 @@
 Arrays are SI (s, m, N, rad). ``force`` is the force the hand exerts on the
 handle (DESIGN.md's sign convention). Construction checks the data and names
 the first bad sample, so nothing downstream sees a malformed recording.
+
+Degrees of freedom: position, force and command have shape (n, d), d = 1 (a
+joint: angle in rad, torque in N m), 2 (the plane: x, y) or 3 (space: x, y,
+z); ``metadata["coordinates"]`` says ``endpoint`` (the default) or ``joint``.
 """
 
 from __future__ import annotations
@@ -17,12 +21,16 @@ from numpy.typing import ArrayLike, NDArray
 from .epochs import Epoch, epochs_from_labels, label_epochs
 from .errors import RecordingError
 
-__all__ = ["Recording", "MAX_FORCE_N", "MAX_POSITION_M", "MIN_TIME_STEP_S"]
+__all__ = ["Recording", "MAX_FORCE_N", "MAX_POSITION_M", "MIN_TIME_STEP_S", "AXES", "COORDINATES"]
 
 #: Plausibility bounds: larger magnitudes (or finer time steps) are a damaged file or wrong units.
 MAX_FORCE_N = 1e4
 MAX_POSITION_M = 10.0
 MIN_TIME_STEP_S = 1e-6
+#: The coordinates' names, in order: a recording of d degrees of freedom has the first d.
+AXES = ("x", "y", "z")
+#: What the coordinates are: the hand's (or tool's) end-point, or a joint's angle.
+COORDINATES = ("endpoint", "joint")
 
 
 def _first_bad(mask: NDArray[np.bool_]) -> int:
@@ -38,6 +46,8 @@ def _array(name: str, value: ArrayLike, n: int | None, cols: int | None) -> NDAr
             arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise RecordingError(f"'{name}' must be numeric") from None
+    if cols == "dof" and arr.ndim == 2:  # the position's: 1, 2 or 3 coordinates
+        cols = arr.shape[1] if arr.shape[1] in (1, 2, 3) else "1, 2 or 3"
     expected = (n,) if cols is None else (n, cols)
     if arr.ndim != len(expected) or (cols is not None and arr.shape[1] != cols) or (n is not None and arr.shape[0] != n):
         want = "(n,)" if cols is None else f"(n, {cols})"
@@ -66,11 +76,11 @@ class Recording:
     ----------
     t : array_like, shape (n,)
         Time, s, strictly increasing.
-    position : array_like, shape (n, 2)
-        Handle (hand) position x, y, m.
-    force : array_like, shape (n, 2)
-        Force the hand exerts on the handle, N.
-    commanded : array_like, shape (n, 2), optional
+    position : array_like, shape (n, d)
+        Handle (hand) position, m (x; x, y; or x, y, z: d = 1, 2, 3), or a joint's angle, rad (d = 1).
+    force : array_like, shape (n, d)
+        Force the hand exerts on the handle, N (or the joint's torque, N m).
+    commanded : array_like, shape (n, d), optional
         Commanded handle position, m.
     joint_angles : array_like, shape (n, k), optional
         Relative joint angles, rad.
@@ -114,13 +124,14 @@ class Recording:
                                  f"{MIN_TIME_STEP_S:g} s (is the time in s?)")
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
         set_("t", t)
-        set_("position", _array("position", self.position, n, 2))
-        set_("force", _array("force", self.force, n, 2))
+        set_("position", _array("position", self.position, n, "dof"))
+        d = self.position.shape[1]
+        set_("force", _array("force", self.force, n, d))
         _plausible("position", self.position, MAX_POSITION_M, "m",
                    "a damaged file, or not in m? --units position=mm reads mm")
         _plausible("force", self.force, MAX_FORCE_N, "N", "a damaged file, or not in N?")
         if self.commanded is not None:
-            set_("commanded", _array("commanded", self.commanded, n, 2))
+            set_("commanded", _array("commanded", self.commanded, n, d))
             _plausible("commanded", self.commanded, MAX_POSITION_M, "m", "a damaged file, or not in m?")
         if self.joint_angles is not None:
             q = np.asarray(self.joint_angles, dtype=float)
@@ -150,9 +161,25 @@ class Recording:
         if epoch is not None:
             epoch.setflags(write=False)
         set_("epoch", epoch)
-        set_("metadata", dict(self.metadata))
+        meta = dict(self.metadata)
+        coords = meta.get("coordinates", "endpoint")
+        if coords not in COORDINATES:
+            raise RecordingError(f"invalid 'coordinates' in the metadata: expected endpoint or joint, but got {coords!r}")
+        if coords == "joint" and d != 1:
+            raise RecordingError(f"joint coordinates are one angle and its torque, but the position has {d} columns")
+        set_("metadata", meta)
         if phase is not None:
             _ = self.epochs  # validate the labels now, not at first use
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom d: the number of position (and force) coordinates, 1 to 3."""
+        return int(self.position.shape[1])
+
+    @property
+    def coordinates(self) -> str:
+        """'endpoint' (m and N) or 'joint' (rad and N m)."""
+        return str(self.metadata.get("coordinates", "endpoint"))
 
     @property
     def n_samples(self) -> int:

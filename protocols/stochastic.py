@@ -39,6 +39,11 @@ __all__ = ["stochastic", "multisine", "STOCHASTIC_KINDS"]
 STOCHASTIC_KINDS = ("gaussian", "prbs")
 
 
+def _check_dof(dof) -> None:
+    if dof not in (1, 2, 3):
+        raise ScheduleError(f"invalid value for the 'dof' parameter: expected 1, 2 or 3, but got {dof!r}")
+
+
 def _check_positive(name: str, value: float) -> float:
     if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
         raise ScheduleError(f"invalid value for the '{name}' parameter: expected a positive number, but got {value!r}")
@@ -88,8 +93,9 @@ def stochastic(
     rest: float = 1.0,
     rate: float = 1000.0,
     seed: int | None = 0,
+    dof: int = 2,
 ) -> Schedule:
-    """Band-limited random displacement, independent in x and y.
+    """Band-limited random displacement, independent on each axis (``dof``: 1, 2 or 3; default 2).
 
     Parameters
     ----------
@@ -120,17 +126,24 @@ def stochastic(
         raise ScheduleError(f"invalid value for the 'kind' parameter: expected one of {', '.join(STOCHASTIC_KINDS)}, but got {kind!r}")
     if bandwidth >= rate / 2:
         raise ScheduleError(f"invalid value for the 'bandwidth' parameter: must be below the Nyquist frequency {rate / 2:g} Hz, but got {bandwidth!r}")
+    _check_dof(dof)
     n, n_base, n_taper, n_full, phase, epoch = _layout(duration, taper, baseline, rest, rate)
     rng = np.random.default_rng(seed)
     m = 2 * n_taper + n_full
     if kind == "gaussian":
         raw = rng.standard_normal((m, 2))
+        if dof != 2:  # the plane's draws stay what they were; other dimensions draw their own
+            raw = rng.standard_normal((m, dof)) if dof == 3 else raw[:, :1]
     else:
         bit = max(1, int(round(rate / (2.0 * bandwidth))))  # samples per PRBS bit
         nbits = max(4, int(np.ceil(np.log2(m / bit + 2))))
         seq = np.resize(np.repeat(signal.max_len_seq(nbits)[0] * 2.0 - 1.0, bit), m)
         shifts = rng.integers(0, m, 2)
-        raw = np.column_stack([np.roll(seq, shifts[0]), np.roll(seq[::-1], shifts[1])])
+        cols = [np.roll(seq, shifts[0]), np.roll(seq[::-1], shifts[1])]
+        if dof == 3:  # a third axis: the sequence reversed in halves, at its own shift
+            half = seq.size // 2
+            cols.append(np.roll(np.concatenate([seq[half:][::-1], seq[:half][::-1]]), int(rng.integers(0, m))))
+        raw = np.column_stack(cols[:dof])
     smooth, vel, acc = _circular_lowpass(raw, bandwidth, rate)
     full = slice(n_taper, n_taper + n_full)
     smooth = smooth - smooth[full].mean(axis=0)
@@ -138,7 +151,7 @@ def stochastic(
     env, denv, ddenv = (_envelope(n, n_base, n_taper, n_full, rate, k)[:, None] for k in range(3))
     parts = []
     for z in (smooth * gain, vel * gain, acc * gain):
-        full_z = np.zeros((n, 2))
+        full_z = np.zeros((n, dof))
         full_z[n_base : n_base + m] = z
         parts.append(full_z)
     s0, s1, s2 = parts
@@ -147,7 +160,7 @@ def stochastic(
     acceleration = s2 * env + 2.0 * s1 * denv + s0 * ddenv
     options: dict[str, Any] = {"protocol": "stochastic", "kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth,
                                "duration_s": duration, "taper_s": taper, "baseline_s": baseline, "rest_s": rest,
-                               "rate_hz": rate, "seed": seed}
+                               "rate_hz": rate, "seed": seed, "dof": dof}
     return _finish(np.arange(n) / rate, disp, phase, epoch, rate, options, velocity, acceleration)
 
 
@@ -176,8 +189,10 @@ def multisine(
     rest: float = 1.0,
     rate: float = 1000.0,
     seed: int | None = 0,
+    dof: int = 2,
 ) -> Schedule:
-    """Random-phase multisine displacement with exact derivatives.
+    """Random-phase multisine displacement with exact derivatives; axis j takes the harmonics k with
+    k mod dof = (j + 1) mod dof (in the plane x the odd ones, y the even ones).
 
     Parameters
     ----------
@@ -199,18 +214,19 @@ def multisine(
         raise ScheduleError(f"invalid value for the 'periods' parameter: expected a positive integer, but got {periods!r}")
     if not f_min < f_max < rate / 2:
         raise ScheduleError(f"multisine band must satisfy 0 < f_min < f_max < {rate / 2:g} Hz, but got [{f_min}, {f_max}]")
+    _check_dof(dof)
     k = np.arange(int(np.ceil(f_min * period)), int(np.floor(f_max * period)) + 1)
-    kx, ky = k[k % 2 == 1], k[k % 2 == 0]
-    if kx.size == 0 or ky.size == 0:
+    groups = [k[k % dof == (j + 1) % dof] for j in range(dof)] if dof > 1 else [k]
+    if any(g.size == 0 for g in groups):
         raise ScheduleError(f"multisine band [{f_min}, {f_max}] Hz holds too few harmonics of 1/{period:g} s; widen it or lengthen the period")
     duration = period * int(periods)
     n, n_base, n_taper, n_full, phase, epoch = _layout(duration, taper, baseline, rest, rate)
     rng = np.random.default_rng(seed)
     t = np.arange(n) / rate
     tau = t - t[n_base + n_taper]  # the sines' own clock starts at full strength
-    disp, vel, acc = (np.zeros((n, 2)) for _ in range(3))
+    disp, vel, acc = (np.zeros((n, dof)) for _ in range(3))
     freqs = {}
-    for axis, kk in enumerate((kx, ky)):
+    for axis, kk in enumerate(groups):
         w = 2.0 * np.pi * kk / period
         ph = rng.uniform(0.0, 2.0 * np.pi, kk.size)
         a = rms * np.sqrt(2.0 / kk.size)  # equal amplitudes with the given RMS over whole periods
@@ -219,11 +235,11 @@ def multisine(
         disp[:, axis] = a * s.sum(axis=1)
         vel[:, axis] = a * (c * w).sum(axis=1)
         acc[:, axis] = -a * (s * w**2).sum(axis=1)
-        freqs["xy"[axis]] = (kk / period).tolist()
+        freqs["xyz"[axis]] = (kk / period).tolist()
     env, denv, ddenv = (_envelope(n, n_base, n_taper, n_full, rate, o)[:, None] for o in (0, 1, 2))
     velocity = vel * env + disp * denv
     acceleration = acc * env + 2.0 * vel * denv + disp * ddenv
     options = {"protocol": "multisine", "rms_m": rms, "f_min_hz": f_min, "f_max_hz": f_max, "period_s": period,
                "periods": int(periods), "taper_s": taper, "baseline_s": baseline, "rest_s": rest, "rate_hz": rate,
-               "seed": seed, "frequencies_hz": freqs}
+               "seed": seed, "frequencies_hz": freqs, "dof": dof}
     return _finish(t, disp * env, phase, epoch, rate, options, velocity, acceleration)

@@ -20,36 +20,45 @@ from numpy.typing import ArrayLike, NDArray
 
 from protocols.budget import check_simulation
 from protocols.errors import SubjectError
-from protocols.recording import Recording
+from protocols.recording import AXES, Recording
 from protocols.schedule import Schedule
 
 from .chain import DEFAULT_JOINT_STIFFNESS, DEFAULT_JOINT_VISCOSITY, PlanarChain
 from .joint_space import joint_to_endpoint_stiffness
 from .subjects import Subject
 
-__all__ = ["Noise", "LinearSubject", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY"]
+__all__ = ["Noise", "LinearSubject", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY", "DEFAULT_POSTURE"]
 
 
-def _mat2(name: str, value: ArrayLike) -> NDArray[np.float64]:
+def _matrix(name: str, value: ArrayLike, dof: int | None = None) -> NDArray[np.float64]:
+    """A finite d x d matrix (d = `dof`, or 1, 2 or 3 when not yet known); a scalar is a 1x1."""
+    shape = f"{dof}x{dof}" if dof else "1x1, 2x2 or 3x3"
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise SubjectError(f"'{name}' must be a 2x2 matrix of numbers, but got {value!r}") from None
-    if arr.shape != (2, 2) or not np.all(np.isfinite(arr)):
-        raise SubjectError(f"'{name}' must be a finite 2x2 matrix, but got {value!r}")
+        raise SubjectError(f"'{name}' must be a {shape} matrix of numbers, but got {value!r}") from None
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    ok = arr.ndim == 2 and arr.shape[0] == arr.shape[1] and (arr.shape[0] == dof if dof else arr.shape[0] in (1, 2, 3))
+    if not ok or not np.all(np.isfinite(arr)):
+        raise SubjectError(f"'{name}' must be a finite {shape} matrix, but got {value!r}")
     arr.setflags(write=False)
     return arr
 
 
-def _vec2(name: str, value: ArrayLike) -> NDArray[np.float64]:
+def _vector(name: str, value: ArrayLike, dof: int) -> NDArray[np.float64]:
     try:
-        arr = np.array(value, dtype=float)
+        arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise SubjectError(f"'{name}' must be 2 numbers, but got {value!r}") from None
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise SubjectError(f"'{name}' must be 2 finite numbers, but got {value!r}")
+        raise SubjectError(f"'{name}' must be {dof} number(s), but got {value!r}") from None
+    if arr.shape != (dof,) or not np.all(np.isfinite(arr)):
+        raise SubjectError(f"'{name}' must be {dof} finite number(s), but got {value!r}")
     arr.setflags(write=False)
     return arr
+
+
+#: The rest position of each space when none is given: the joint at 0 rad, the hand 45 cm ahead.
+DEFAULT_POSTURE = {1: (0.0,), 2: (0.0, 0.45), 3: (0.0, 0.45, 0.0)}
 
 
 @dataclass(frozen=True)
@@ -93,9 +102,9 @@ class Noise:
             out["stiffness_cv"] = self.stiffness_cv
         return out
 
-    def force_noise(self, rng: np.random.Generator, n: int, rate: float) -> NDArray[np.float64]:
-        """(n, 2) force-sensor noise at `rate` Hz: white, or an exact-variance AR(1) for a coloured one."""
-        white = rng.standard_normal((n, 2))
+    def force_noise(self, rng: np.random.Generator, n: int, rate: float, dof: int = 2) -> NDArray[np.float64]:
+        """(n, dof) force-sensor noise at `rate` Hz: white, or an exact-variance AR(1) for a coloured one."""
+        white = rng.standard_normal((n, dof))
         if self.force_bandwidth is None:
             return self.force_rms * white
         from scipy import signal
@@ -115,16 +124,20 @@ class Noise:
 
 @dataclass(frozen=True, eq=False)
 class LinearSubject(Subject):
-    """An end-point impedance: stiffness K (N/m), viscosity B (N s/m), mass M (kg).
+    """An impedance of d = 1, 2 or 3 coordinates: stiffness K (N/m), viscosity B (N s/m), mass M (kg).
 
     Parameters
     ----------
-    K, B, M : array_like (2, 2)
-        End-point stiffness, viscosity and apparent mass. Sign: F = F0 - K d - B d' - M d''.
-    posture : array_like (2,)
-        Hand position at rest, m (default (0, 0.45)).
-    background_force : array_like (2,)
+    K, B, M : array_like (d, d)
+        Stiffness, viscosity and apparent mass (d from K: 1x1 a joint or one axis, 2x2 the plane,
+        3x3 space). Sign: F = F0 - K d - B d' - M d''. B and M default to zero.
+    posture : array_like (d,)
+        Position at rest, m (default `DEFAULT_POSTURE`: (0, 0.45) in the plane).
+    background_force : array_like (d,)
         F0, the force the hand exerts at rest, N (default 0).
+    coordinates : {'endpoint', 'joint'}
+        'joint' for a single joint (d = 1): the position is an angle in rad, the force a torque in
+        N m, K in N m/rad, B in N m s/rad and M an inertia in kg m^2.
     noise : Noise
         Log noise.
     name : str
@@ -139,24 +152,39 @@ class LinearSubject(Subject):
     kind = "linear"
 
     K: NDArray[np.float64]
-    B: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
-    M: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 2)))
-    posture: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.45]))
-    background_force: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
+    B: NDArray[np.float64] | None = None
+    M: NDArray[np.float64] | None = None
+    posture: NDArray[np.float64] | None = None
+    background_force: NDArray[np.float64] | None = None
     noise: Noise = field(default_factory=Noise)
     name: str = "linear"
     info: dict[str, Any] = field(default_factory=dict)
     K_final: NDArray[np.float64] | None = None
+    coordinates: str = "endpoint"
 
     def __post_init__(self) -> None:
-        for n in ("K", "B", "M"):
-            object.__setattr__(self, n, _mat2(n, getattr(self, n)))
+        k = _matrix("K", self.K)
+        d = k.shape[0]
+        object.__setattr__(self, "K", k)
+        for n in ("B", "M"):
+            v = getattr(self, n)
+            object.__setattr__(self, n, _matrix(n, np.zeros((d, d)) if v is None else v, d))
         if self.K_final is not None:
-            object.__setattr__(self, "K_final", _mat2("K_final", self.K_final))
-        object.__setattr__(self, "posture", _vec2("posture", self.posture))
-        object.__setattr__(self, "background_force", _vec2("background_force", self.background_force))
+            object.__setattr__(self, "K_final", _matrix("K_final", self.K_final, d))
+        object.__setattr__(self, "posture", _vector("posture", DEFAULT_POSTURE[d] if self.posture is None
+                                                    else self.posture, d))
+        object.__setattr__(self, "background_force", _vector(
+            "background_force", np.zeros(d) if self.background_force is None else self.background_force, d))
         if not isinstance(self.noise, Noise):
             raise SubjectError(f"'noise' must be a Noise, but got {type(self.noise).__name__}")
+        if self.coordinates not in ("endpoint", "joint") or (self.coordinates == "joint" and d != 1):
+            raise SubjectError(f"invalid value for the 'coordinates' parameter: expected 'endpoint', or 'joint' "
+                               f"with a 1x1 K, but got {self.coordinates!r} with a {d}x{d} K")
+
+    @property
+    def dof(self) -> int:
+        """The number of coordinates d (K is d x d)."""
+        return int(self.K.shape[0])
 
     @classmethod
     def from_arm(cls, q: ArrayLike, *, chain: PlanarChain | None = None,
@@ -188,6 +216,7 @@ class LinearSubject(Subject):
             "posture": self.posture.tolist(),
             "background_force": self.background_force.tolist(),
             "noise": self.noise.to_dict(),
+            **({"coordinates": self.coordinates} if self.coordinates != "endpoint" else {}),
             **({"info": self.info} if self.info else {}),
             **({"K_final": self.K_final.tolist()} if self.K_final is not None else {}),
         }
@@ -197,17 +226,18 @@ class LinearSubject(Subject):
         """Build from `to_dict`'s JSON. Unknown keys are an error, so typos do not pass silently."""
         if not isinstance(obj, dict):
             raise SubjectError(f"a subject must be a JSON object, but got {type(obj).__name__}")
-        allowed = {"type", "name", "K", "B", "M", "posture", "background_force", "noise", "info", "K_final"}
+        allowed = {"type", "name", "K", "B", "M", "posture", "background_force", "noise", "info", "K_final", "coordinates"}
         unknown = sorted(set(obj) - allowed)
         if unknown:
             raise SubjectError(f"linear subject: unknown key(s) {', '.join(unknown)}; expected {', '.join(sorted(allowed))}")
         if "K" not in obj:
-            raise SubjectError("linear subject: 'K' (N/m, 2x2) is required")
+            raise SubjectError("linear subject: 'K' (N/m; 1x1, 2x2 or 3x3) is required")
         noise = obj.get("noise", {})
         if not isinstance(noise, dict) or set(noise) - {"force_rms", "position_rms", "force_bandwidth", "stiffness_cv"}:
             raise SubjectError("linear subject: 'noise' must be an object with force_rms, position_rms, force_bandwidth "
                                f"and/or stiffness_cv, but got {noise!r}")
-        kwargs = {k: obj[k] for k in ("K", "B", "M", "posture", "background_force", "K_final") if k in obj}
+        kwargs = {k: obj[k] for k in ("K", "B", "M", "posture", "background_force", "K_final", "coordinates")
+                  if k in obj}
         return cls(**kwargs, noise=Noise(**noise), name=str(obj.get("name", "linear")), info=dict(obj.get("info", {})))
 
     def truth(self) -> dict[str, Any]:
@@ -222,6 +252,9 @@ class LinearSubject(Subject):
         and the ground truth.
         """
         check_simulation(len(schedule.t), 1, "use a shorter protocol")
+        if schedule.dof != self.dof:
+            raise SubjectError(f"the subject has {self.dof} coordinate(s) but the protocol moves {schedule.dof}: "
+                               f"use a protocol of dof {self.dof}")
         rng = np.random.default_rng(seed)
         t, d = schedule.t, schedule.displacement
         v, a = schedule.derivatives()
@@ -234,15 +267,18 @@ class LinearSubject(Subject):
             gains = np.append(self.noise.epoch_gains(rng, max(len(schedule.epochs), 1)), 1.0)
             elastic = elastic * gains[np.where(schedule.epoch >= 0, schedule.epoch, -1)][:, None]
         force = self.background_force - elastic - v @ self.B.T - a @ self.M.T
-        force = force + self.noise.force_noise(rng, t.size, schedule.rate)
+        force = force + self.noise.force_noise(rng, t.size, schedule.rate, self.dof)
         commanded = self.posture + d
         position = commanded + rng.normal(0.0, self.noise.position_rms, d.shape)
         meta = {
             "subject": self.name,
             "subject_model": self.to_dict(),
-            "posture": {"x": float(self.posture[0]), "y": float(self.posture[1])},
+            "posture": {axis: float(p) for axis, p in zip(AXES, self.posture)},
             "sampling_rate_hz": schedule.rate,
-            "units": {"t": "s", "position": "m", "force": "N"},
+            "units": ({"t": "s", "position": "rad", "force": "N*m"} if self.coordinates == "joint"
+                      else {"t": "s", "position": "m", "force": "N"}),
+            "coordinates": self.coordinates,
+            "dof": self.dof,
             "force_sign": 1.0,
             "protocol": schedule.options,
             "seed": seed,
@@ -252,7 +288,7 @@ class LinearSubject(Subject):
         if self.K_final is not None:
             frac = (t[::10] - t[0]) / (t[-1] - t[0])
             kt = self.K.ravel()[None] + frac[:, None] * (self.K_final - self.K).ravel()[None]
-            meta["truth"]["K_t"] = np.column_stack([t[::10], kt]).tolist()  # rows t, Kxx, Kxy, Kyx, Kyy
+            meta["truth"]["K_t"] = np.column_stack([t[::10], kt]).tolist()  # rows t, then K row by row
         if "from_arm" in self.info:
             meta["posture"]["q_deg"] = self.info["from_arm"]["q_deg"]
             meta["link_lengths_m"] = self.info["from_arm"]["lengths_m"]

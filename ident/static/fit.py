@@ -52,16 +52,14 @@ from ..checks import check_excitation
 from ..inference import satterthwaite_df, t_test
 from ..exact import ExactReference
 from ..robust import bm_df, cr2_cov, leverages, working_model
-from ..stiffness import Stiffness
+from ..stiffness import CURL_CONTRASTS, Stiffness
 from .limits import COND_RANK, COND_WARN
 
 __all__ = ["EpochMeans", "epoch_means", "StaticFit", "fit_static", "VARIANTS", "COV_TYPES"]
 
 VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
 COV_TYPES = ("robust", "classical")
-_ENTRY = np.eye(4)  # contrasts picking Kxx, Kxy, Kyx, Kyy
-_C_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # curl = Kyx - Kxy on vec K
-_CURL_INDEX = 4  # the curl's row in the exact reference's contrasts (after the four entries)
+_C_CURL = CURL_CONTRASTS[2][0]  # curl = Kyx - Kxy on vec K (the plane)
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,10 +68,10 @@ class EpochMeans:
 
     Attributes
     ----------
-    displacement : ndarray (n, 2)
-        d_i, m.
-    force : ndarray (n, 2)
-        f_i, N.
+    displacement : ndarray (n, d)
+        d_i, m (rad for a joint).
+    force : ndarray (n, d)
+        f_i, N (N m).
     epochs : tuple of Epoch
     baseline_window, hold_windows : float, ndarray (n,)
         Window durations, s.
@@ -84,7 +82,7 @@ class EpochMeans:
     epochs: tuple[Epoch, ...]
     baseline_window: float
     hold_windows: NDArray[np.float64]
-    noise_sd: NDArray[np.float64] | None = None  # (2, 2): SD of each epoch mean, rows position (m), force (N)
+    noise_sd: NDArray[np.float64] | None = None  # (2, d): SD of each epoch mean, rows position (m), force (N)
 
 
 def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_fraction: float = 0.5) -> EpochMeans:
@@ -143,31 +141,38 @@ def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_frac
                              f"holds no sample (the samples are {1 / recording.rate:g} s apart); "
                              "widen --baseline-window")
     data = np.column_stack([recording.position, recording.force])
-    cs = np.vstack([np.zeros(4), np.cumsum(data - data[0], axis=0)])
+    dof = recording.dof
+    cs = np.vstack([np.zeros(2 * dof), np.cumsum(data - data[0], axis=0)])
     base = (cs[b1] - cs[b0]) / (b1 - b0)[:, None]
     hold = (cs[h1] - cs[h0]) / (h1 - h0)[:, None]
     diff = hold - base
     # white-noise level of the samples from first differences (robust to slow trends), per channel
     white = 1.4826 * np.median(np.abs(np.diff(data, axis=0)), axis=0) / np.sqrt(2.0)
     per_mean = white * np.sqrt(np.mean(1.0 / (h1 - h0) + 1.0 / (b1 - b0)))
-    return EpochMeans(displacement=diff[:, :2], force=diff[:, 2:], epochs=epochs,
+    return EpochMeans(displacement=diff[:, :dof], force=diff[:, dof:], epochs=epochs,
                       baseline_window=float(baseline_window), hold_windows=hold_fraction * h_dur,
-                      noise_sd=per_mean.reshape(2, 2))
+                      noise_sd=per_mean.reshape(2, dof))
 
 
 def _check_design(d: NDArray[np.float64], epochs: tuple[Epoch, ...], source: str) -> float:
-    n = d.shape[0]
-    if n < 3:
-        raise DesignError(f"{source}: {n} epoch(s); the static fit needs at least 3 epochs in 2 or more directions")
+    n, dof = d.shape
+    if n < dof + 1:
+        need = {1: "2 epochs", 2: "3 epochs in 2 or more directions", 3: "4 epochs in 3 or more directions"}[dof]
+        raise DesignError(f"{source}: {n} epoch(s); the static fit needs at least {need}")
     s = np.linalg.svd(d, compute_uv=False)
-    if s[0] == 0 or s[1] * COND_RANK <= s[0]:
+    if s[0] == 0 or s[-1] * COND_RANK <= s[0]:
+        if dof == 1:
+            raise DesignError(f"{source}: all {n} epoch displacements are zero; K cannot be identified")
+        if dof == 3:
+            raise DesignError(f"{source}: all {n} epoch displacements lie in one plane (or on one line); K cannot be "
+                              "identified in 3-D: perturb in at least three non-coplanar directions")
         angles = sorted({round(float(np.degrees(np.arctan2(y, x))) % 180.0, 1) for x, y in d if x or y})
         along = f"along {angles[0]:g} deg" if angles else "of zero size"
         raise DesignError(
             f"{source}: all {n} epoch displacements lie on one line ({along}); K cannot be identified: "
             "perturb in at least two non-collinear directions"
         )
-    cond = float(s[0] / s[1])
+    cond = float(s[0] / s[-1])
     if cond > COND_WARN:
         warnings.warn(f"{source}: displacement design is ill-conditioned (condition number {cond:.3g}); "
                       "K is imprecise across the weak direction", ConditioningWarning, stacklevel=3)
@@ -176,34 +181,38 @@ def _check_design(d: NDArray[np.float64], epochs: tuple[Epoch, ...], source: str
 
 @dataclass(frozen=True, eq=False)
 class StaticFit:
-    """Result of the static (Mussa-Ivaldi) fit.
+    """Result of the static (Mussa-Ivaldi) fit, in d = 1, 2 or 3 coordinates.
 
     Attributes
     ----------
-    params : ndarray (2, 2)
-        Estimated K, N/m.
-    cov : ndarray (4, 4)
-        Covariance of vec K = (Kxx, Kxy, Kyx, Kyy), (N/m)^2.
-    sigma : ndarray (2, 2)
-        Residual covariance of the epoch forces, N^2 (n - 2 degrees of freedom).
-    residuals : ndarray (n, 2)
+    params : ndarray (d, d)
+        Estimated K, N/m (N m/rad for a joint).
+    cov : ndarray (d^2, d^2)
+        Covariance of vec K (row-major: Kxx, Kxy, Kyx, Kyy in the plane), (N/m)^2.
+    sigma : ndarray (d, d)
+        Residual covariance of the epoch forces, N^2 (n - d degrees of freedom).
+    residuals : ndarray (n, d)
         f_i + K d_i, N.
     means : EpochMeans
         The regression data.
     variant : str
-        'unconstrained' or 'symmetric'.
-    curl_se, curl_df : float
-        Standard error and degrees of freedom of the curl (unconstrained fit's).
+        'unconstrained', 'symmetric', 'pd', 'tls' or 'huber'.
+    curl_se, curl_df : float, ndarray (3,) or None
+        Standard error and degrees of freedom of the curl (unconstrained fit's): a number in the plane, one
+        per component of the axial vector in space, None for a joint.
     cov_type : str
         'robust' (CR2, Bell-McCaffrey df), 'classical' (Sigma (x) (D^T D)^-1) or
         'bootstrap' (tls: epoch bootstrap).
-    K_df : ndarray (2, 2)
+    K_df : ndarray (d, d)
         Degrees of freedom of each entry's t interval (robust: Bell-McCaffrey's, of
         the entry's variance).
     reference : ExactReference or None
-        The robust unweighted fit's exact reference of each entry's and the curl's
-        CR2 t statistic under the working model (`ident.exact`): the p-value and the
+        The robust unweighted fit's exact reference of each entry's and each curl component's
+        CR2 t statistic under the working model (`ident.exact`): the p-value (in the plane) and the
         intervals come from it instead of t at the Bell-McCaffrey df.
+    wald : WaldReference or None
+        In space: the reference distribution of the joint test of Ka = 0 under the working model
+        (`ident.wald`).
     condition_number : float
         Of the displacement design.
     source : str
@@ -216,8 +225,8 @@ class StaticFit:
     residuals: NDArray[np.float64]
     means: EpochMeans
     variant: str
-    curl_se: float
-    curl_df: float
+    curl_se: Any
+    curl_df: Any
     condition_number: float
     source: str
     metadata: dict[str, Any] = field(default_factory=dict)
@@ -226,6 +235,7 @@ class StaticFit:
     K_df: NDArray[np.float64] | None = None
     boot_dropped: int = 0  # tls: degenerate bootstrap resamples left out
     reference: ExactReference | None = None  # robust, unweighted: exact CR2 references of the entries and curl
+    wald: Any = None  # 3-D: the joint curl test's reference (`ident.wald.WaldReference`)
 
     method = "static"
 
@@ -238,65 +248,102 @@ class StaticFit:
         return self.params
 
     @property
+    def dof(self) -> int:
+        return int(self.params.shape[0])
+
+    @property
     def n_epochs(self) -> int:
         return int(self.means.displacement.shape[0])
 
     @cached_property
     def K_se(self) -> NDArray[np.float64]:
         """Standard errors of the K entries, N/m."""
-        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None)).reshape(2, 2)
+        return np.sqrt(np.clip(np.diag(self.cov), 0.0, None)).reshape(self.dof, self.dof)
 
     @property
     def df_resid(self) -> int:
-        """Residual degrees of freedom of each force row, n - 2."""
-        return self.n_epochs - 2
+        """Residual degrees of freedom of each force row, n - d."""
+        return self.n_epochs - self.dof
+
+    @property
+    def curl_cov(self) -> NDArray[np.float64] | None:
+        """Covariance of the curl's components (1 x 1 in the plane, 3 x 3 in space; None for a joint)."""
+        c = CURL_CONTRASTS[self.dof]
+        return None if c.shape[0] == 0 else c @ self.cov @ c.T
 
     def conf_int(self, alpha: float = 0.05) -> NDArray[np.float64]:
-        """(1 - alpha) intervals of the K entries, shape (2, 2, 2): [..., 0] lower, [..., 1] upper, N/m.
+        """(1 - alpha) intervals of the K entries, shape (d, d, 2): [..., 0] lower, [..., 1] upper, N/m.
 
         With the exact reference (the robust unweighted fit), each entry's critical
         value is its CR2 t statistic's under the working model; otherwise t at the
         entry's degrees of freedom (`K_df`: Bell-McCaffrey for the robust covariance,
-        n - 2 for the classical one).
+        n - d for the classical one).
         """
         from scipy import stats
 
+        d = self.dof
         if self.reference is not None:
-            crit = np.array([self.reference.critical(j, alpha) for j in range(4)]).reshape(2, 2)
+            crit = np.array([self.reference.critical(j, alpha) for j in range(d * d)]).reshape(d, d)
         else:
-            df = self.K_df if self.K_df is not None else np.full((2, 2), float(self.df_resid))
+            df = self.K_df if self.K_df is not None else np.full((d, d), float(self.df_resid))
             crit = stats.t.ppf(1 - alpha / 2, df)
         half = crit * self.K_se
         return np.stack([self.params - half, self.params + half], axis=-1)
 
     @property
-    def curl(self) -> float:
+    def curl(self):
         return self.stiffness.curl
 
-    def curl_test(self, alpha: float = 0.05) -> tuple[float | None, tuple[float, float]]:
+    def curl_test(self, alpha: float = 0.05):
         """p-value of H0: curl = 0 and the (1 - alpha) CI of the curl (N/m).
 
-        The symmetric variant imposes curl = 0: p is None and the CI is (0, 0).
-        With the exact reference, p is P(|T| > |curl / SE|) and the CI curl -/+ q SE
-        under the CR2 statistic's own null distribution (`ident.exact`).
+        In the plane: (p, (lo, hi)); with the exact reference, p is P(|T| > |curl / SE|) and the CI
+        curl -/+ q SE under the CR2 statistic's own null distribution (`ident.exact`). In space: the p of
+        the joint test of Ka = 0 (Wald's W against its reference under the working model, `ident.wald`;
+        an F(3, n - 3) approximation when there is none) and one interval per component, shape (3, 2).
+        For a joint: (None, None). The symmetric variant imposes curl = 0: p is None and the CI zero.
         """
+        d = self.dof
+        if d == 1:
+            return None, None
+        if d == 3:
+            return self._curl_test_3d(alpha)
         if self.variant == "symmetric":
             return None, (0.0, 0.0)
         if self.reference is not None and self.curl_se > 0:
-            p = self.reference.sf(_CURL_INDEX, self.curl / self.curl_se)
-            half = self.reference.critical(_CURL_INDEX, alpha) * self.curl_se
+            p = self.reference.sf(d * d, self.curl / self.curl_se)
+            half = self.reference.critical(d * d, alpha) * self.curl_se
             return p, (self.curl - half, self.curl + half)
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
 
+    def _curl_test_3d(self, alpha: float):
+        from scipy import stats
+
+        from ..wald import wald_statistic
+
+        if self.variant == "symmetric":
+            return None, np.zeros((3, 2))
+        curl, se = np.asarray(self.curl), np.asarray(self.curl_se, dtype=float)
+        w_obs = wald_statistic(curl, self.curl_cov)
+        if self.wald is not None:
+            p = self.wald.sf(w_obs)
+        else:
+            p = float(stats.f.sf(w_obs / 3.0, 3, max(self.df_resid, 1)))
+        if self.reference is not None:
+            crit = np.array([self.reference.critical(9 + j, alpha) for j in range(3)])
+        else:
+            crit = stats.t.ppf(1 - alpha / 2, np.asarray(self.curl_df, dtype=float))
+        return p, np.column_stack([curl - crit * se, curl + crit * se])
+
     def curl_f_test(self) -> tuple[float | None, float | None]:
-        """Classical nested F-test of the symmetric model against the unconstrained one: (F, p).
+        """Classical nested F-test of the symmetric model against the unconstrained one (the plane): (F, p).
 
         With Sigma-hat fixed, F = (RSS_sym - RSS_unc) / (RSS_unc / (2 (n - 2))) in the
         Sigma-hat^-1 metric; its reference is F(1, nu) with the classical Satterthwaite
         df nu. It assumes homoskedastic epochs (the classical covariance), under which
         it equals the classical t-test; the default robust curl test does not.
         """
-        if self.variant not in ("unconstrained",):
+        if self.variant not in ("unconstrained",) or self.dof != 2:
             return None, None
         from scipy import stats
 
@@ -311,14 +358,20 @@ class StaticFit:
         q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
         return stat, float(stats.f.sf(stat, 1, satterthwaite_df(self.sigma, q, self.n_epochs - 2)))
 
-    def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
-        """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit."""
+    def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0):
+        """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit: (lo, hi)
+        in the plane, one row per component in space."""
+        from ..stiffness import curl_of
         from .variants import bootstrap_ls
 
+        if self.dof == 1:
+            return None
         kb = bootstrap_ls(self.means.displacement, self.means.force, n_boot, seed)
-        curls = kb[:, 1, 0] - kb[:, 0, 1]
-        lo, hi = np.quantile(curls, [alpha / 2, 1 - alpha / 2])
-        return float(lo), float(hi)
+        curls = np.array([curl_of(k) for k in kb])
+        lo, hi = np.quantile(curls, [alpha / 2, 1 - alpha / 2], axis=0)
+        if self.dof == 2:
+            return float(lo), float(hi)
+        return np.column_stack([lo, hi])
 
     def minus_calibration(self, empty: "StaticFit") -> "StaticFit":
         """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
@@ -329,12 +382,18 @@ class StaticFit:
         k_df = None
         if self.K_df is not None and empty.K_df is not None:
             k_df = satterthwaite_sum_df(self.K_se**2, self.K_df, empty.K_se**2, empty.K_df)
+        curl_se = curl_df = None
+        if self.curl_se is not None:
+            curl_se = np.hypot(self.curl_se, empty.curl_se)
+            curl_df = satterthwaite_sum_df(np.square(self.curl_se), self.curl_df, np.square(empty.curl_se),
+                                           empty.curl_df)
+            if self.dof == 2:
+                curl_se, curl_df = float(curl_se), float(curl_df)
         return dataclasses.replace(
             self, params=self.params - empty.params, cov=self.cov + empty.cov,
             metadata={**self.metadata, "calibration": empty.source}, K_df=k_df,
-            reference=None,  # each fit's exact reference is of its own statistic, not of the difference's: t
-            curl_se=float(np.hypot(self.curl_se, empty.curl_se)),
-            curl_df=float(satterthwaite_sum_df(self.curl_se**2, self.curl_df, empty.curl_se**2, empty.curl_df)))
+            reference=None, wald=None,  # each fit's reference is of its own statistic, not of the difference's
+            curl_se=curl_se, curl_df=curl_df)
 
     def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
         """One-row pandas DataFrame for batch tables."""
@@ -347,13 +406,22 @@ class StaticFit:
         from ..inference import fit_json
 
         p, ci = self.curl_test(alpha)
+        curl_se = self.curl_se
+        if self.variant == "symmetric" and self.dof > 1:
+            curl_se = 0.0 if self.dof == 2 else [0.0, 0.0, 0.0]
         out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
-                       curl_se=self.curl_se if self.variant != "symmetric" else 0.0, curl_p=p, curl_ci=ci,
-                       alpha=alpha, min_ratio=min_ratio, source=self.source)
-        return {**out, "variant": self.variant, "cov_type": self.cov_type,
-                "curl_reference": "exact" if self.reference is not None else "t",
-                "curl_df": None if self.variant == "symmetric" else self.curl_df,
-                "K_df": None if self.K_df is None else self.K_df.tolist()}
+                       curl_se=curl_se, curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio, source=self.source,
+                       coordinates=self.metadata.get("coordinates", "endpoint"))
+        extra: dict[str, Any] = {"variant": self.variant, "cov_type": self.cov_type}
+        if self.dof > 1:
+            extra["curl_reference"] = ("exact" if self.reference is not None else "t") if self.dof == 2 else (
+                "simulated Wald (working model)" if self.wald is not None else "F(3, n - 3)")
+            extra["curl_df"] = None if self.variant == "symmetric" else (
+                self.curl_df if self.dof == 2 else np.asarray(self.curl_df).tolist())
+            if self.dof == 3:
+                extra["curl_cov"] = self.curl_cov.tolist()
+        extra["K_df"] = None if self.K_df is None else self.K_df.tolist()
+        return {**out, **extra}
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         """A text summary a person reads."""
@@ -364,7 +432,7 @@ class StaticFit:
 
 def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str = "robust",
                baseline_window: float = 0.2, hold_fraction: float = 0.5) -> StaticFit:
-    """Fit K from the epochs of a ramp-and-hold recording (Mussa-Ivaldi et al. 1985).
+    """Fit K from the epochs of a ramp-and-hold recording (Mussa-Ivaldi et al. 1985), in its d coordinates.
 
     Parameters
     ----------
@@ -387,7 +455,7 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     Raises
     ------
     DesignError
-        Too few epochs, or all displacements along one line.
+        Too few epochs, or all displacements along one line (on one plane in space).
     RecordingError
         Missing epochs or windows, or a force that does not vary beyond its noise.
 
@@ -409,13 +477,15 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
     m = epoch_means(recording, baseline_window=baseline_window, hold_fraction=hold_fraction)
     d, f = m.displacement, m.force
     cond = _check_design(d, m.epochs, recording.source)
-    n = d.shape[0]
+    n, dof = d.shape
+    entries = np.eye(dof * dof)  # contrasts picking each entry of vec K
+    curl_c = CURL_CONTRASTS[dof]
     c = np.linalg.inv(d.T @ d)
     kt, *_ = np.linalg.lstsq(d, -f, rcond=None)  # -f = d K^T
     k_unc = kt.T
     resid = f + d @ k_unc.T
-    sigma = resid.T @ resid / (n - 2)
-    k, weights, boot_dropped, reference = k_unc, None, 0, None
+    sigma = resid.T @ resid / (n - dof)
+    k, weights, boot_dropped, reference, wald = k_unc, None, 0, None, None
     if variant == "huber":
         from .variants import fit_huber
 
@@ -427,19 +497,21 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         if weights is None:  # noise plus trial-to-trial gain variability (`ident.robust`)
             work = working_model(d, r_fit, k)
         cov_unc = cr2_cov(d, r_fit, weights, work)
-        curl_df = bm_df(d, _C_CURL, work, weights)
-        k_df = np.array([bm_df(d, row, work, weights) for row in _ENTRY]).reshape(2, 2)
+        curl_df = np.array([bm_df(d, row, work, weights) for row in curl_c])
+        k_df = np.array([bm_df(d, row, work, weights) for row in entries]).reshape(dof, dof)
         # Huber's weights depend on the data, which the exact reference would ignore; the tls and symmetric
         # variants have their own covariances
         if weights is None and variant in ("unconstrained", "pd"):
-            reference = ExactReference(d, np.vstack([_ENTRY, _C_CURL]), work, start_df=[*k_df.ravel(), curl_df])
+            reference = ExactReference(d, np.vstack([entries, curl_c]), work, start_df=[*k_df.ravel(), *curl_df])
     else:
         cov_unc = np.kron(work, np.linalg.inv(d.T @ (d * weights[:, None])) if weights is not None else c)
-        cx, cy = _C_CURL[:2], _C_CURL[2:]
-        q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
-        nu = float(max(weights.sum() - 2.0, 1.0)) if weights is not None else n - 2
-        curl_df = satterthwaite_df(work, q, nu)
-        k_df = np.full((2, 2), float(nu))
+        nu = float(max(weights.sum() - dof, 1.0)) if weights is not None else n - dof
+        curl_df = np.array([_classical_df(work, c, row, nu, dof) for row in curl_c])
+        k_df = np.full((dof, dof), float(nu))
+    if dof == 3 and variant in ("unconstrained", "pd", "huber"):
+        from ..wald import WaldReference
+
+        wald = WaldReference(d, curl_c, work, weights, cov=cov)
     cov_k = cov_unc
     cov_type = cov
     if variant == "symmetric":
@@ -453,31 +525,51 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
 
         k, cov_k, boot_dropped = fit_tls(d, f, m.noise_sd[0], m.noise_sd[1], source=recording.source)
         cov_type = "bootstrap"
-    curl_se = float(np.sqrt(_C_CURL @ cov_k @ _C_CURL))
+    curl_se = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", curl_c, cov_k, curl_c), 0.0, None))
+    if dof == 1:
+        curl_se, curl_df = None, None
+    elif dof == 2:
+        curl_se, curl_df = float(curl_se[0]), float(curl_df[0])
     r = f + d @ k.T
     return StaticFit(params=k, cov=cov_k, sigma=sigma, residuals=r, means=m, variant=variant, curl_se=curl_se,
-                     curl_df=float(curl_df), condition_number=cond, source=recording.source,
+                     curl_df=curl_df, condition_number=cond, source=recording.source,
                      metadata=dict(recording.metadata), weights=weights, cov_type=cov_type, K_df=k_df,
-                     boot_dropped=boot_dropped, reference=reference)
+                     boot_dropped=boot_dropped, reference=reference, wald=wald)
 
 
-_L_SYM = np.array([[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # vec K from (Kxx, Kxy = Kyx, Kyy)
+def _classical_df(sigma: NDArray, c: NDArray, contrast: NDArray, nu: float, dof: int) -> float:
+    """Satterthwaite df of a contrast's classical variance tr(Sigma-hat Q), Q_ab = c_a^T (D^T D)^-1 c_b
+    (`ident.inference.satterthwaite_df`; c_a: the contrast's entries on force row a)."""
+    rows = np.asarray(contrast, dtype=float).reshape(dof, dof)
+    q = rows @ c @ rows.T
+    return satterthwaite_df(sigma, q, nu)
+
+
+def _symmetric_basis(dof: int) -> NDArray[np.float64]:
+    """L with vec K = L phi, phi the free entries of a symmetric K (row-major upper triangle): (d^2, d(d+1)/2)."""
+    pairs = [(r, c) for r in range(dof) for c in range(r, dof)]
+    L = np.zeros((dof * dof, len(pairs)))
+    for j, (r, c) in enumerate(pairs):
+        L[r * dof + c, j] = L[c * dof + r, j] = 1.0
+    return L
 
 
 def _symmetric_gls(d, f, sigma, *, robust: bool = False):
-    """Kxy = Kyx by GLS with Sigma-hat: information L^T (Sigma^-1 (x) D^T D) L.
+    """K = K^T by GLS with Sigma-hat: information L^T (Sigma^-1 (x) D^T D) L.
 
     Covariance: the inverse information, or (robust) the sandwich over epochs of
     the scores s_i = L^T (Sigma^-1 e_i (x) d_i), each scaled by 1 / (1 - h_i) as in CR2.
     """
+    dof = d.shape[1]
+    L = _symmetric_basis(dof)
     sinv = np.linalg.inv(sigma)
-    info = _L_SYM.T @ np.kron(sinv, d.T @ d) @ _L_SYM
-    score = _L_SYM.T @ np.kron(sinv, np.eye(2)) @ np.concatenate([d.T @ -f[:, 0], d.T @ -f[:, 1]])
+    info = L.T @ np.kron(sinv, d.T @ d) @ L
+    score = L.T @ np.kron(sinv, np.eye(dof)) @ np.concatenate([d.T @ -f[:, r] for r in range(dof)])
     cov_phi = np.linalg.inv(info)
-    k = (_L_SYM @ (cov_phi @ score)).reshape(2, 2)
+    k = (L @ (cov_phi @ score)).reshape(dof, dof)
     if robust:
         e = f + d @ k.T
         room = np.clip(1.0 - leverages(d), 1e-10, None)
-        s = ((e @ sinv)[:, :, None] * d[:, None, :]).reshape(-1, 4) @ _L_SYM / np.sqrt(room)[:, None]
+        s = ((e @ sinv)[:, :, None] * d[:, None, :]).reshape(-1, dof * dof) @ L / np.sqrt(room)[:, None]
         cov_phi = cov_phi @ (s.T @ s) @ cov_phi
-    return k, _L_SYM @ cov_phi @ _L_SYM.T
+    return k, L @ cov_phi @ L.T

@@ -1,7 +1,7 @@
 """Variants of the static (epoch-mean) fit beyond ordinary least squares.
 
-All work on the epoch means d_i (m) and f_i (N) of `ident.static` and return
-K (2 x 2, N/m) and the covariance of vec K = (Kxx, Kxy, Kyx, Kyy).
+All work on the epoch means d_i (m) and f_i (N) of `ident.static` (d coordinates each) and return
+K (d x d, N/m) and the covariance of vec K (row-major: Kxx, Kxy, Kyx, Kyy in the plane).
 
 - `fit_pd`: least squares weighted by the residual covariance Sigma-hat of the
   unconstrained fit, subject to Ks positive semi-definite (cvxpy + Clarabel).
@@ -19,7 +19,7 @@ K (2 x 2, N/m) and the covariance of vec K = (Kxx, Kxy, Kyx, Kyy).
   n / (n - 2), as HC1 does, made it conservative, 0.02 at 8 epochs).
 - `fit_huber`: a multivariate Huber M-estimator by iteratively reweighted least
   squares: each epoch's weight is min(1, c / r_i), r_i its residual's
-  Mahalanobis length under the current Sigma, c = 1.345 * sqrt(2); Sigma is
+  Mahalanobis length under the current Sigma, c = 1.345 * sqrt(d) (d = 2: `HUBER_C`); Sigma is
   re-estimated from the weighted residuals. It down-weights epochs where the
   subject pushed voluntarily. Covariance (in `ident.static`): at the final
   weights, treated as fixed, the weighted CR2 sandwich (robust) or
@@ -42,7 +42,8 @@ def fit_pd(d: NDArray, f: NDArray, sigma: NDArray) -> NDArray:
     import cvxpy as cp
 
     w = np.linalg.cholesky(np.linalg.inv(sigma))  # w w^T = Sigma^-1, so ||r w||^2 is the Mahalanobis norm
-    K = cp.Variable((2, 2))
+    dof = d.shape[1]
+    K = cp.Variable((dof, dof))
     prob = cp.Problem(cp.Minimize(cp.sum_squares((f + d @ K.T) @ w)), [(K + K.T) / 2 >> 0])
     prob.solve(solver=cp.CLARABEL)
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
@@ -51,10 +52,11 @@ def fit_pd(d: NDArray, f: NDArray, sigma: NDArray) -> NDArray:
 
 
 def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
+    dof = d.shape[1]
     c = np.column_stack([d / sd_d, -f / sd_f])
     _, _, vt = np.linalg.svd(c, full_matrices=False)
     v = vt.T
-    x = -v[:2, 2:] @ np.linalg.inv(v[2:, 2:])
+    x = -v[:dof, dof:] @ np.linalg.inv(v[dof:, dof:])
     return (np.diag(1.0 / sd_d) @ x @ np.diag(sd_f)).T
 
 
@@ -68,15 +70,15 @@ def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int
     from .limits import COND_RANK
 
     k = _tls(d, f, sd_d, sd_f)
+    n, dof = d.shape
     if n_boot < 2:
-        return k, np.full((4, 4), np.nan), 0
+        return k, np.full((dof * dof, dof * dof), np.nan), 0
     rng = np.random.default_rng(seed)
-    n = d.shape[0]
     boots = []
     dropped = 0
     for idx in rng.integers(0, n, (n_boot, n)):
         sv = np.linalg.svd(d[idx], compute_uv=False)
-        if not sv[1] * COND_RANK > sv[0]:
+        if not sv[-1] * COND_RANK > sv[0]:
             dropped += 1
             continue
         try:
@@ -87,7 +89,7 @@ def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int
         warnings.warn(f"{source}: {dropped} of {n_boot} bootstrap resamples of the {n} epochs could not identify K "
                       "and were left out; the TLS standard errors rest on the rest", DataWarning, stacklevel=3)
     if len(boots) < 2:
-        return k, np.full((4, 4), np.nan), dropped
+        return k, np.full((dof * dof, dof * dof), np.nan), dropped
     return k, np.cov(np.array(boots).T), dropped
 
 
@@ -100,9 +102,9 @@ def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-1
         dw = d * w[:, None]
         kt = np.linalg.solve(d.T @ dw, dw.T @ -f)
         r = f + d @ kt
-        sigma = (r * w[:, None]).T @ r / max(w.sum() - 2.0, 1.0)
+        sigma = (r * w[:, None]).T @ r / max(w.sum() - d.shape[1], 1.0)
         dist = np.sqrt(np.einsum("ij,jk,ik->i", r, np.linalg.inv(sigma), r))
-        w_new = np.minimum(1.0, HUBER_C / np.maximum(dist, 1e-300))
+        w_new = np.minimum(1.0, 1.345 * np.sqrt(d.shape[1]) / np.maximum(dist, 1e-300))
         done = k is not None and np.max(np.abs(kt.T - k)) <= tol * (1.0 + np.max(np.abs(k)))
         k, w = kt.T, w_new
         if done:
@@ -111,7 +113,7 @@ def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-1
 
 
 def bootstrap_ls(d: NDArray, f: NDArray, n_boot: int, seed: int) -> NDArray:
-    """Least-squares K of `n_boot` epoch resamples, shape (n_boot, 2, 2)."""
+    """Least-squares K of `n_boot` epoch resamples, shape (n_boot, d, d)."""
     rng = np.random.default_rng(seed)
     n = d.shape[0]
     idx = rng.integers(0, n, (n_boot, n))

@@ -1,9 +1,10 @@
-"""Parallel-cascade identification in 2-D: intrinsic and reflex pathways, with the curl attributed to its pathway.
+"""Parallel-cascade identification in 1, 2 or 3 coordinates: intrinsic and reflex pathways, with the curl
+attributed to its pathway.
 
 Hogan's argument: muscles' intrinsic stiffness is spring-like (symmetric), so a
 curl in K can only come from heteronymous reflex feedback with unequal gains.
 The cascade tests it directly by separating the two pathways (Kearney, Stein &
-Parameswaran 1997, in one joint; here for the 2x2 endpoint):
+Parameswaran 1997, in one joint; here for a joint, the 2x2 endpoint or the 3x3 one):
 
     F(t) = F0 - K_i d(t) - B_i d'(t) - M d''(t)          intrinsic: no delay
               - K_r d(t - tau) - B_r g(d'(t - tau))       reflex: delayed, through g
@@ -12,10 +13,12 @@ with d the displacement from the mean position and g the reflex's static
 nonlinearity:
 
 - ``linear``: g(v) = v;
-- ``rectify``: half-wave-rectified joint stretch velocity, max(qdot(t - tau), 0)
-  per joint (needs joint angles and link lengths); the fitted coefficients C
-  (force per rad/s) are reported as an endpoint viscosity B_r = -C J^-1 at the
-  mean posture, the gain for velocities that stretch;
+- ``rectify``: half-wave-rectified stretch velocity. For one joint (d = 1) the
+  joint velocity itself, max(qdot(t - tau), 0) (the ankle's parallel cascade:
+  positive velocity stretches the muscle the reflex comes from). In the plane,
+  per joint of the two-link arm (needs joint angles and link lengths); the
+  fitted coefficients C (force per rad/s) are reported as an endpoint viscosity
+  B_r = -C J^-1 at the mean posture, the gain for velocities that stretch;
 - ``poly3``: v, v^2 and v^3 of each endpoint velocity component; B_r is the
   linear term.
 
@@ -56,14 +59,15 @@ from numpy.typing import NDArray
 from scipy import optimize, stats
 
 from protocols.errors import DesignError, RecordingError
-from protocols.recording import Recording
+from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation
 from .dynamic import MIN_SAMPLES
 from ..kinematics import filtered_kinematics
 from ..hac import HacResult, _bartlett_moving, conditional_hac
-from ..inference import fit_json, format_p, t_test
-from ..stiffness import Stiffness
+from ..inference import curl_test, fit_json, format_p
+from ..stiffness import CURL_CONTRASTS, Stiffness
+from ..text import entry_names, units_of, vector_text
 
 __all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
            "FOLLOW_TOLERANCE", "curl_source"]
@@ -87,9 +91,9 @@ def curl_source(intrinsic_p: float, reflex_p: float, alpha: float = 0.05) -> str
 class CascadeFit:
     """Result of `fit_cascade`.
 
-    ``params`` (p, 2) are the coefficients of the columns named in ``columns`` for Fx and Fy; ``cov``
-    (2p, 2p) their HAC covariance (Fx's p, then Fy's). K_i, B_i, M, K_r, B_r are the pathways'
-    matrices (row i: force i), each with a standard error.
+    ``params`` (p, d) are the coefficients of the columns named in ``columns`` for each force component
+    (Fx, Fy, ...); ``cov`` (dp, dp) their HAC covariance (Fx's p, then Fy's...). K_i, B_i, M, K_r, B_r are
+    the pathways' d x d matrices (row i: force i), each with a standard error.
     """
 
     params: NDArray[np.float64]
@@ -113,28 +117,31 @@ class CascadeFit:
 
     method = "cascade"
 
-    def _block(self, names: tuple[str, str]) -> tuple[NDArray, NDArray, list[int]]:
+    @property
+    def dof(self) -> int:
+        return int(self.params.shape[1])
+
+    def _block(self, names: tuple[str, ...]) -> tuple[NDArray, NDArray, list[int]]:
         j = [self.columns.index(n) for n in names]
         est = -self.params[j].T
         p = len(self.columns)
-        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(2, p)[:, j]
+        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(self.dof, p)[:, j]
         return est, se, j
 
     def _mat(self, kind: str) -> tuple[NDArray, NDArray, NDArray]:
-        """Estimate, SE and the (4, 2p) selector of vec (row-major) of one matrix."""
-        p = len(self.columns)
-        names = {"K_i": ("dx", "dy"), "B_i": ("vx", "vy"), "M": ("ax", "ay"), "K_r": ("rdx", "rdy"),
-                 "B_r": ("rv1", "rv2")}[kind]
+        """Estimate, SE and the (d^2, dp) selector of vec (row-major) of one matrix."""
+        p, d = len(self.columns), self.dof
+        names = _pathway_columns(d)[kind]
         est, se, j = self._block(names)
-        sel = np.zeros((4, 2 * p))
-        for r in range(2):
-            for c in range(2):
-                sel[2 * r + c, r * p + j[c]] = -1.0
+        sel = np.zeros((d * d, d * p))
+        for r in range(d):
+            for c in range(d):
+                sel[d * r + c, r * p + j[c]] = -1.0
         if kind == "B_r" and self.reflex_to_endpoint is not None:  # C (force per joint velocity) -> -C J^-1
             conv = self.reflex_to_endpoint
             est = est @ conv
-            sel = np.kron(np.eye(2), conv.T) @ sel
-            se = np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(2, 2)
+            sel = np.kron(np.eye(d), conv.T) @ sel
+            se = np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(d, d)
         return est, se, sel
 
     def matrix(self, kind: str) -> NDArray[np.float64]:
@@ -151,31 +158,38 @@ class CascadeFit:
     @property
     def K_se(self) -> NDArray[np.float64]:
         sel = self._mat("K_i")[2] + self._mat("K_r")[2]
-        return np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(2, 2)
+        return np.sqrt(np.clip(np.diag(sel @ self.cov @ sel.T), 0, None)).reshape(self.dof, self.dof)
 
-    def _curl(self, sel: NDArray) -> tuple[float, float]:
-        c = sel[2] - sel[1]  # Kyx - Kxy
-        return float(c @ self.params.T.reshape(-1)), float(np.sqrt(c @ self.cov @ c))
-
-    def curl_of(self, which: str, alpha: float = 0.05) -> dict[str, float]:
-        """Curl, SE, p and CI of 'intrinsic', 'reflex' or 'total' K."""
+    def curl_of(self, which: str, alpha: float = 0.05) -> dict[str, Any]:
+        """Curl, SE, p and CI of 'intrinsic', 'reflex' or 'total' K: numbers in the plane; in space the curl
+        vector, its SEs, the joint test's p and one CI per component; for one coordinate all None."""
+        if self.dof == 1:
+            return {"curl": None, "curl_se": None, "curl_p": None, "curl_ci": None}
         sel = {"intrinsic": self._mat("K_i")[2], "reflex": self._mat("K_r")[2],
                "total": self._mat("K_i")[2] + self._mat("K_r")[2]}[which]
-        curl, se = self._curl(sel)
-        p, ci = t_test(curl, se, self.df, alpha=alpha)
-        return {"curl": curl, "curl_se": se, "curl_p": p, "curl_ci": list(ci)}
+        c = CURL_CONTRASTS[self.dof] @ sel  # (q, dp) on vec params, column by column
+        curl = c @ self.params.T.reshape(-1)
+        cov = c @ self.cov @ c.T
+        p, ci = curl_test(float(curl[0]) if self.dof == 2 else curl, cov, self.df, alpha)
+        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        if self.dof == 2:
+            return {"curl": float(curl[0]), "curl_se": float(se[0]), "curl_p": p, "curl_ci": list(ci)}
+        return {"curl": curl.tolist(), "curl_se": se.tolist(), "curl_p": p, "curl_ci": np.asarray(ci).tolist()}
 
     @property
     def stiffness(self) -> Stiffness:
         return Stiffness(self.K)
 
     @property
-    def curl_se(self) -> float:
-        return self.curl_of("total")["curl_se"]
+    def curl_se(self):
+        se = self.curl_of("total")["curl_se"]
+        return se if se is None or self.dof == 2 else np.asarray(se)
 
     def curl_test(self, alpha: float = 0.05):
         c = self.curl_of("total", alpha)
-        return c["curl_p"], tuple(c["curl_ci"])
+        if self.dof == 1:
+            return None, None
+        return c["curl_p"], (tuple(c["curl_ci"]) if self.dof == 2 else np.asarray(c["curl_ci"]))
 
     def _pathway(self, kind: str, alpha: float) -> dict[str, Any]:
         k_name, b_name = ("K_i", "B_i") if kind == "intrinsic" else ("K_r", "B_r")
@@ -187,9 +201,9 @@ class CascadeFit:
             out.update(M=M.tolist(), M_se=M_se.tolist())
         else:
             out.update(delay_s=self.delay, delay_ci_s=list(self.delay_ci), delay_given=self.delay_given)
-        c = self.curl_of(kind, alpha)
-        out.update(curl=c["curl"], curl_se=c["curl_se"], curl_p=c["curl_p"], curl_ci=c["curl_ci"],
-                   antisym_ratio=Stiffness(K).antisym_ratio)
+        if self.dof > 1:
+            out.update(self.curl_of(kind, alpha))
+        out["antisym_ratio"] = Stiffness(K).antisym_ratio
         if kind == "reflex":
             out["nonlinearity"] = self.nonlinearity
         return out
@@ -199,11 +213,18 @@ class CascadeFit:
         out = fit_json(method=self.method, n_epochs=0, stiffness=self.stiffness, K_se=self.K_se,
                        curl_se=total["curl_se"], curl_p=total["curl_p"], curl_ci=total["curl_ci"], alpha=alpha,
                        min_ratio=min_ratio, source=self.source,
-                       B=self.matrix("B_i") + self.matrix("B_r"), M=self.matrix("M"))
+                       B=self.matrix("B_i") + self.matrix("B_r"), M=self.matrix("M"),
+                       coordinates=self.metadata.get("coordinates", "endpoint"))
         intrinsic, reflex = self._pathway("intrinsic", alpha), self._pathway("reflex", alpha)
-        src = curl_source(intrinsic["curl_p"], reflex["curl_p"], alpha) if out["heteronymous_feedback"] else "none"
-        return {**out, "M_se": self._mat("M")[1].tolist(), "curl_df": self.df, "intrinsic": intrinsic,
-                "reflex": reflex, "vaf": dict(self.vaf), "curl_source": src, "cov_type": self.cov_type,
+        extra = {}
+        if self.dof > 1:
+            extra["curl_df"] = self.df
+            extra["curl_source"] = (curl_source(intrinsic["curl_p"], reflex["curl_p"], alpha)
+                                    if out["heteronymous_feedback"] else "none")
+        else:
+            extra["df"] = self.df
+        return {**out, "M_se": self._mat("M")[1].tolist(), **extra, "intrinsic": intrinsic,
+                "reflex": reflex, "vaf": dict(self.vaf), "cov_type": self.cov_type,
                 "instrument": self.instrument, "cutoff_hz": self.cutoff, "n_samples": self.n_samples,
                 "delay_profile": {"delay_s": self.profile[0].tolist(), "loglik": self.profile[1].tolist()},
                 "variant": self.nonlinearity}
@@ -211,40 +232,57 @@ class CascadeFit:
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
         d = self.to_dict(alpha=alpha, min_ratio=min_ratio)
         i, r = d["intrinsic"], d["reflex"]
+        u = units_of(self.metadata)
         ms = 1e3 * self.delay
         lo, hi = (1e3 * x for x in self.delay_ci)
-        where = {"reflex": "all in the reflex pathway", "intrinsic": "in the intrinsic pathway, not the reflex",
-                 "both": "in both pathways", "none": "in neither pathway significantly"}[d["curl_source"]]
         lines = [f"springlike cascade fit ({self.nonlinearity} reflex): {self.source}",
                  f"{self.n_samples} samples at a {self.cutoff:g} Hz cutoff; reflex delay {ms:.0f} ms "
                  f"({'given' if self.delay_given else f'profile likelihood, 95 % CI {lo:.0f}-{hi:.0f} ms'}); "
                  f"{self.cov_type}", ""]
-        for name, p in (("intrinsic", i), ("reflex", r)):
-            K, se = np.array(p["K"]), np.array(p["K_se"])
-            lines.append(f"{name:9s} K (N/m): " + "   ".join(
-                f"K{a}{b} {K[m, n]:8.2f} +/- {se[m, n]:.2f}" for m, a in enumerate("xy") for n, b in enumerate("xy")))
-        K, se = self.K, self.K_se
-        lines.append("total     K (N/m): " + "   ".join(
-            f"K{a}{b} {K[m, n]:8.2f} +/- {se[m, n]:.2f}" for m, a in enumerate("xy") for n, b in enumerate("xy")))
+        names = entry_names(self.dof)
+        for name, K, se in (("intrinsic", np.array(i["K"]), np.array(i["K_se"])),
+                            ("reflex", np.array(r["K"]), np.array(r["K_se"])), ("total", self.K, self.K_se)):
+            lines.append(f"{name:9s} K ({u['K']}): " + "   ".join(
+                f"{lab} {K[m, n]:8.2f} +/- {se[m, n]:.2f}" for lab, m, n in names))
+        if self.dof == 1:
+            for name, path_ in (("intrinsic", i), ("reflex", r)):
+                lines.append(f"{name:9s} B ({u['B']}): {path_['B'][0][0]:8.3f} +/- {path_['B_se'][0][0]:.3f}")
+            lines.append(f"intrinsic M ({u['M']}): {i['M'][0][0]:8.4f} +/- {i['M_se'][0][0]:.4f}")
         lines += ["", f"VAF: total {self.vaf['total']:.1f} %, intrinsic pathway {self.vaf['intrinsic']:.1f} %, "
-                      f"reflex pathway {self.vaf['reflex']:.1f} %", ""]
-        lines.append(f"curl {d['curl']:.1f} +/- {d['curl_se']:.1f} N/m ({format_p(d['curl_p'])}), {where} "
-                     f"(delay {ms:.0f} ms); intrinsic curl {i['curl']:.1f} +/- {i['curl_se']:.1f} N/m "
-                     f"({format_p(i['curl_p'])}), reflex curl {r['curl']:.1f} +/- {r['curl_se']:.1f} N/m "
+                      f"reflex pathway {self.vaf['reflex']:.1f} %"]
+        if self.dof == 1:
+            return "\n".join(lines)
+        where = {"reflex": "all in the reflex pathway", "intrinsic": "in the intrinsic pathway, not the reflex",
+                 "both": "in both pathways", "none": "in neither pathway significantly"}[d["curl_source"]]
+        shown = (lambda c, s_: f"{c:.1f} +/- {s_:.1f}") if self.dof == 2 else (
+            lambda c, s_: f"{vector_text(c, '.1f')} +/- {vector_text(s_, '.1f')}")
+        lines.append("")
+        lines.append(f"curl {shown(d['curl'], d['curl_se'])} {u['K']} ({format_p(d['curl_p'])}), {where} "
+                     f"(delay {ms:.0f} ms); intrinsic curl {shown(i['curl'], i['curl_se'])} {u['K']} "
+                     f"({format_p(i['curl_p'])}), reflex curl {shown(r['curl'], r['curl_se'])} {u['K']} "
                      f"({format_p(r['curl_p'])})")
         lines.append("heteronymous feedback: " + ("YES" if d["heteronymous_feedback"] else "no")
                      + f" (alpha {alpha:g}, ||Ka||/||Ks|| >= {min_ratio:g})")
         return "\n".join(lines)
 
 
+def _pathway_columns(d: int) -> dict[str, tuple[str, ...]]:
+    """The design's column names of each pathway's matrix, for d coordinates."""
+    axes = AXES[:d]
+    return {"K_i": tuple(f"d{a}" for a in axes), "B_i": tuple(f"v{a}" for a in axes),
+            "M": tuple(f"a{a}" for a in axes), "K_r": tuple(f"rd{a}" for a in axes),
+            "B_r": tuple(f"rv{k + 1}" for k in range(d))}
+
+
+def _rv_names(kind: str, d: int) -> tuple[str, ...]:
+    base = tuple(f"rv{k + 1}" for k in range(d))
+    return base if kind != "poly3" else base + tuple(f"{b}^2" for b in base) + tuple(f"{b}^3" for b in base)
+
+
 def _jacobian(q: NDArray, lengths) -> NDArray:
     l1, l2 = float(lengths[0]), float(lengths[1])
     s1, c1, s12, c12 = np.sin(q[0]), np.cos(q[0]), np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
     return np.array([[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
-
-
-_RV_NAMES = {"linear": ("rv1", "rv2"), "rectify": ("rv1", "rv2"),
-             "poly3": ("rv1", "rv2", "rv1^2", "rv2^2", "rv1^3", "rv2^3")}
 
 
 def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: float) -> NDArray:
@@ -256,8 +294,7 @@ def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: 
         return filtered_kinematics(t, signal_, None, cutoff=cutoff)[1]
     fast = filtered_kinematics(t, signal_, None, cutoff=min(2.0 * cutoff, 0.45 * rate))[1]
     g = np.maximum(fast, 0.0) if kind == "rectify" else np.column_stack([fast, fast**2, fast**3])
-    return filtered_kinematics(t, g, None, cutoff=cutoff)[0] if g.shape[1] == 2 else np.column_stack(
-        [filtered_kinematics(t, g[:, k : k + 2], None, cutoff=cutoff)[0] for k in range(0, g.shape[1], 2)])
+    return filtered_kinematics(t, g, None, cutoff=cutoff)[0]
 
 
 def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: float | None = None,
@@ -297,7 +334,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                           "intrinsic and reflex pathways: during a static hold d(t - tau) = d(t), so the two "
                           "stiffnesses add up indistinguishably; use a stochastic perturbation (bandwidth >= 10 Hz)")
     if instrument == "command" and recording.commanded is None:
-        raise DesignError(f"{source}: --instrument command needs the commanded position (x_cmd, y_cmd, or --schedule)")
+        raise DesignError(f"{source}: --instrument command needs the commanded position (x_cmd, ..., or --schedule)")
     check_excitation(recording)
     t, x, f = recording.t, recording.position, recording.force
     n = t.size
@@ -312,7 +349,11 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         if lags[0] < 1:
             raise DesignError(f"the reflex delay {delay!r} s is under one sample at {rate:g} Hz")
     conv = None
-    if nonlinearity == "rectify":
+    d = recording.dof
+    if nonlinearity == "rectify" and d == 3:
+        raise DesignError(f"{source}: --reflex-nonlinearity rectify works on joint stretch velocities, and a 3-D "
+                          "end-point recording has no joint model; use linear or poly3")
+    if nonlinearity == "rectify" and d == 2:
         links = recording.metadata.get("link_lengths_m")
         if recording.joint_angles is None or recording.joint_angles.shape[1] != 2 or links is None:
             raise DesignError(f"{source}: --reflex-nonlinearity rectify works on joint stretch velocities, so it needs "
@@ -327,7 +368,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                              f"at least {MIN_SAMPLES} (about {MIN_SAMPLES * step / rate + 2 * trim / rate:.1f} s)")
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff)
     xf = xf - xf[idx].mean(axis=0)
-    joint = nonlinearity == "rectify"
+    joint = nonlinearity == "rectify" and d == 2  # in 1-D the joint velocity is the recording's own
     rv_in = _reflex_input(nonlinearity, t, recording.joint_angles if joint else x, cutoff, rate)
     z = None
     if use_iv:
@@ -341,7 +382,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     def design(lag: float, src=None) -> tuple[NDArray, tuple[str, ...]]:
         xf_, v_, a_, rv_ = (xf, v, a, rv_in) if src is None else src
         b = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
-        return np.column_stack([b, _shift(xf_, idx, lag), _shift(rv_, idx, lag)]), _RV_NAMES[nonlinearity]
+        return np.column_stack([b, _shift(xf_, idx, lag), _shift(rv_, idx, lag)]), _rv_names(nonlinearity, d)
 
     # The profile on the command's regressors (free of encoder noise) when the hand follows the command: then
     # that least-squares fit is the model itself. Behind a compliant servo the hand does not (the 30 kN/m robot
@@ -365,7 +406,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     def innovation(lag_: float) -> float:
         """The share of the delayed displacement's variance that the intrinsic columns leave unexplained."""
         X_ = design(lag_)[0]
-        Xi, Xr = X_[:, :7], X_[:, 7:9]
+        Xi, Xr = X_[:, : 1 + 3 * d], X_[:, 1 + 3 * d : 1 + 4 * d]
         fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
         return float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
 
@@ -387,7 +428,8 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     else:
         lag = float(delay * rate)
     X, rv_names = design(lag)
-    columns = ("1", "dx", "dy", "vx", "vy", "ax", "ay", "rdx", "rdy") + rv_names
+    named = _pathway_columns(d)
+    columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + named["K_r"] + rv_names
     share = innovation(lag)
     if share < MIN_REFLEX_INNOVATION:  # a given delay the protocol cannot resolve
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
@@ -403,9 +445,9 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     theta_s, Xs, inst, cross = solve(lag)
     resid = y - Xs @ theta_s
     p = Xs.shape[1]
-    scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(2 * p, idx.size).T  # (n, 2p)
+    scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(d * p, idx.size).T  # (n, dp)
     hac = conditional_hac(inst, resid) if use_iv else _hac(scores, resid)
-    bread = np.linalg.inv(np.kron(np.eye(2), cross))
+    bread = np.linalg.inv(np.kron(np.eye(d), cross))
     cov_s = bread @ hac.meat @ bread.T
     delay_var = 0.0
     if delay is None:
@@ -419,16 +461,16 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         pi, *_ = np.linalg.lstsq(R, y, rcond=None)
         u = y - R @ pi
         g = ((design(lag + h, profile_src)[0] - design(lag - h, profile_src)[0]) / (2 * h) / scale) @ pi
-        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(2 * p, idx.size).T, np.sum(u * g, axis=1)])
-        jac = np.zeros((2 * p + 1, 2 * p + 1))
-        jac[: 2 * p, : 2 * p] = np.kron(np.eye(2), R.T @ R)
-        jac[: 2 * p, -1] = np.concatenate([R.T @ g[:, 0], R.T @ g[:, 1]])
-        jac[-1, : 2 * p] = np.concatenate([g[:, 0] @ R, g[:, 1] @ R])
+        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(d * p, idx.size).T, np.sum(u * g, axis=1)])
+        jac = np.zeros((d * p + 1, d * p + 1))
+        jac[: d * p, : d * p] = np.kron(np.eye(d), R.T @ R)
+        jac[: d * p, -1] = np.concatenate([R.T @ g[:, r] for r in range(d)])
+        jac[-1, : d * p] = np.concatenate([g[:, r] @ R for r in range(d)])
         jac[-1, -1] = float(np.sum(g * g))
         inv = np.linalg.inv(jac)
         if use_iv and follows:  # the reduced form's regressors are the command's: condition on them
-            w = np.zeros((idx.size, 2, 2 * p + 1))
-            for r in range(2):
+            w = np.zeros((idx.size, d, d * p + 1))
+            for r in range(d):
                 w[:, r, r * p : (r + 1) * p] = R
                 w[:, r, -1] = g[:, r]
             delay_meat = conditional_hac(w, u).meat
@@ -437,13 +479,13 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         delay_var = float((inv @ delay_meat @ inv.T)[-1, -1])  # samples^2
         dtheta = (solve(lag + h)[0] - solve(lag - h)[0]).T.reshape(-1) / (2 * h)
         cov_s = cov_s + np.outer(dtheta, dtheta) * delay_var
-    unscale = np.kron(np.eye(2), np.diag(1.0 / scale))
+    unscale = np.kron(np.eye(d), np.diag(1.0 / scale))
     cov = unscale @ cov_s @ unscale
     theta = theta_s / scale[:, None]
     # VAF (about the mean): the model, and each pathway against the force the other leaves (as in the
     # parallel cascade's alternation: intrinsic against F - reflex, reflex against F - intrinsic)
-    f_int = X[:, 1:7] @ theta[1:7]
-    f_ref = X[:, 7:] @ theta[7:]
+    f_int = X[:, 1 : 1 + 3 * d] @ theta[1 : 1 + 3 * d]
+    f_ref = X[:, 1 + 3 * d :] @ theta[1 + 3 * d :]
     vaf = lambda target, pred: 100.0 * (1.0 - float(np.sum(((target - target.mean(0)) - (pred - pred.mean(0))) ** 2))  # noqa: E731
                                         / float(np.sum((target - target.mean(0)) ** 2)))
     vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref)}

@@ -52,13 +52,13 @@ from numpy.typing import NDArray
 from scipy import optimize, stats
 
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
-from protocols.recording import Recording
+from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation
 from ..hac import _bartlett_moving, conditional_hac
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
-from ..inference import fit_json
+from ..inference import curl_covariance, curl_test, fit_json
 from ..stiffness import Stiffness
 
 __all__ = ["DynamicFit", "fit_dynamic", "DYNAMIC_VARIANTS", "MIN_SAMPLES"]
@@ -71,11 +71,13 @@ COND_WARN, COND_RANK = 1e4, 1e8
 #: (and its t reference) has room; 100 samples gave 80 % coverage of nominal 95 % intervals.
 MIN_SAMPLES = 350
 def _axis_blocks(gain: NDArray[np.float64], variances) -> NDArray[np.float64]:
-    """7 x 7 over the design's columns (1, dx, dy, vx, vy, ax, ay): each axis's (x, v, a) block the 3 x 3
-    `gain` times that axis's variance, zero across axes and for the intercept."""
-    out = np.zeros((7, 7))
-    for axis in range(2):
-        pos = [1 + axis, 3 + axis, 5 + axis]
+    """(1 + 3d) x (1 + 3d) over the design's columns (1, d, v, a; 7 in the plane: 1, dx, dy, vx, vy, ax, ay):
+    each axis's (x, v, a) block the 3 x 3 `gain` times that axis's variance, zero across axes and for the
+    intercept."""
+    d = len(variances)
+    out = np.zeros((1 + 3 * d, 1 + 3 * d))
+    for axis in range(d):
+        pos = [1 + axis, 1 + d + axis, 1 + 2 * d + axis]
         out[np.ix_(pos, pos)] = variances[axis] * gain
     return out
 
@@ -88,15 +90,16 @@ def _eiv_meat(theta_s, noise_sd, scale, n, rate, cutoff, step, lags):
     S(l) = E[n_t n_(t-l)^T] (the filtered noise's lagged covariance in the scaled design); summed over t and s.
     """
     gains = filtered_noise_gain(rate, cutoff, lags=np.arange(lags + 1) * step)  # (L + 1, 3, 3)
-    out = np.zeros((14, 14))
+    p, d = theta_s.shape
+    out = np.zeros((p * d, p * d))
     for lag, g in enumerate(gains):
         s_l = _axis_blocks(g, noise_sd**2) / np.outer(scale, scale)
         for s_mat in ([s_l] if lag == 0 else [s_l, s_l.T]):
-            left = s_mat @ theta_s  # (7, 2): S theta_r
-            right = theta_s.T @ s_mat  # (2, 7): theta_r^T S
-            for r in range(2):
-                for r2 in range(2):
-                    out[7 * r : 7 * r + 7, 7 * r2 : 7 * r2 + 7] += n * np.outer(left[:, r2], right[r])
+            left = s_mat @ theta_s  # (p, d): S theta_r
+            right = theta_s.T @ s_mat  # (d, p): theta_r^T S
+            for r in range(d):
+                for r2 in range(d):
+                    out[p * r : p * r + p, p * r2 : p * r2 + p] += n * np.outer(left[:, r2], right[r])
     return out
 
 
@@ -106,11 +109,12 @@ class DynamicFit:
 
     Attributes
     ----------
-    params : ndarray (7, 2)
-        Coefficients of (1, dx, dy, vx, vy, ax, ay) for Fx and Fy (columns).
-    cov : ndarray (14, 14)
-        Covariance of vec(params) (Fx's 7 coefficients, then Fy's), HAC.
-    residuals : ndarray (n, 2)
+    params : ndarray (1 + 3d, d)
+        Coefficients of (1, d, v, a) for each force component (columns); in the plane
+        (1, dx, dy, vx, vy, ax, ay) for Fx and Fy.
+    cov : ndarray (d (1 + 3d), d (1 + 3d))
+        Covariance of vec(params) (Fx's coefficients, then Fy's, ...), HAC.
+    residuals : ndarray (n, d)
         Force residuals on the thinned series, N.
     variant, cov_type : str
     cutoff, delay : float
@@ -133,63 +137,78 @@ class DynamicFit:
     n_epochs: int = 0
     df: float = float("inf")  # degrees of freedom of the t tests and intervals
     instrument: str = "none"  # 'command' (IV) or 'none'
-    encoder_noise_m: tuple[float, float] | None = None  # estimated and corrected for (instrument 'none')
+    encoder_noise_m: tuple[float, ...] | None = None  # estimated and corrected for (instrument 'none')
 
     method = "dynamic"
+
+    @property
+    def dof(self) -> int:
+        return int(self.params.shape[1])
+
+    def _rows(self, block: int) -> slice:
+        d = self.dof
+        return slice(1 + block * d, 1 + (block + 1) * d)
 
     def _matrix(self, rows: slice) -> NDArray[np.float64]:
         return -self.params[rows].T  # row i of K is minus the coefficients of F_i
 
     @property
     def K(self) -> NDArray[np.float64]:
-        return self._matrix(slice(1, 3))
+        return self._matrix(self._rows(0))
 
     @property
     def B(self) -> NDArray[np.float64]:
-        return self._matrix(slice(3, 5))
+        return self._matrix(self._rows(1))
 
     @property
     def M(self) -> NDArray[np.float64]:
-        return self._matrix(slice(5, 7))
+        return self._matrix(self._rows(2))
 
     @property
     def F0(self) -> NDArray[np.float64]:
         return self.params[0].copy()
 
     def _se(self, rows: slice) -> NDArray[np.float64]:
-        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(2, 7)  # [equation, coefficient]
+        se = np.sqrt(np.clip(np.diag(self.cov), 0, None)).reshape(self.params.shape[::-1])  # [equation, coefficient]
         return se[:, rows]
 
     @property
     def K_se(self):
-        return self._se(slice(1, 3))
+        return self._se(self._rows(0))
 
     @property
     def B_se(self):
-        return self._se(slice(3, 5))
+        return self._se(self._rows(1))
 
     @property
     def M_se(self):
-        return self._se(slice(5, 7))
+        return self._se(self._rows(2))
 
     @cached_property
     def stiffness(self) -> Stiffness:
         return Stiffness(self.K)
 
     @cached_property
-    def curl_se(self) -> float:
-        c = np.zeros(14)
-        c[2], c[7 + 1] = 1.0, -1.0  # curl = Kyx - Kxy = -(p[1, y]) + p[2, x]
-        return float(np.sqrt(c @ self.cov @ c))
+    def curl_cov(self) -> NDArray[np.float64] | None:
+        """Covariance of the curl's components (1 x 1 in the plane, 3 x 3 in space; None for one coordinate)."""
+        return curl_covariance(self.cov, self.params.shape[0], self.dof)
 
-    def curl_test(self, alpha: float = 0.05) -> tuple[float, tuple[float, float]]:
-        """Two-sided t-test of curl = 0 (HAC standard error, t with `df`) and its (1 - alpha) CI."""
-        from ..inference import t_test
+    @cached_property
+    def curl_se(self):
+        """The curl's HAC standard error (a number in the plane, one per component in space, None for d = 1)."""
+        if self.curl_cov is None:
+            return None
+        se = np.sqrt(np.clip(np.diag(self.curl_cov), 0.0, None))
+        return float(se[0]) if self.dof == 2 else se
 
-        return t_test(self.stiffness.curl, self.curl_se, self.df, alpha=alpha)
+    def curl_test(self, alpha: float = 0.05):
+        """Test of curl = 0 with the HAC covariance and `df`: in the plane the two-sided t-test and its
+        (1 - alpha) CI; in space the joint F(3, df) test of Ka = 0 and a t interval per component (3, 2);
+        for one coordinate (None, None)."""
+        return curl_test(self.stiffness.curl, self.curl_cov, self.df, alpha)
 
     def conf_int(self, alpha: float = 0.05) -> dict[str, NDArray[np.float64]]:
-        """t (1 - alpha) intervals of K, B, M ({'K': (2, 2, 2), ...}, [..., 0] lower, [..., 1] upper), df `df`."""
+        """t (1 - alpha) intervals of K, B, M ({'K': (d, d, 2), ...}, [..., 0] lower, [..., 1] upper), df `df`."""
         z = stats.t.ppf(1 - alpha / 2, self.df)
         out = {}
         for name in ("K", "B", "M"):
@@ -203,7 +222,11 @@ class DynamicFit:
 
         from ..inference import satterthwaite_sum_df
 
-        df = float(satterthwaite_sum_df(self.curl_se**2, self.df, empty.curl_se**2, empty.df))
+        if self.dof == 1:  # no curl: the df of the stiffness itself
+            df = float(satterthwaite_sum_df(self.K_se[0, 0] ** 2, self.df, empty.K_se[0, 0] ** 2, empty.df))
+        else:
+            df = float(np.min(satterthwaite_sum_df(np.square(self.curl_se), self.df, np.square(empty.curl_se),
+                                                   empty.df)))
         return dataclasses.replace(self, params=self.params - empty.params, cov=self.cov + empty.cov, df=df,
                                    metadata={**self.metadata, "calibration": empty.source})
 
@@ -212,7 +235,7 @@ class DynamicFit:
         import dataclasses
 
         params = self.params.copy()
-        params[5:7] += mass * np.eye(2)  # rows 5, 6: coefficients of ax, ay, which are -M^T
+        params[self._rows(2)] += mass * np.eye(self.dof)  # the acceleration rows: their coefficients are -M^T
         return dataclasses.replace(self, params=params, metadata={**self.metadata, "handle_mass_kg": mass})
 
     def to_frame(self, *, alpha: float = 0.05, min_ratio: float = 0.05):
@@ -225,11 +248,12 @@ class DynamicFit:
         p, ci = self.curl_test(alpha)
         out = fit_json(method=self.method, n_epochs=self.n_epochs, stiffness=self.stiffness, K_se=self.K_se,
                        curl_se=self.curl_se, curl_p=p, curl_ci=ci, alpha=alpha, min_ratio=min_ratio,
-                       source=self.source, B=self.B, M=self.M)
+                       source=self.source, B=self.B, M=self.M,
+                       coordinates=self.metadata.get("coordinates", "endpoint"))
         return {
             **out,
             "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "cov_type": self.cov_type,
-            "curl_df": self.df, "instrument": self.instrument,
+            **({"curl_df": self.df} if self.dof > 1 else {"df": self.df}), "instrument": self.instrument,
             "encoder_noise_m": None if self.encoder_noise_m is None else list(self.encoder_noise_m),
             "variant": self.variant, "cutoff_hz": self.cutoff, "delay_s": self.delay, "n_samples": self.n_samples,
         }
@@ -247,7 +271,16 @@ def _scaled_design(x, v, a):
     return cols, scale
 
 
-_LABELS = ("x displacement", "y displacement", "x velocity", "y velocity", "x acceleration", "y acceleration")
+def _labels(d: int) -> list[str]:
+    """The design's regressors after the intercept: ('x displacement', 'y displacement', 'x velocity', ...)."""
+    axes = ("",) if d == 1 else AXES[:d]
+    return [f"{a} {kind}".strip() for kind in ("displacement", "velocity", "acceleration") for a in axes]
+
+
+def _entry_names(d: int) -> list[str]:
+    """'Kxx', 'Kxy', ... 'Mzz' in the order of the coefficients (row r: force component, j: regressor)."""
+    axes = ("",) if d == 1 else AXES[:d]
+    return [f"{'KBM'[j // d]}{axes[r] if d > 1 else ''}{axes[j % d]}" for r in range(d) for j in range(3 * d)]
 
 
 def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff: float = 30.0, delay: float = 0.0,
@@ -331,12 +364,15 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
+    d = x.shape[1]
+    labels = _labels(d)
+    every_axis = {1: "perturb", 2: "perturb in x and y", 3: "perturb in x, y and z"}[d]
     rms = np.sqrt(np.clip(np.diag(raw_gram)[1:] - raw_gram[0, 1:] ** 2, 0.0, None))
-    kind_scale = np.repeat(rms.reshape(3, 2).max(axis=1), 2)  # largest x/y RMS of displacement, velocity, acceleration
-    weak = [lab for lab, r, big in zip(_LABELS, rms, kind_scale) if not r > 1e-6 * big]
+    kind_scale = np.repeat(rms.reshape(3, d).max(axis=1), d)  # largest RMS of displacement, velocity, acceleration
+    weak = [lab for lab, r, big in zip(labels, rms, kind_scale) if not r > 1e-6 * big]
     if weak:
         raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
-                          f"(missing: {', '.join(weak)}); perturb in x and y with a broadband signal")
+                          f"(missing: {', '.join(weak)}); {every_axis} with a broadband signal")
     xs = cols / scale
     gram = raw_gram / np.outer(scale, scale) * cols.shape[0]  # = xs^T xs
     ev = np.linalg.eigvalsh(gram)
@@ -344,7 +380,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     if cond > COND_RANK:
         raise DesignError(f"{recording.source}: the perturbation does not identify K, B and M "
                           f"(condition number {cond:.3g}; missing: two regressors move together); "
-                          "perturb in x and y with a broadband signal")
+                          f"{every_axis} with a broadband signal")
     if cond > COND_WARN:
         warnings.warn(f"{recording.source}: the dynamic design is ill-conditioned (condition number {cond:.3g})",
                       ConditioningWarning, stacklevel=2)
@@ -362,20 +398,21 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         correction = _axis_blocks(gain, noise_sd**2) / np.outer(scale, scale) * idx.size
         share = np.diag(correction)[1:] / np.diag(gram)[1:]
         if share.max() > MAX_NOISE_SHARE:
-            worst = _LABELS[int(np.argmax(share))]
+            worst = labels[int(np.argmax(share))]
             raise DesignError(f"{recording.source}: encoder noise ({1e6 * noise_sd.max():.3g} um) makes up "
                               f"{100 * share.max():.0f} % of the filtered {worst} at a {cutoff:g} Hz cutoff; "
-                              "lower --cutoff or log the commanded position (x_cmd, y_cmd) as an instrument")
+                              "lower --cutoff or log the commanded position (x_cmd, ...) as an instrument")
         cross = gram - correction
         theta_s = np.linalg.solve(cross, xs.T @ y)
         inst = xs
     resid_s = y - xs @ theta_s
     inv_cross = np.linalg.inv(cross)
-    bread = np.kron(np.eye(2), inv_cross)
+    n_par = cols.shape[1] * d
+    bread = np.kron(np.eye(d), inv_cross)
     if hac_lags is not None:
-        scores = (resid_s.T[:, None, :] * inst.T[None, :, :]).reshape(14, idx.size).T
+        scores = (resid_s.T[:, None, :] * inst.T[None, :, :]).reshape(n_par, idx.size).T
         if not use_iv:
-            scores = scores + (correction @ theta_s).T.reshape(14) / idx.size  # the corrected moment condition
+            scores = scores + (correction @ theta_s).T.reshape(n_par) / idx.size  # the corrected moment condition
         lags = int(hac_lags)
         cov_s = bread @ _bartlett_moving(np.ascontiguousarray(scores.T), lags + 1) @ bread.T
         df = float("inf")
@@ -393,10 +430,10 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             meat = hac.meat + _eiv_meat(theta_s, noise_sd, scale, idx.size, rate, cutoff, step, int(hac.bandwidth))
             cov_s = bread @ meat @ bread.T
             var_se = encoder_noise_var_se(x)
-            for axis in range(2):  # d theta / d sigma_a^2 = (X^T X - C)^-1 C_a theta, C_a = dC / d sigma_a^2
+            for axis in range(d):  # d theta / d sigma_a^2 = (X^T X - C)^-1 C_a theta, C_a = dC / d sigma_a^2
                 if noise_sd[axis] > 0:
-                    c_a = _axis_blocks(gain, np.eye(2)[axis]) / np.outer(scale, scale) * idx.size
-                    d_theta = (inv_cross @ c_a @ theta_s).T.reshape(14)
+                    c_a = _axis_blocks(gain, np.eye(d)[axis]) / np.outer(scale, scale) * idx.size
+                    d_theta = (inv_cross @ c_a @ theta_s).T.reshape(n_par)
                     cov_s = cov_s + var_se[axis] ** 2 * np.outer(d_theta, d_theta)
             kind = "conditional on the regressors, with the encoder noise's own term"
         cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
@@ -406,15 +443,15 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     elif noise_sd is not None and noise_sd.max() > 0:
         cov_type += f"; errors-in-variables corrected for {1e6 * noise_sd.max():.3g} um encoder noise"
         naive = np.linalg.solve(gram, xs.T @ y)
-        se = np.sqrt(np.clip(np.diag(cov_s), 0, None)).reshape(2, 7).T
+        se = np.sqrt(np.clip(np.diag(cov_s), 0, None)).reshape(d, cols.shape[1]).T
         bias_se = np.abs(naive - theta_s)[1:] / np.maximum(se[1:], 1e-300)
         if bias_se.max() > 1.0:
-            names = [f"{'KBM'[j // 2]}{'xy'[r]}{'xy'[j % 2]}" for r in range(2) for j in range(6)]
+            names = _entry_names(d)
             worst = int(np.argmax(bias_se.T.reshape(-1)))  # bias_se[regressor, force row]
             warnings.warn(f"{recording.source}: encoder noise ({1e6 * noise_sd.max():.3g} um) would bias "
                           f"{names[worst]} by {bias_se.max():.1f} SE at a {cutoff:g} Hz cutoff; the estimate is "
                           "corrected for it, which rests on the noise being white; log the commanded position "
-                          "(x_cmd, y_cmd) or lower --cutoff", DataWarning, stacklevel=2)
+                          "(x_cmd, ...) or lower --cutoff", DataWarning, stacklevel=2)
     if variant == "constrained":
         theta_s = _constrained(gram - correction, xs.T @ y, scale, symmetric_mass)
         cov_type += "; constrained estimate, unconstrained covariance"
@@ -422,7 +459,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         theta_s = _robust(xs, y, theta_s)
         cov_type += "; Huber estimate, least-squares covariance"
     theta = theta_s / scale[:, None]
-    unscale = np.kron(np.eye(2), np.diag(1.0 / scale))
+    unscale = np.kron(np.eye(d), np.diag(1.0 / scale))
     cov = unscale @ cov_s @ unscale
     # the intercept was fitted at the mean position; report F0 there (the model's d is x - mean x)
     resid = y - cols @ theta
@@ -431,7 +468,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                       delay=lag / rate, n_samples=int(idx.size), condition_number=cond, source=recording.source,
                       metadata=dict(recording.metadata), n_epochs=n_epochs, df=df,
                       instrument="command" if use_iv else "none",
-                      encoder_noise_m=None if noise_sd is None else (float(noise_sd[0]), float(noise_sd[1])))
+                      encoder_noise_m=None if noise_sd is None else tuple(float(v) for v in noise_sd))
 
 
 def _constrained(gram, xty, scale, symmetric_mass):
@@ -440,12 +477,13 @@ def _constrained(gram, xty, scale, symmetric_mass):
 
     chol = np.linalg.cholesky(gram)
     z = np.linalg.solve(chol, xty)  # ||X T - Y||^2 = ||L^T T - z||^2 + const
-    f0 = cp.Variable(2)
-    K, B = cp.Variable((2, 2)), cp.Variable((2, 2))
-    M = cp.Variable((2, 2), symmetric=symmetric_mass)
+    d = xty.shape[1]
+    f0 = cp.Variable(d)
+    K, B = cp.Variable((d, d)), cp.Variable((d, d))
+    M = cp.Variable((d, d), symmetric=symmetric_mass and d > 1)
     # coefficients of the scaled design: column i of theta is (F0_i, -K_i., -B_i., -M_i.) times the column scales
     theta = cp.vstack([f0[None, :], -K.T, -B.T, -M.T])
-    theta_s = cp.multiply(np.repeat(scale[:, None], 2, axis=1), theta)
+    theta_s = cp.multiply(np.repeat(scale[:, None], d, axis=1), theta)
     constraints = [(K + K.T) / 2 >> 0, (B + B.T) / 2 >> 0, ((M + M.T) / 2 if not symmetric_mass else M) >> 0]
     prob = cp.Problem(cp.Minimize(cp.sum_squares(chol.T @ theta_s - z)), constraints)
     prob.solve(solver=cp.CLARABEL)

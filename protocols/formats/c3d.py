@@ -275,6 +275,9 @@ def write_c3d(recording: Recording, path: str | os.PathLike, *, force: bool = Fa
     if np.ptp(dt) > 1e-6 * dt.mean():
         raise RecordingError(f"{path}: C3D needs a uniform sampling rate; this recording's steps vary "
                              f"from {dt.min():.6g} to {dt.max():.6g} s")
+    if recording.dof != 2:
+        raise RecordingError(f"{path}: KINARM's C3D layout is planar (x, y), and this recording has "
+                             f"{recording.dof} degree(s) of freedom; write it as .csv, .parquet or .mcap")
     if recording.t.size > MAX_C3D_FRAMES:  # ezc3d writes the header's 16-bit frame count and cuts the rest
         raise RecordingError(f"{path}: a C3D file holds at most {MAX_C3D_FRAMES:,} frames (its header's frame "
                              f"count is 16 bits); this recording has {recording.t.size:,} samples: write it as "

@@ -1,8 +1,11 @@
 """CSV recordings: one row per sample, metadata in a sidecar JSON.
 
-Required columns ``t, x, y, fx, fy`` (s, m, N); optional ``x_cmd, y_cmd``
-(m), ``q1, q2, ...`` (rad), ``epoch`` (-1 or empty outside epochs) and
-``phase`` (baseline, ramp, hold, return, rest). Other column names are mapped
+Columns ``t``, the position ``x`` (``x, y`` in the plane, ``x, y, z`` in
+space) and the force ``fx`` (``fx, fy``; ``fx, fy, fz``), s, m, N (or a joint's
+angle, rad, and torque, N m, with ``--units position=rad,force=N*m``); optional
+``x_cmd, y_cmd, z_cmd`` (m, as many as the position has), ``q1, q2, ...``
+(rad), ``epoch`` (-1 or empty outside epochs) and ``phase`` (baseline, ramp,
+hold, return, rest). Other column names are mapped
 with ``columns={"t": "time_s", "x": "Right_HandX", ...}``. Values are taken to
 be SI; the reader records that assumption in ``metadata["units"]``.
 """
@@ -25,11 +28,13 @@ from ..jsonutil import read_sidecar, sidecar_path, to_jsonable
 from ..recording import Recording
 from . import units as _units
 
-__all__ = ["read_csv", "write_csv", "parse_columns", "time_range", "compact_frame", "REQUIRED_COLUMNS",
-           "OPTIONAL_COLUMNS"]
+__all__ = ["read_csv", "write_csv", "parse_columns", "time_range", "compact_frame", "dof_of", "REQUIRED_COLUMNS",
+           "OPTIONAL_COLUMNS", "POSITION_COLUMNS", "FORCE_COLUMNS", "COMMAND_COLUMNS"]
 
-REQUIRED_COLUMNS = ("t", "x", "y", "fx", "fy")
-OPTIONAL_COLUMNS = ("x_cmd", "y_cmd", "epoch", "phase")
+REQUIRED_COLUMNS = ("t", "x", "fx")
+#: The position, force and command columns of each degree of freedom, in order (a recording has the first d).
+POSITION_COLUMNS, FORCE_COLUMNS, COMMAND_COLUMNS = ("x", "y", "z"), ("fx", "fy", "fz"), ("x_cmd", "y_cmd", "z_cmd")
+OPTIONAL_COLUMNS = ("y", "z", "fy", "fz", *COMMAND_COLUMNS, "epoch", "phase")
 
 
 def parse_columns(spec: str | None) -> dict[str, str]:
@@ -68,13 +73,10 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
     if missing_mapped:
         raise RecordingError(f"{source}: mapped column(s) {', '.join(missing_mapped)} not in the file; it has {', '.join(map(str, frame.columns))}")
     frame = frame.rename(columns=rename)
-    missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
-    if missing:
-        raise RecordingError(
-            f"{source}: missing required column(s) {', '.join(missing)}; expected {', '.join(REQUIRED_COLUMNS)} "
-            f"(map others with --columns t=...,x=...), found {', '.join(map(str, frame.columns))}"
-        )
-    numeric = [c for c in frame.columns if c in REQUIRED_COLUMNS or c in ("x_cmd", "y_cmd") or re.fullmatch(r"q\d+", str(c))]
+    d = dof_of(frame.columns, source)
+    pos_cols, force_cols, cmd_cols = list(POSITION_COLUMNS[:d]), list(FORCE_COLUMNS[:d]), list(COMMAND_COLUMNS[:d])
+    numeric = [c for c in frame.columns if c in ("t", *POSITION_COLUMNS, *FORCE_COLUMNS, *COMMAND_COLUMNS)
+               or re.fullmatch(r"q\d+", str(c))]
     for c in numeric:
         if not pd.api.types.is_numeric_dtype(frame[c]):
             values = pd.to_numeric(frame[c], errors="coerce")
@@ -87,22 +89,24 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
     if declared_units is None:
         declared_units = _units.declared_units(meta.get("units"), source)
     resolved = _units.resolve_units(units, declared_units, source)
-    for quantity, cols in (("time", ["t"]), ("position", ["x", "y", "x_cmd", "y_cmd"]), ("force", ["fx", "fy"]),
+    coordinates = _units.coordinates_of(resolved, source)
+    for quantity, cols in (("time", ["t"]), ("position", [*POSITION_COLUMNS, *COMMAND_COLUMNS]), ("force", list(FORCE_COLUMNS)),
                            ("angle", [c for c in frame.columns if re.fullmatch(r"q\d+", str(c))])):
         factor = _units.scale(resolved, quantity)
         for c in cols:
             if c in frame.columns and factor != 1.0:
                 frame[c] = frame[c].astype(float) * factor
-    _units.warn_if_mm(frame[["x", "y"]].to_numpy(float), resolved, source)
+    _units.warn_if_mm(frame[pos_cols].to_numpy(float), resolved, source)
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
         raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
     meta["force_sign"] = float(sign)
-    meta["units"] = _units.si_units()
+    meta["units"] = _units.si_units(coordinates)
+    meta["coordinates"] = coordinates
     meta["units_in_file"] = _units.in_file(resolved)
     meta["source"] = source
     qcols = sorted((c for c in frame.columns if re.fullmatch(r"q\d+", str(c))), key=lambda c: int(str(c)[1:]))
-    commanded = _stacked(frame, ["x_cmd", "y_cmd"]) if {"x_cmd", "y_cmd"} <= set(frame.columns) else None
+    commanded = _stacked(frame, cmd_cols) if set(cmd_cols) <= set(frame.columns) else None
     epoch = None
     if "epoch" in frame.columns:
         ep = pd.to_numeric(frame["epoch"], errors="coerce")
@@ -118,8 +122,8 @@ def frame_to_recording(frame: pd.DataFrame, meta: dict[str, Any], source: str, *
         phase, epoch = drop_leading_partial(phase, epoch)
     if phase is not None:
         phase, epoch = drop_trailing_partial(phase, epoch, source=source, t=frame["t"].to_numpy(float))
-    force = _stacked(frame, ["fx", "fy"])
-    arrays = {"t": _stacked(frame, ["t"])[:, 0].copy(), "position": _stacked(frame, ["x", "y"]),
+    force = _stacked(frame, force_cols)
+    arrays = {"t": _stacked(frame, ["t"])[:, 0].copy(), "position": _stacked(frame, pos_cols),
               "force": force if float(sign) == 1.0 else -force, "commanded": commanded,
               "joint_angles": _stacked(frame, qcols) if qcols else None, "epoch": epoch, "phase": phase}
     for a in arrays.values():  # owned and frozen: the Recording keeps them without another copy
@@ -151,6 +155,26 @@ def _labels_of(column: pd.Series) -> np.ndarray:
     names = np.array([str(c) for c in cat.categories] + ["rest"])
     codes = np.asarray(cat.codes)
     return names[np.where(codes < 0, len(names) - 1, codes)]
+
+
+def dof_of(names, source: str) -> int:
+    """The degrees of freedom of a table with these column names: x (1), x, y (2) or x, y, z (3), each with
+    its force column; a missing one is named (the error of a table with no force is the old one)."""
+    names = set(map(str, names))
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
+    d = 1 + ("y" in names) + ("y" in names and "z" in names)
+    if "z" in names and "y" not in names:
+        raise RecordingError(f"{source}: a z column without y; a 3-D recording has x, y and z")
+    missing += [c for c in FORCE_COLUMNS[1:d] if c not in names]
+    extra = [f for f, x in zip(FORCE_COLUMNS[1:], POSITION_COLUMNS[1:]) if f in names and x not in names]
+    if missing:
+        raise RecordingError(
+            f"{source}: missing required column(s) {', '.join(missing)}; expected t, {', '.join(POSITION_COLUMNS[:d])}, "
+            f"{', '.join(FORCE_COLUMNS[:d])} (map others with --columns t=...,x=...), found {', '.join(sorted(names))}")
+    if extra:
+        raise RecordingError(f"{source}: force column(s) {', '.join(extra)} without their position column(s); "
+                             f"found {', '.join(sorted(names))}")
+    return d
 
 
 def time_range(frame: pd.DataFrame, start: float | None, end: float | None) -> pd.DataFrame:
@@ -294,15 +318,12 @@ def compact_frame(blocks, capacity: int | None, source: str, *, tcol: str = "t",
 
 def recording_to_frame(recording: Recording) -> pd.DataFrame:
     """The per-sample table of a Recording, in the file columns."""
-    data: dict[str, Any] = {
-        "t": recording.t,
-        "x": recording.position[:, 0],
-        "y": recording.position[:, 1],
-        "fx": recording.force[:, 0],
-        "fy": recording.force[:, 1],
-    }
+    d = recording.dof
+    data: dict[str, Any] = {"t": recording.t}
+    data.update({c: recording.position[:, k] for k, c in enumerate(POSITION_COLUMNS[:d])})
+    data.update({c: recording.force[:, k] for k, c in enumerate(FORCE_COLUMNS[:d])})
     if recording.commanded is not None:
-        data["x_cmd"], data["y_cmd"] = recording.commanded[:, 0], recording.commanded[:, 1]
+        data.update({c: recording.commanded[:, k] for k, c in enumerate(COMMAND_COLUMNS[:d])})
     if recording.joint_angles is not None:
         for j in range(recording.joint_angles.shape[1]):
             data[f"q{j + 1}"] = recording.joint_angles[:, j]

@@ -296,9 +296,11 @@ def read_mat(path: str | os.PathLike, *, columns: dict[str, str] | None = None, 
                                   onset_event=onset_event, meta=read_sidecar(path))
     if onset_event is not None:
         raise RecordingError(f"{path}: --onset-event needs KINARM's EVENTS, and this .mat is not an exam_load file")
-    mapping = {c: c for c in REQUIRED_COLUMNS}
-    mapping.update({c: c for c in (*OPTIONAL_COLUMNS, "q1", "q2") if c in tree and c not in ("epoch", "phase")})
-    mapping.update(columns or {})
+    if columns:  # the user's mapping, and the time variable t when the file has one
+        mapping = {"t": "t", **columns}
+    else:  # the variables named as the columns are
+        mapping = {c: c for c in REQUIRED_COLUMNS}
+        mapping.update({c: c for c in (*OPTIONAL_COLUMNS, "q1", "q2") if c in tree and c not in ("epoch", "phase")})
     if mapping.get("t") == "t" and "t" not in tree:  # no time variable: an nldat's sampling, or --rate
         mapping.pop("t")
     data = {ours: resolve(tree, spec, str(path)) for ours, spec in mapping.items()}
@@ -324,6 +326,9 @@ def write_mat(recording: Recording, path: str | os.PathLike, *, force: bool = Fa
     path = Path(path)
     side = sidecar_path(path)
     check_writable(side, force=force)
+    if recording.dof != 2:
+        raise RecordingError(f"{path}: exam_load's (KINARM's) layout is planar (x, y), and this recording has "
+                             f"{recording.dof} degree(s) of freedom; write it as .csv, .parquet or .mcap")
     dt = np.diff(recording.t)
     if np.ptp(dt) > 1e-6 * dt.mean():
         raise RecordingError(f"{path}: exam_load's layout needs a uniform sampling rate; this recording's steps vary "

@@ -82,7 +82,7 @@ def _tf_channels(idx: McapIndex) -> list[int]:
 
 
 def _decode_ros2(idx: McapIndex, want: dict[int, str], log_range, tf: bool = False, *, pick: int = 0,
-                 force_width: int = 2) -> tuple[ChannelBuffers, dict[int, list]]:
+                 force_width: int = 3) -> tuple[ChannelBuffers, dict[int, list]]:
     counts = idx.channel_counts if log_range is None else None  # exact sizes for a whole-file read
     streams, strings = ChannelBuffers(str(idx.path), pick=pick, counts=counts), {}
     decoders: dict[int, Any] = {}
@@ -169,8 +169,11 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
               start: float | None = None, end: float | None = None, force_sign: float | None = None,
               columns: dict[str, str] | None = None, planar_tol: float = 1e-3,
               validate_crcs: bool = True, units: dict[str, str] | None = None,
-              pose_frame: tuple[str, str] | None = None) -> Recording:
+              pose_frame: tuple[str, str] | None = None, dof: int | None = None) -> Recording:
     """Read an MCAP recording (ROS 2 profile or JSON channels) into a Recording.
+
+    The degrees of freedom are the axes that moved by more than `planar_tol` (x; x, y; x, y, z), the
+    `dof` the file's springlike metadata names, or `dof` (1, 2 or 3), which may not drop an axis that moved.
 
     Parameters
     ----------
@@ -212,7 +215,7 @@ def read_mcap(path: str | os.PathLike, *, force_topic: str | None = None, pose_t
                            phase_topic=phase_topic, time_source=time_source, start=start, end=end, columns=columns,
                            validate_crcs=validate_crcs, pose_frame=pose_frame)
     return assemble(streams, start=start, end=end, force_sign=force_sign, planar_tol=planar_tol, units=units,
-                    pose_frame=pose_frame, ranged_read=start is not None or end is not None)
+                    pose_frame=pose_frame, ranged_read=start is not None or end is not None, dof=dof)
 
 
 def mcap_streams(path: str | os.PathLike, **options) -> Streams:
@@ -251,7 +254,7 @@ def _mcap_streams(path: str | os.PathLike, *, force_topic: str | None = None, po
         raise RecordingError(f"{source}: --pose-frame reads /tf, which JSON-channel files do not have")
     required = ("force",) if pose_frame is not None else ("force", "pose")
     pick = 0 if time_source == "header" else 1
-    force_width = 3 if pose_frame is not None else 2  # a force that TF rotates keeps its z
+    force_width = 3  # fx, fy, fz: the degrees of freedom are settled by what the position does (`assemble`)
     if idx.indexed and not is_json:
         roles = _all_roles(idx, force_topic, pose_topic, joint_topic, phase_topic, required)
         want = {cid: role for role, ids in roles.items() for cid in ids}
@@ -293,9 +296,9 @@ def _assemble_json(idx: McapIndex, msgs, columns: dict[str, str], t0, source: st
     roles: dict[str, list[int]] = {"force": [], "pose": [], "joint": [], "phase": []}
     for cid in msgs:
         fields = _json_fields(idx, cid) or (set(msgs[cid][0][1]) if msgs[cid] else set())
-        if {name("fx"), name("fy")} <= fields:
+        if name("fx") in fields:
             roles["force"].append(cid)
-        elif {name("x"), name("y")} <= fields:
+        elif name("x") in fields:
             roles["pose"].append(cid)
         elif name("q") in fields:
             roles["joint"].append(cid)
@@ -304,7 +307,7 @@ def _assemble_json(idx: McapIndex, msgs, columns: dict[str, str], t0, source: st
     for role in ("force", "pose"):
         if len(roles[role]) != 1:
             found = "no" if not roles[role] else "several"
-            want = "fx, fy" if role == "force" else "x, y"
+            want = "fx (fy, fz)" if role == "force" else "x (y, z)"
             raise RecordingError(f"{source}: {found} JSON channel with fields {want} for the {role}; "
                                  f"topics are: {_topics_text(idx)} (map field names with --columns)")
     base = t0

@@ -72,6 +72,7 @@ def write_mcap(recording: Recording, path: str | os.PathLike, *, profile: str = 
     start_ns = int(meta.get("start_time_ns", DEFAULT_START_NS))
     meta["start_time_ns"] = start_ns
     meta["force_sign"] = 1.0
+    meta["dof"] = recording.dof  # read back as written, even when an axis stayed still
     stamps = start_ns + np.round(recording.t * 1e9).astype(np.int64)
     with atomic_path(path, force=force) as tmp, open(tmp, "wb") as f:
         options = {} if indexed else {"index_types": IndexType.NONE, "repeat_channels": False, "repeat_schemas": False,
@@ -97,12 +98,12 @@ def _write_ros2(writer: Writer, rec: Recording, stamps: np.ndarray, frame_id: st
     ros = lambda topic, t: _channel(writer, topic, t, "ros2msg", MSGDEFS[t].encode(), "cdr")  # noqa: E731
     force_ch = ros("/handle/force", FORCE_TYPE)
     pose_ch = ros("/handle/pose", "geometry_msgs/msg/PoseStamped")
-    n = rec.n_samples
+    n, d = rec.n_samples, rec.dof
     wrench = np.zeros((n, 6))
-    wrench[:, :2] = rec.force
+    wrench[:, :d] = rec.force
     f_bytes, f_size = encode_stamped(stamps, wrench, frame_id)
     pose = np.zeros((n, 7))
-    pose[:, :2] = rec.position
+    pose[:, :d] = rec.position
     pose[:, 6] = 1.0  # identity orientation
     p_bytes, p_size = encode_stamped(stamps, pose, frame_id)
     joint_ch = ros("/joint_states", JOINT_TYPE) if rec.joint_angles is not None else None
@@ -129,8 +130,10 @@ def _schema(title: str, props: dict) -> bytes:
 def _write_json(writer: Writer, rec: Recording, stamps: np.ndarray, start_ns: int) -> None:
     num = {"type": "number"}
     js = lambda topic, title, props: _channel(writer, topic, title, "jsonschema", _schema(title, props), "json")  # noqa: E731
-    force_ch = js("/handle/force", "springlike.Force", {"t": num, "fx": num, "fy": num})
-    pose_ch = js("/handle/position", "springlike.Position", {"t": num, "x": num, "y": num})
+    d = rec.dof
+    f_names, p_names = ("fx", "fy", "fz")[:d], ("x", "y", "z")[:d]
+    force_ch = js("/handle/force", "springlike.Force", {"t": num, **{k: num for k in f_names}})
+    pose_ch = js("/handle/position", "springlike.Position", {"t": num, **{k: num for k in p_names}})
     joint_ch = (js("/joints", "springlike.Joints", {"t": num, "q": {"type": "array", "items": num}})
                 if rec.joint_angles is not None else None)
     markers = _phase_changes(rec, stamps)
@@ -143,10 +146,10 @@ def _write_json(writer: Writer, rec: Recording, stamps: np.ndarray, start_ns: in
         if phase_ch is not None and t in marker_at:
             writer.add_message(phase_ch, log_time=t, publish_time=t, sequence=i,
                                data=json.dumps({"t": tr, "phase": marker_at[t]}).encode())
-        writer.add_message(force_ch, log_time=t, publish_time=t, sequence=i,
-                           data=json.dumps({"t": tr, "fx": float(rec.force[i, 0]), "fy": float(rec.force[i, 1])}).encode())
-        writer.add_message(pose_ch, log_time=t, publish_time=t, sequence=i,
-                           data=json.dumps({"t": tr, "x": float(rec.position[i, 0]), "y": float(rec.position[i, 1])}).encode())
+        writer.add_message(force_ch, log_time=t, publish_time=t, sequence=i, data=json.dumps(
+            {"t": tr, **{k: float(rec.force[i, j]) for j, k in enumerate(f_names)}}).encode())
+        writer.add_message(pose_ch, log_time=t, publish_time=t, sequence=i, data=json.dumps(
+            {"t": tr, **{k: float(rec.position[i, j]) for j, k in enumerate(p_names)}}).encode())
         if joint_ch is not None:
             writer.add_message(joint_ch, log_time=t, publish_time=t, sequence=i,
                                data=json.dumps({"t": tr, "q": rec.joint_angles[i].tolist()}).encode())

@@ -43,7 +43,6 @@ class ChannelBuffers:
     def __init__(self, source: str, *, pick: int = 0, counts: dict[int, int] | None = None) -> None:
         self.times: dict[int, GrowingArray] = {}
         self.values: dict[int, list[GrowingArray]] = {}  # per channel, one buffer per part that `add` is given
-        self.z_range: dict[int, tuple[float, float]] = {}
         self.frames: dict[int, str] = {}  # each stamped channel's header.frame_id (its first message's)
         self.transforms = TransformBuffer(source)
         self.pick, self.counts = pick, counts or {}
@@ -59,12 +58,8 @@ class ChannelBuffers:
             buf.append(part)
 
     def add_pose(self, cid: int, stamps: np.ndarray, log_t: np.ndarray, values: np.ndarray) -> None:
-        """x and y kept as two columns (interpolated one at a time), z as its range."""
-        if values.shape[0]:
-            lo, hi = float(values[:, 2].min()), float(values[:, 2].max())
-            old = self.z_range.get(cid, (lo, hi))
-            self.z_range[cid] = (min(lo, old[0]), max(hi, old[1]))
-        self.add(cid, stamps, log_t, values[:, 0], values[:, 1])
+        """x, y and z kept as three columns (interpolated one at a time; z is dropped when it does not move)."""
+        self.add(cid, stamps, log_t, values[:, 0], values[:, 1], values[:, 2])
 
     def get(self, ids: list[int], *empty: tuple[int, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
         """(times ns, [values of each part]) of the channels `ids`, in their order; the buffers are handed
@@ -78,11 +73,6 @@ class ChannelBuffers:
             return times[0], parts[0]
         return np.concatenate(times), [np.concatenate([p[k] for p in parts]) for k in range(len(empty))]
 
-    def z_of(self, ids: list[int]) -> tuple[float, float] | None:
-        ranges = [self.z_range[cid] for cid in ids if cid in self.z_range]
-        return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else None
-
-
 def streams_of(buffers: ChannelBuffers, roles: dict[str, list[int]], strings: dict[int, list], *, source: str,
                meta: dict[str, Any], t0: int | None, time_source: str, force_width: int,
                pose_frame: tuple[str, str] | None) -> Streams:
@@ -92,8 +82,7 @@ def streams_of(buffers: ChannelBuffers, roles: dict[str, list[int]], strings: di
     out = Streams(source=source, force_t=f_t, force=force, meta=meta, t0=t0, time_source=time_source,
                   markers=[m for cid in roles["phase"] for m in strings.get(cid, [])])
     if roles["pose"] and pose_frame is None:
-        out.pose_z_range = buffers.z_of(roles["pose"])
-        out.pose_t, out.pose = buffers.get(roles["pose"], (0,), (0,))
+        out.pose_t, out.pose = buffers.get(roles["pose"], (0,), (0,), (0,))
     if roles["joint"]:
         j_t, (q,) = buffers.get(roles["joint"], (0, 0))
         if q.size:
@@ -106,7 +95,7 @@ def streams_of(buffers: ChannelBuffers, roles: dict[str, list[int]], strings: di
 
 def decode_batch(streams: ChannelBuffers, strings: dict[int, list], cid: int, role: str, buf: np.ndarray,
                  data: np.ndarray, size: np.ndarray, log_t: np.ndarray, decoder: Callable[[], Callable[[bytes], Any]],
-                 *, source: str, force_width: int = 2, static: bool = False) -> None:
+                 *, source: str, force_width: int = 3, static: bool = False) -> None:
     """Decode one batch of channel `cid`'s messages (payloads at `data`, `size` in `buf`) in its `role`
     (force, pose, joint, phase or tf) into `streams` (phase markers into `strings`). `decoder()` gives the
     generic bytes -> message decoder of the channel's type, asked for only when a message needs it."""

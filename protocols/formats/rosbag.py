@@ -69,7 +69,7 @@ def read_bag(path: str | os.PathLike, *, force_topic: str | None = None, pose_to
              joint_topic: str | None = None, phase_topic: str | None = None, time_source: str = "header",
              start: float | None = None, end: float | None = None, force_sign: float | None = None,
              planar_tol: float = 1e-3, validate_crcs: bool = True, units: dict[str, str] | None = None,
-             pose_frame: tuple[str, str] | None = None) -> Recording:
+             pose_frame: tuple[str, str] | None = None, dof: int | None = None) -> Recording:
     """Read a rosbag2 folder, a ``.db3`` file or a ROS 1 ``.bag`` (parameters as for `read_mcap`)."""
     path = Path(path)
     if time_source not in TIME_SOURCES:
@@ -106,7 +106,7 @@ def read_bag(path: str | os.PathLike, *, force_topic: str | None = None, pose_to
     else:
         streams = _any_streams(path, time_source, start, end, pose_frame, **topics)
     return assemble(streams, start=start, end=end, force_sign=force_sign, planar_tol=planar_tol, units=units,
-                    pose_frame=pose_frame, ranged_read=ranged)
+                    pose_frame=pose_frame, ranged_read=ranged, dof=dof)
 
 
 def _open_any(path: Path):

@@ -128,7 +128,7 @@ def _read(conns, files, source, start_ns, time_source, start, end, pose_frame, n
     lo = t0 + int(start * 1e9) - _MARGIN_NS if start is not None and pose_frame is None else None
     hi = t0 + int(end * 1e9) + _MARGIN_NS if end is not None and pose_frame is None else None
     pick = 0 if time_source == "header" else 1
-    force_width = 3 if pose_frame is not None else 2
+    force_width = 3  # fx, fy, fz: the degrees of freedom are settled by what the position does (`assemble`)
     streams, strings = ChannelBuffers(source, pick=pick), {}
     types = _TypeStore(conns, source)
     decoders: dict[int, Any] = {}

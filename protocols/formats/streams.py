@@ -5,8 +5,9 @@ messages with their stamps (ns), optional joint angles and phase markers, and
 the transforms needed for ``pose_frame``. `assemble` then does the rest the
 same way for every format: sorts and de-duplicates stamps, takes the handle
 position from TF when asked, rotates the wrench into the pose frame, checks
-that the motion is planar, interpolates position and joints onto the force's
-instants, applies the time range, units and force sign, and labels phases.
+which axes moved (the degrees of freedom: x; x, y; or x, y, z, or ``dof``),
+interpolates position and joints onto the force's instants, applies the time
+range, units and force sign, and labels phases.
 
 Topic selection is shared too (`select_topic`): a topic is found by message
 type when exactly one topic has it, else it is named with ``--force-topic``,
@@ -26,7 +27,7 @@ from ..errors import DataWarning, RecordingError, plain
 from ..recording import Recording
 from . import units as _units
 
-__all__ = ["GrowingArray", "Streams", "assemble", "select_topic", "topics_text", "clean_times", "merge_streams"]
+__all__ = ["GrowingArray", "Streams", "assemble", "select_topic", "topics_text", "clean_times", "merge_streams", "DOFS"]
 
 
 class GrowingArray:
@@ -74,8 +75,7 @@ class Streams:
     force_t: np.ndarray  # int64 ns
     force: np.ndarray  # (n, 3) N, in force_frame
     pose_t: np.ndarray | None = None  # None when the position comes from TF
-    pose: np.ndarray | list | None = None  # (m, 3) m, or the columns [x, y] with the z range in pose_z_range
-    pose_z_range: tuple[float, float] | None = None  # (min, max) z of a pose stream kept as x, y only
+    pose: np.ndarray | list | None = None  # (m, 3) m, or its columns [x, y, z]
     joints: tuple[np.ndarray, np.ndarray] | None = None  # (stamps ns, (k, n_joints) rad)
     markers: list[tuple[int, str]] = field(default_factory=list)  # (ns, phase)
     force_frame: str = ""
@@ -157,8 +157,6 @@ def merge_streams(parts: list[Streams], source: str) -> Streams:
         out.pose_t = np.concatenate([p.pose_t for p in parts]).astype(np.int64)
         cols = [_pose_columns(p.pose) for p in parts]
         out.pose = [np.concatenate([c[k] for c in cols]) for k in range(min(len(c) for c in cols))]
-    z = [p.pose_z_range for p in parts if p.pose_z_range is not None]
-    out.pose_z_range = (min(r[0] for r in z), max(r[1] for r in z)) if z else None
     joints = [p.joints for p in parts if p.joints is not None]
     if joints:
         widths = {j[1].shape[1] for j in joints}
@@ -190,10 +188,35 @@ def _phase_labels(t_ns: np.ndarray, markers: list[tuple[int, str]], source: str)
     return np.array(labels + ["baseline"])[idx]  # idx -1 (before the first marker) is the last: baseline
 
 
+#: The degrees of freedom a message log may be read as (``--dof``).
+DOFS = (1, 2, 3)
+
+
+def _moved_dof(ranges: list[float], planar_tol: float, dof: int | None, source: str) -> int:
+    """The degrees of freedom of a pose stream whose axes span `ranges` (m): 3 when z moved by more than
+    `planar_tol`, else the plane (2); or `dof`, which must not drop an axis that moved. (A pose whose y stays
+    still is read in the plane, where the fit says that it moved along one line: a 1-D recording is asked
+    for with dof 1, or named by the file's springlike metadata.)"""
+    moved = [r > planar_tol for r in ranges]
+    found = 3 if len(moved) > 2 and moved[2] else 2
+    if dof is None:
+        return found
+    found = 3 if found == 3 else 2 if len(moved) > 1 and moved[1] else 1
+    if dof not in DOFS:
+        raise RecordingError(f"invalid value for the 'dof' parameter: expected 1, 2 or 3, but got {dof!r}")
+    if found > dof:
+        axis = "xyz"[found - 1]
+        raise RecordingError(f"{source}: the handle moves in {axis} by {1e3 * ranges[found - 1]:.3g} mm (more than "
+                             f"{1e3 * planar_tol:g} mm), so it is not a {dof}-D recording; read it as "
+                             f"{found}-D (--dof {found}, or no --dof)")
+    return dof
+
+
 def assemble(s: Streams, *, start: float | None = None, end: float | None = None, force_sign: float | None = None,
              planar_tol: float = 1e-3, units: dict[str, str] | None = None, pose_frame: str | None = None,
-             ranged_read: bool = False) -> Recording:
-    """The Recording of decoded streams (see the module docstring); `ranged_read`: only part of the file was read."""
+             ranged_read: bool = False, dof: int | None = None) -> Recording:
+    """The Recording of decoded streams (see the module docstring); `ranged_read`: only part of the file was
+    read. `dof`: the degrees of freedom to read (default: the metadata's, else what moved)."""
     source = s.source
     in_range = " in the time range" if ranged_read else ""
     if s.force_t.size == 0:
@@ -227,12 +250,9 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
         s.pose_t = s.pose = None
     if t0 is None:
         t0 = int(min(stamps_f.min(), stamps_p.min()))
-    z_range = (float(cols[2].min()), float(cols[2].max())) if len(cols) > 2 and cols[2].size else s.pose_z_range
-    if z_range is not None:
-        zr = k_pos * (z_range[1] - z_range[0])
-        if zr > planar_tol:
-            raise RecordingError(f"{source}: the handle position is not planar: z varies by {1e3 * zr:.3g} mm "
-                                 f"(more than {1e3 * planar_tol:g} mm)")
+    ranges = [k_pos * float(np.ptp(c)) if c.size else 0.0 for c in cols]
+    declared_dof = s.meta.get("dof") if dof is None and s.meta.get("dof") in DOFS else None
+    d = _moved_dof(ranges, planar_tol, dof if dof is not None else declared_dof, source)
     keep = (stamps_f >= stamps_p[0]) & (stamps_f <= stamps_p[-1])
     if start is not None:
         keep &= stamps_f >= t0 + int(round(start * 1e9))
@@ -250,13 +270,11 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
     del stamps_f
     rel_p = rel_f if same else _since(stamps_p, t0)
     del stamps_p
-    xy = []
-    for k in range(2):  # one column at a time, each dropped once interpolated
-        xy.append(np.interp(rel_f, rel_p, cols[k]))
+    position = np.empty((rel_f.size, d))
+    for k in range(d):  # one column at a time, each dropped once interpolated
+        position[:, k] = np.interp(rel_f, rel_p, cols[k])
         cols[k] = None
     del cols, rel_p
-    position = np.column_stack(xy)
-    del xy
     if k_pos != 1.0:
         position *= k_pos
     _units.warn_if_mm(position, resolved, source)
@@ -277,14 +295,17 @@ def assemble(s: Streams, *, start: float | None = None, end: float | None = None
     sign = force_sign if force_sign is not None else meta.get("force_sign", 1.0)
     if sign not in (1, -1, 1.0, -1.0):
         raise RecordingError(f"{source}: invalid force_sign {plain(sign)}; expected 1 or -1")
+    coordinates = _units.coordinates_of(resolved, source)
     meta.update(source=source, force_sign=1.0 if force_sign is None else float(sign), start_time_ns=int(t0),
-                time_source=s.time_source, units=_units.si_units(), units_in_file=_units.in_file(resolved))
+                time_source=s.time_source, units=_units.si_units(coordinates), units_in_file=_units.in_file(resolved),
+                coordinates=coordinates)
     if pose_frame is not None:
         meta["pose_frame"] = f"{pose_frame[0]}:{pose_frame[1]}"
         meta["force_frame"] = s.force_frame or pose_frame[0]
+    meta["dof"] = d
     k = float(sign) * k_force
-    if k != 1.0 or force.shape[1] != 2:
-        force = k * force[:, :2]
+    if k != 1.0 or force.shape[1] != d:
+        force = k * force[:, :d]
     for a in (rel_f, position, force, phase):
         if a is not None and a.flags.owndata:
             a.setflags(write=False)  # handed to the Recording without a copy

@@ -25,23 +25,29 @@ import numpy as np
 from ..errors import DataWarning, RecordingError
 from ..recording import MAX_POSITION_M
 
-__all__ = ["UNITS", "QUANTITIES", "METADATA_KEYS", "parse_units", "declared_units", "resolve_units", "scale",
-           "si_units", "in_file", "warn_if_mm"]
+__all__ = ["UNITS", "QUANTITIES", "METADATA_KEYS", "ANGLE_UNITS", "TORQUE_UNITS", "parse_units", "declared_units",
+           "resolve_units", "scale", "si_units", "in_file", "warn_if_mm", "coordinates_of"]
 
 #: Factor to SI of each unit a quantity may be given in.
 UNITS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
-    "position": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
-    "force": {"N": 1.0, "kN": 1e3, "mN": 1e-3},
+    # a position may be a joint's angle (a 1-DOF joint recording: coordinates "joint")
+    "position": {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "rad": 1.0, "deg": math.pi / 180.0},
+    # and a force its torque
+    "force": {"N": 1.0, "kN": 1e3, "mN": 1e-3, "N*m": 1.0, "N*mm": 1e-3},
     "angle": {"rad": 1.0, "deg": math.pi / 180.0},
 }
+#: Position units that make the coordinates a joint's, and force units that are torques.
+ANGLE_UNITS = ("rad", "deg")
+TORQUE_UNITS = ("N*m", "N*mm")
 QUANTITIES = tuple(UNITS)
 #: The keys of ``metadata["units"]`` (as the writers have always written them) for each quantity.
 METADATA_KEYS = {"time": "t", "position": "position", "force": "force", "angle": "joint_angles"}
 _ALIASES = {"t": "time", "joint_angles": "angle", "q": "angle"}
 _SPELLINGS = {"sec": "s", "msec": "ms", "millimeters": "mm", "millimetres": "mm", "meters": "m", "metres": "m",
               "newton": "N", "newtons": "N", "n": "N", "degrees": "deg", "degree": "deg", "radians": "rad",
-              "radian": "rad", "kn": "kN", "mn": "mN", "µs": "us"}
+              "radian": "rad", "kn": "kN", "mn": "mN", "µs": "us", "nm": "N*m", "n*m": "N*m", "n.m": "N*m",
+              "n m": "N*m", "newton-metre": "N*m", "newton-meter": "N*m", "n*mm": "N*mm", "nmm": "N*mm"}
 #: A hand position spanning more than this many "m" is almost surely in mm.
 MM_SUSPECT_RANGE_M = 5.0
 
@@ -107,9 +113,24 @@ def scale(units: Mapping[str, str], quantity: str) -> float:
     return UNITS[quantity][units.get(quantity, next(iter(UNITS[quantity])))]
 
 
-def si_units() -> dict[str, str]:
-    """``metadata["units"]`` of a recording held in SI."""
-    return {METADATA_KEYS[q]: next(iter(u)) for q, u in UNITS.items()}
+def coordinates_of(units: Mapping[str, str], source: str) -> str:
+    """'joint' when the position is an angle (and then the force must be a torque), else 'endpoint'."""
+    angle = units.get("position") in ANGLE_UNITS
+    torque = units.get("force") in TORQUE_UNITS
+    if angle != torque:
+        raise RecordingError(f"{source}: the position is {'an angle' if angle else 'a length'} "
+                             f"({units.get('position')}) but the force {'a torque' if torque else 'a force'} "
+                             f"({units.get('force')}); a joint recording takes position=rad,force=N*m, an end-point one "
+                             "position=m,force=N")
+    return "joint" if angle else "endpoint"
+
+
+def si_units(coordinates: str = "endpoint") -> dict[str, str]:
+    """``metadata["units"]`` of a recording held in SI (rad and N*m for joint coordinates)."""
+    out = {METADATA_KEYS[q]: next(iter(u)) for q, u in UNITS.items()}
+    if coordinates == "joint":
+        out.update(position="rad", force="N*m")
+    return out
 
 
 def in_file(units: Mapping[str, str]) -> dict[str, str]:

@@ -57,8 +57,10 @@ def test_value_object_is_immutable_and_validated():
     k = Stiffness(np.eye(2))
     with pytest.raises(ValueError):
         k.K[0, 0] = 5.0
-    with pytest.raises(SpringlikeError, match="2x2"):
-        Stiffness(np.eye(3))
+    with pytest.raises(SpringlikeError, match="1x1, 2x2 or 3x3"):
+        Stiffness(np.eye(2, 3))
+    with pytest.raises(SpringlikeError, match="1x1, 2x2 or 3x3"):
+        Stiffness(np.eye(4))
     with pytest.raises(SpringlikeError, match="finite"):
         Stiffness([[1, np.nan], [0, 1]])
 

@@ -243,13 +243,18 @@ def test_nan_sample_is_named(tmp_path):
         read_mcap(path)
 
 
-def test_position_must_be_planar(tmp_path):
+def test_a_handle_that_moves_in_z_is_read_in_3d(tmp_path):
+    """Issue 17: a pose that moves in z by more than 1 mm is a 3-D recording (it was refused as not planar);
+    --dof 2 refuses to drop the axis that moved, naming it."""
     sf, vf = wrench(300)
     sp, vp = pose(300, z=np.linspace(0, 0.01, 300))
     path = write_ros2(tmp_path / "a.mcap", [("/f", "geometry_msgs/msg/WrenchStamped", sf, vf, None),
                                             ("/p", "geometry_msgs/msg/PoseStamped", sp, vp, None)])
-    with pytest.raises(RecordingError, match="not planar: z varies by 10 mm"):
-        read_mcap(path)
+    rec = read_mcap(path)
+    assert rec.dof == 3 and rec.metadata["dof"] == 3
+    np.testing.assert_allclose(rec.position[:, 2], np.linspace(0, 0.01, 300), atol=1e-12)
+    with pytest.raises(RecordingError, match=r"moves in z by 10 mm .*not a 2-D recording; read it as 3-D"):
+        read_mcap(path, dof=2)
 
 
 def test_phase_markers_and_bad_marker(tmp_path):

@@ -7,7 +7,8 @@ import pytest
 from reports import main
 
 #: DESIGN.md's `fit --json` object: exactly these keys.
-FIT_KEYS = {"method", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
+# "dof" and "coordinates" (issue 26): the number of coordinates and whether they are a joint's or an end-point's
+FIT_KEYS = {"method", "dof", "coordinates", "n_epochs", "K", "K_se", "Ks", "Ka", "ka", "curl", "curl_se", "curl_ci", "curl_p",
             "antisym_ratio", "k_ratio", "ellipse", "B", "M", "heteronymous_feedback", "alpha", "min_ratio", "source",
             "variant", "cov_type", "curl_df", "springlike_version"}
 STATIC_KEYS = FIT_KEYS | {"K_df", "curl_reference"}  # the static fit adds each entry's df and its test's reference
