@@ -23,7 +23,8 @@ import numpy as np
 from protocols.errors import DesignError
 from protocols.recording import Recording
 
-__all__ = ["check_excitation", "MIN_EXCESS", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO"]
+__all__ = ["check_excitation", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
+           "SIGN_SE"]
 
 #: A channel varies when its SD exceeds this multiple of its first-difference noise floor.
 MIN_EXCESS = 1.05
@@ -31,6 +32,8 @@ MIN_EXCESS = 1.05
 MIN_PLANAR_EXCESS = MIN_EXCESS
 #: ... and this fraction of its major-axis SD.
 MIN_PLANAR_RATIO = 1e-3
+#: A mass (inertia) this many standard errors below zero on every axis is a force of the wrong sign.
+SIGN_SE = 5.0
 
 
 def _floor(z: np.ndarray) -> np.ndarray:
@@ -74,3 +77,28 @@ def check_excitation(recording: Recording) -> None:
         raise DesignError(f"{src}: the position moves in one plane only (normal (" + ", ".join(f"{v:.2f}" for v in normal)
                           + f"); {across}); K cannot be identified in 3-D: perturb in at least 3 non-coplanar "
                           "directions, or read the file with --dof 2")
+
+
+def warn_if_force_sign_inverted(M, M_se, K, metadata: dict, source: str) -> None:
+    """Warn (DataWarning) when the fitted mass or inertia is negative on every axis by more than `SIGN_SE`
+    standard errors and the stiffness's diagonal is negative too: a limb (and a handle) has positive mass, so
+    the force read is the force *on* the limb, not the limb's force on the handle (springlike's sign), and
+    the other sign of --force-sign is the one to use. (REKLAB's ankle records read with --force-sign -1 give
+    K, B and I of -77 N m/rad, -1.4 N m s/rad and -0.013 kg m^2, 41 standard errors below zero.)"""
+    import warnings
+
+    from protocols.errors import DataWarning
+
+    m, se, k = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (M, M_se, K))
+    dm, dse, dk = np.diag(m), np.diag(se), np.diag(k)
+    if not (np.all(dm < -SIGN_SE * np.maximum(dse, 1e-300)) and np.all(dk < 0)):
+        return
+    joint = metadata.get("coordinates") == "joint"
+    given = float(metadata.get("force_sign", 1.0))
+    what = "inertia" if joint else "mass"
+    unit = "kg m^2" if joint else "kg"
+    z = float(np.min(-dm / np.maximum(dse, 1e-300)))
+    warnings.warn(f"{source}: the fitted {what} is negative ({', '.join(f'{v:.3g}' for v in dm)} {unit}, at least "
+                  f"{z:.0f} standard errors below zero), and so is the stiffness: the force read is the force on the "
+                  f"{'joint' if joint else 'limb'}, not its force on the handle; read the file with --force-sign "
+                  f"{-given:g}", DataWarning, stacklevel=3)

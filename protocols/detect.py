@@ -13,7 +13,7 @@ Where a log has no phase labels, epochs come from a schedule file
    sqrt(2); the recording has no perturbation when A < 20 s.
 3. Excursions are runs with r > 0.2 A (steps smaller than a fifth of the
    largest are not found), merged across gaps under 20 ms and kept when
-   longer than 50 ms. Each has its own plateau level r_p, the median of r over
+   longer than 20 ms. Each has its own plateau level r_p, the median of r over
    its samples above 0.9 of its peak.
 4. An epoch's end is the first sample after its excursion with
    r <= q = max(0.01 r_p, 5 s) (the quiet threshold). Its onset is the last
@@ -23,7 +23,8 @@ Where a log has no phase labels, epochs come from a schedule file
    window, which ends at the onset, must not take in the ramp's inertial force.
 5. Its hold (plateau) is the first to last sample of the excursion with
    |r - r_p| <= max(0.005 r_p, 5 s); the hold is then shrunk by a guard of
-   20 ms at each end so that no ramp samples enter it (a min-jerk ramp of
+   20 ms at each end (at most a quarter of the plateau, so a 50 ms pulse keeps
+   half of it) so that no ramp samples enter it (a min-jerk ramp of
    0.1 s is within 1 % of its plateau for about 10 ms).
 6. Samples before the first onset are ``baseline``, between epochs ``rest``.
 
@@ -35,8 +36,13 @@ band) and the displacement keeps its direction there (the mean unit vector of
 those samples has length >= `COHERENCE`, 0.9: a 1-D PRBS sits at |x| = a but
 flips sign). The recording is ramp-and-hold when at least half its excursions
 are holds and, with two or more, the median quiet time between them is at
-least `MIN_REST_S` (0.1 s); else it is a continuous perturbation (stochastic,
-multisine), which has no epochs. Measured over the project's generators: a hold
+least `MIN_REST_S` (0.1 s), and the excursions last about as long as each other
+(the coefficient of variation of their durations at most `MAX_DURATION_CV`,
+0.5: a protocol repeats its ramp, hold and return, where the runs of a
+pseudo-random binary sequence are a geometric mixture of its switching
+interval: CV 0.85-1.09 over REKLAB's five real ankle records, whose 150 ms and
+longer runs at one level read as holds); else it is a continuous perturbation
+(stochastic, multisine, PRBS), which has no epochs. Measured over the project's generators: a hold
 fraction of 0.73-0.81 for ramp-and-hold (2-16 mm, 20-200 um encoder noise),
 at most 0.17 for Gaussian, PRBS and multisine perturbations (5-30 Hz, 1-5 mm),
 with quiet times of 0.56 s against at most 0.05 s (tests/protocols/
@@ -57,13 +63,14 @@ from .recording import Recording
 from .schedule import Schedule
 
 __all__ = ["detect_phases", "perturbation_kind", "with_epochs", "with_command", "labels_from_schedule",
-           "HOLD_FRACTION", "COHERENCE", "MIN_REST_S", "PERTURBATION_KINDS"]
+           "HOLD_FRACTION", "COHERENCE", "MIN_REST_S", "MAX_DURATION_CV", "PERTURBATION_KINDS"]
 
 #: See the module docstring: the share of an excursion on its plateau, the steadiness of its direction there,
 #: and the quiet time between excursions, that make a ramp-and-hold.
 HOLD_FRACTION = 0.4
 COHERENCE = 0.9
 MIN_REST_S = 0.1
+MAX_DURATION_CV = 0.5
 #: What `perturbation_kind` says of a recording.
 PERTURBATION_KINDS = ("ramp-hold", "continuous", "none")
 
@@ -96,7 +103,7 @@ def _excursions(t: NDArray, x: NDArray, baseline: float):
     dr = np.diff(r)
     noise = 1.4826 * float(np.median(np.abs(dr - np.median(dr)))) / np.sqrt(2.0)
     runs = _runs(r > 0.2 * amp)
-    gap, shortest = int(round(0.02 * rate)), int(round(0.05 * rate))
+    gap, shortest = int(round(0.02 * rate)), int(round(0.02 * rate))  # an ankle's 50 ms pulse is an excursion
     merged: list[list[int]] = []
     for a, b in runs:
         if merged and a - merged[-1][1] < gap:
@@ -131,6 +138,10 @@ def perturbation_kind(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0
     if len(merged) >= 2:
         gaps = np.array([(merged[k][0] - merged[k - 1][1]) / rate for k in range(1, len(merged))])
         if float(np.median(gaps)) < MIN_REST_S:
+            return "continuous"
+    if len(merged) >= 4:
+        durations = np.array([(b - a) / rate for a, b in merged])
+        if float(durations.std() / durations.mean()) > MAX_DURATION_CV:
             return "continuous"
     return "ramp-hold"
 
@@ -167,7 +178,8 @@ def detect_phases(t: ArrayLike, reference: ArrayLike, *, baseline: float = 0.2, 
         if flat.size == 0:
             continue
         onset = max(prev_stop, onset - int(round(0.15 * (a + int(flat[0]) - onset))))  # see step 4
-        h0, h1 = a + int(flat[0]) + g, a + int(flat[-1]) - g
+        g_ = min(g, (int(flat[-1]) - int(flat[0])) // 4)  # a short pulse's plateau keeps half its length
+        h0, h1 = a + int(flat[0]) + g_, a + int(flat[-1]) - g_
         if h1 - h0 < 2:
             continue
         phase[onset:h0] = "ramp"

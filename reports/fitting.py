@@ -22,12 +22,13 @@ METHODS = ("static", "dynamic", "frf", "irf", "cascade", "timevarying")
 STATIC_VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
 DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
+REFLEX_DYNAMICS = ("auto", "static", "lowpass")
 #: The options of each method (argparse dest names) that reach its fit, in the fit's JSON "options".
 _METHOD_OPTIONS = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
                    "dynamic": ("variant", "cutoff", "delay", "instrument"),
                    "frf": ("band", "segment", "instrument", "spectrum"),
                    "irf": ("max_lag", "instrument"),
-                   "cascade": ("reflex_nonlinearity", "reflex_delay", "cutoff", "instrument"),
+                   "cascade": ("reflex_nonlinearity", "reflex_delay", "reflex_dynamics", "cutoff", "instrument"),
                    "timevarying": ("tv_method", "cutoff", "process_noise")}
 
 
@@ -62,6 +63,10 @@ def add_fit_options(p: argparse.ArgumentParser) -> None:
                    help="cascade: the reflex's static nonlinearity on the delayed velocity (default linear)")
     p.add_argument("--reflex-delay", type=number(0.001, 0.5, unit="s"), default=None, metavar="S",
                    help="cascade: the reflex delay, s (default: profile likelihood over 10-100 ms)")
+    p.add_argument("--reflex-dynamics", choices=REFLEX_DYNAMICS, default=None,
+                   help="cascade: the reflex as a delayed gain (static: K_r and B_r), or through a second-order "
+                        "low-pass whose corner and damping are fitted (lowpass; Kearney's parallel cascade); "
+                        "default auto: lowpass for one joint with --reflex-nonlinearity rectify, else static")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=number(1e-4, 3),
@@ -84,8 +89,9 @@ def check_fit_options(args) -> None:
     if args.tv_method is not None and args.method != "timevarying":
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
-    if (args.reflex_nonlinearity is not None or args.reflex_delay is not None) and args.method != "cascade":
-        raise UsageError("--reflex-nonlinearity and --reflex-delay apply to --method cascade only")
+    if (args.reflex_nonlinearity is not None or args.reflex_delay is not None
+            or getattr(args, "reflex_dynamics", None) is not None) and args.method != "cascade":
+        raise UsageError("--reflex-nonlinearity, --reflex-dynamics and --reflex-delay apply to --method cascade only")
     if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
         raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
     if args.calibration and args.method == "timevarying":
@@ -121,7 +127,7 @@ def fit_request(args, reader_record: dict[str, Any] | None = None) -> FitRequest
         kwargs = dict(max_lag=args.max_lag, instrument=args.instrument)
     elif m == "cascade":
         kwargs = dict(nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay, cutoff=args.cutoff,
-                      instrument=args.instrument)
+                      instrument=args.instrument, reflex_dynamics=args.reflex_dynamics or "auto")
     elif args.tv_method == "kalman":
         kwargs = dict(tv_method="kalman", process_noise=args.process_noise, cutoff=args.cutoff)
     else:

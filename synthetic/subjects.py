@@ -1,4 +1,4 @@
-"""Subject descriptions in JSON, dispatched on ``"type"``: ``"linear"`` or ``"arm"``.
+"""Subject descriptions in JSON, dispatched on ``"type"``: ``"linear"``, ``"arm"`` or ``"ankle"``.
 
 ``Subject.from_json(path_or_text)`` builds either kind; every subject's
 ``to_json()`` gives text that reads back to an equal description. Files are
@@ -74,7 +74,7 @@ class Subject:
         return load_subject(source)
 
 
-SUBJECT_TYPES = ("linear", "arm")
+SUBJECT_TYPES = ("linear", "arm", "ankle")
 
 
 def subject_from_dict(obj: Any) -> Subject:

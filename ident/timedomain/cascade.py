@@ -61,7 +61,7 @@ from scipy import optimize, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
-from ..checks import check_excitation
+from ..checks import check_excitation, warn_if_force_sign_inverted
 from .dynamic import MIN_SAMPLES
 from ..kinematics import filtered_kinematics
 from ..hac import HacResult, _bartlett_moving, conditional_hac
@@ -69,10 +69,16 @@ from ..inference import curl_test, fit_json, format_p
 from ..stiffness import CURL_CONTRASTS, Stiffness
 from ..text import entry_names, units_of, vector_text
 
-__all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
+__all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "REFLEX_DYNAMICS", "LOWPASS_CORNERS_HZ",
+           "LOWPASS_DAMPINGS", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
            "FOLLOW_TOLERANCE", "curl_source"]
 
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
+#: The reflex pathway's dynamics (see `fit_cascade`).
+REFLEX_DYNAMICS = ("auto", "static", "lowpass")
+#: The low-pass reflex's profile grid: corners (Hz) and dampings, refined between them.
+LOWPASS_CORNERS_HZ = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0)
+LOWPASS_DAMPINGS = (0.4, 0.7, 1.0, 1.5)
 #: The delays searched, s.
 DELAY_RANGE_S = (0.010, 0.100)
 #: Smallest share of the delayed displacement's variance that the intrinsic regressors may leave unexplained.
@@ -114,6 +120,8 @@ class CascadeFit:
     reflex_to_endpoint: NDArray[np.float64] | None = None  # rectify: J^-1, the map of endpoint to joint velocity
     rate: float = 1000.0  # the recording's sampling rate, Hz
     metadata: dict[str, Any] = field(default_factory=dict)
+    reflex_dynamics: str = "static"  # or 'lowpass': the reflex through a profiled second-order low-pass
+    reflex_lowpass: dict[str, float] | None = None  # lowpass: corner_hz, damping and their SEs
 
     method = "cascade"
 
@@ -132,6 +140,8 @@ class CascadeFit:
         """Estimate, SE and the (d^2, dp) selector of vec (row-major) of one matrix."""
         p, d = len(self.columns), self.dof
         names = _pathway_columns(d)[kind]
+        if not set(names) <= set(self.columns):  # the low-pass reflex has no delayed-displacement term: K_r = 0
+            return np.zeros((d, d)), np.zeros((d, d)), np.zeros((d * d, d * p))
         est, se, j = self._block(names)
         sel = np.zeros((d * d, d * p))
         for r in range(d):
@@ -206,6 +216,9 @@ class CascadeFit:
         out["antisym_ratio"] = Stiffness(K).antisym_ratio
         if kind == "reflex":
             out["nonlinearity"] = self.nonlinearity
+            out["dynamics"] = self.reflex_dynamics
+            if self.reflex_lowpass is not None:
+                out["lowpass"] = dict(self.reflex_lowpass)
         return out
 
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
@@ -248,8 +261,13 @@ class CascadeFit:
             for name, path_ in (("intrinsic", i), ("reflex", r)):
                 lines.append(f"{name:9s} B ({u['B']}): {path_['B'][0][0]:8.3f} +/- {path_['B_se'][0][0]:.3f}")
             lines.append(f"intrinsic M ({u['M']}): {i['M'][0][0]:8.4f} +/- {i['M_se'][0][0]:.4f}")
+        if self.reflex_lowpass is not None:
+            lp = self.reflex_lowpass
+            lines.append(f"reflex    low-pass: corner {lp['corner_hz']:.2f} +/- {lp['corner_se_hz']:.2f} Hz, "
+                         f"damping {lp['damping']:.2f} +/- {lp['damping_se']:.2f} (B is the pathway's gain)")
         lines += ["", f"VAF: total {self.vaf['total']:.1f} %, intrinsic pathway {self.vaf['intrinsic']:.1f} %, "
-                      f"reflex pathway {self.vaf['reflex']:.1f} %"]
+                      f"reflex pathway {self.vaf['reflex']:.1f} %; the intrinsic-only model "
+                      f"{self.vaf.get('intrinsic_only', float('nan')):.1f} %"]
         if self.dof == 1:
             return "\n".join(lines)
         where = {"reflex": "all in the reflex pathway", "intrinsic": "in the intrinsic pathway, not the reflex",
@@ -298,7 +316,8 @@ def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: 
 
 
 def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: float | None = None,
-                cutoff: float = 30.0, instrument: str = "auto", alpha: float = 0.05) -> CascadeFit:
+                cutoff: float = 30.0, instrument: str = "auto", alpha: float = 0.05,
+                reflex_dynamics: str = "auto") -> CascadeFit:
     """Separate the intrinsic and reflex pathways of a stochastic-perturbation recording (module docstring).
 
     Parameters
@@ -315,6 +334,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         As in `fit_dynamic`: 'auto' uses the commanded displacement when the recording has one.
     alpha : float
         Level of the delay's likelihood-ratio interval (default 0.05).
+    reflex_dynamics : {'auto', 'static', 'lowpass'}
+        'static': the reflex is K_r d(t - tau) + B_r g(d'(t - tau)); 'lowpass': g(d'(t - tau)) through a
+        second-order low-pass of unit gain whose corner and damping are profiled with the delay (module
+        docstring); 'auto' (default): 'lowpass' for one joint with the rectified reflex, else 'static'.
 
     Raises
     ------
@@ -328,6 +351,9 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                           f"{', '.join(REFLEX_NONLINEARITIES)}, but got {nonlinearity!r}")
     if instrument not in ("auto", "command", "none"):
         raise DesignError(f"invalid value for the 'instrument' parameter: expected auto, command or none, but got {instrument!r}")
+    if reflex_dynamics not in REFLEX_DYNAMICS:
+        raise DesignError(f"invalid value for the 'reflex_dynamics' parameter: expected one of "
+                          f"{', '.join(REFLEX_DYNAMICS)}, but got {reflex_dynamics!r}")
     source = recording.source
     if recording.phase is not None and len(recording.epochs) > 1:
         raise DesignError(f"{source}: a ramp-and-hold recording ({len(recording.epochs)} epochs) cannot separate the "
@@ -338,6 +364,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     check_excitation(recording)
     t, x, f = recording.t, recording.position, recording.force
     n = t.size
+    d = recording.dof
+    if reflex_dynamics == "auto":
+        reflex_dynamics = "lowpass" if d == 1 and nonlinearity == "rectify" else "static"
+    lowpass = reflex_dynamics == "lowpass"
     rate = (n - 1) / float(t[-1] - t[0])
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
@@ -349,7 +379,6 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         if lags[0] < 1:
             raise DesignError(f"the reflex delay {delay!r} s is under one sample at {rate:g} Hz")
     conv = None
-    d = recording.dof
     if nonlinearity == "rectify" and d == 3:
         raise DesignError(f"{source}: --reflex-nonlinearity rectify works on joint stretch velocities, and a 3-D "
                           "end-point recording has no joint model; use linear or poly3")
@@ -378,11 +407,36 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         cmd_in = recording.commanded @ conv.T if joint else recording.commanded
         z = (zf, zv, za, _reflex_input(nonlinearity, t, cmd_in, cutoff, rate))
     y = y[idx]
+    rv_names = _rv_names(nonlinearity, d)
+    n_int = 1 + 3 * d  # intercept, d, v, a
+    lp_cache: dict = {}
 
-    def design(lag: float, src=None) -> tuple[NDArray, tuple[str, ...]]:
-        xf_, v_, a_, rv_ = (xf, v, a, rv_in) if src is None else src
-        b = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
-        return np.column_stack([b, _shift(xf_, idx, lag), _shift(rv_, idx, lag)]), _rv_names(nonlinearity, d)
+    def reflex_series(rv_, corner: float, damping: float, key) -> NDArray:
+        if not lowpass:
+            return rv_
+        k_ = (key, round(corner, 9), round(damping, 9))
+        if k_ not in lp_cache:
+            if len(lp_cache) > 2 * len(LOWPASS_CORNERS_HZ) * len(LOWPASS_DAMPINGS) + 8:
+                lp_cache.clear()
+            lp_cache[k_] = _second_order(rv_, corner, damping, rate)
+        return lp_cache[k_]
+
+    bases: dict = {}
+
+    def reflex_columns(phi, src=None) -> NDArray:
+        """The reflex pathway's columns at the nonlinear parameters phi = (lag,) or (lag, corner, damping)."""
+        xf_, _, _, rv_ = (xf, v, a, rv_in) if src is None else src
+        if lowpass:
+            return _shift(reflex_series(rv_, phi[1], phi[2], src is None), idx, phi[0])
+        return np.column_stack([_shift(xf_, idx, phi[0]), _shift(rv_, idx, phi[0])])
+
+    def design(phi, src=None) -> NDArray:
+        """The whole design: the intrinsic columns (1, d, v, a), then the reflex's."""
+        key = src is None
+        if key not in bases:
+            xf_, v_, a_, _ = (xf, v, a, rv_in) if src is None else src
+            bases[key] = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
+        return np.column_stack([bases[key], reflex_columns(phi, src)])
 
     # The profile on the command's regressors (free of encoder noise) when the hand follows the command: then
     # that least-squares fit is the model itself. Behind a compliant servo the hand does not (the 30 kN/m robot
@@ -393,118 +447,205 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         gap = np.sqrt(np.mean((xf[idx] - z[0][idx]) ** 2))
         follows = bool(gap <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xf[idx] ** 2)))
     profile_src = z if follows else None
-    X0, _ = design(float(lags[0]))
+    first = (float(lags[0]),) + ((LOWPASS_CORNERS_HZ[2], LOWPASS_DAMPINGS[1]) if lowpass else ())
+    X0 = design(first)
     scale = np.sqrt(np.mean(X0**2, axis=0))
     scale[scale == 0] = 1.0
 
-    def loglik(lag: float) -> float:
-        Xs_ = design(lag, profile_src)[0] / scale
-        theta_, *_ = np.linalg.lstsq(Xs_, y, rcond=None)
-        e_ = y - Xs_ @ theta_
-        return float(-0.5 * idx.size * np.linalg.slogdet(e_.T @ e_ / idx.size)[1])
+    # the intrinsic columns do not move with phi: their cross-products are formed once, and each profile
+    # point costs the reflex columns' products alone (normal equations in the scaled design)
+    fixed = design(first, profile_src)[:, :n_int] / scale[:n_int]
+    ff, fy, yy = fixed.T @ fixed, fixed.T @ y, y.T @ y
 
-    def innovation(lag_: float) -> float:
-        """The share of the delayed displacement's variance that the intrinsic columns leave unexplained."""
-        X_ = design(lag_)[0]
-        Xi, Xr = X_[:, : 1 + 3 * d], X_[:, 1 + 3 * d : 1 + 4 * d]
+    def loglik(phi) -> float:
+        var = reflex_columns(phi, profile_src) / scale[n_int:]
+        gram = np.block([[ff, fixed.T @ var], [var.T @ fixed, var.T @ var]])
+        xty = np.vstack([fy, var.T @ y])
+        try:
+            theta_ = np.linalg.solve(gram, xty)
+        except np.linalg.LinAlgError:
+            return -np.inf
+        sse = yy - theta_.T @ xty
+        sign, logdet = np.linalg.slogdet(sse / idx.size)
+        return float(-0.5 * idx.size * logdet) if sign > 0 else -np.inf
+
+    def innovation(phi) -> float:
+        """The share of the reflex regressors' variance that the intrinsic columns leave unexplained."""
+        X_ = design(phi)
+        Xi, Xr = X_[:, :n_int], X_[:, n_int : n_int + d]
         fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
         return float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
 
-    logliks = np.array([loglik(float(L)) for L in lags])
-    separable = np.array([innovation(float(L)) >= MIN_REFLEX_INNOVATION for L in lags])
+    shapes = [(c, z_) for c in LOWPASS_CORNERS_HZ for z_ in LOWPASS_DAMPINGS] if lowpass else [()]
+    grid = np.array([[loglik((float(L),) + s_) for L in lags] for s_ in shapes]).T  # (lags, shapes): a shape's
+    # low-passed series is formed once for all lags
+    logliks = grid.max(axis=1)
+    best_shape = [shapes[j] for j in grid.argmax(axis=1)]
+    separable = np.array([innovation((float(L),) + s_) >= MIN_REFLEX_INNOVATION for L, s_ in zip(lags, best_shape)])
     if not separable.any():
-        lag = float(lags[-1])
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
                           f"intrinsic regressors explain more than {100 * (1 - MIN_REFLEX_INNOVATION):.0f} % of the "
-                          f"displacement up to {1e3 * lag / rate:.0f} ms earlier; use a stochastic perturbation with "
-                          "bandwidth >= 10 Hz")
+                          f"reflex regressors up to {1e3 * float(lags[-1]) / rate:.0f} ms earlier; use a stochastic "
+                          "perturbation with bandwidth >= 10 Hz")
+    k = int(np.argmax(np.where(separable, logliks, -np.inf)))
+    best = int(lags[k])
     if delay is None:  # refine between samples: the estimates are very sensitive to the delay
-        k = int(np.argmax(np.where(separable, logliks, -np.inf)))
-        best = int(lags[k])
         lo_ = best - 1.0 if k > 0 and separable[k - 1] else float(best)
         hi_ = best + 1.0 if k + 1 < lags.size and separable[k + 1] else float(best)
-        lag = float(best) if hi_ == lo_ else float(optimize.minimize_scalar(
-            lambda L: -loglik(L), bounds=(lo_, hi_), method="bounded", options={"xatol": 1e-3}).x)
     else:
-        lag = float(delay * rate)
-    X, rv_names = design(lag)
+        lo_ = hi_ = float(delay * rate)
+    if lowpass:  # the corner trades against the delay between grid points: the lag may move further
+        ok = lags[separable]
+        window = (float(max(ok.min(), best - 10)), float(min(ok.max(), best + 10))) if delay is None else (lo_, hi_)
+        phi = _refine_lowpass(loglik, (float(best),) + best_shape[k], window)
+    else:
+        phi = (float(best) if hi_ == lo_ else float(optimize.minimize_scalar(
+            lambda L: -loglik((L,)), bounds=(lo_, hi_), method="bounded", options={"xatol": 1e-3}).x),)
+    lag = phi[0]
+    X = design(phi)
     named = _pathway_columns(d)
-    columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + named["K_r"] + rv_names
-    share = innovation(lag)
+    columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + (() if lowpass else named["K_r"]) + rv_names
+    share = innovation(phi)
     if share < MIN_REFLEX_INNOVATION:  # a given delay the protocol cannot resolve
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
-                          f"intrinsic regressors explain {100 * (1 - share):.1f} % of the displacement "
+                          f"intrinsic regressors explain {100 * (1 - share):.1f} % of the reflex regressors "
                           f"{1e3 * lag / rate:.0f} ms earlier; use a stochastic perturbation with bandwidth >= 10 Hz")
 
-    def solve(lag_: float):
-        Xs_ = design(lag_)[0] / scale
-        inst_ = design(lag_, z)[0] / scale if use_iv else Xs_
+    def solve(phi_):
+        Xs_ = design(phi_) / scale
+        inst_ = design(phi_, z) / scale if use_iv else Xs_
         cross_ = inst_.T @ Xs_
         return np.linalg.solve(cross_, inst_.T @ y), Xs_, inst_, cross_
 
-    theta_s, Xs, inst, cross = solve(lag)
+    theta_s, Xs, inst, cross = solve(phi)
     resid = y - Xs @ theta_s
     p = Xs.shape[1]
     scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(d * p, idx.size).T  # (n, dp)
     hac = conditional_hac(inst, resid) if use_iv else _hac(scores, resid)
     bread = np.linalg.inv(np.kron(np.eye(d), cross))
     cov_s = bread @ hac.meat @ bread.T
-    delay_var = 0.0
-    if delay is None:
-        # The delay's uncertainty, from the estimator that chose it: the profile of the least-squares fit
-        # on `profile_src`'s regressors (the reduced form when there is a command), in a HAC sandwich with
-        # the lag as one more parameter (Gauss-Newton linearisation; the derivative in the lag by central
-        # differences over +/- half a sample, which smooths over the interpolation's stencils). It is then
-        # carried into the coefficients: Cov = Cov(theta | tau) + dtheta/dtau Var(tau) dtheta/dtau^T.
-        h = 0.5
-        R = design(lag, profile_src)[0] / scale
+    free = ([0] if delay is None else []) + ([1, 2] if lowpass else [])
+    phi_cov = np.zeros((len(phi), len(phi)))
+    if free:
+        # The nonlinear parameters' uncertainty (the delay, and the low-pass's corner and damping), from the
+        # estimator that chose them: the profile of the least-squares fit on `profile_src`'s regressors (the
+        # reduced form when there is a command), in a HAC sandwich with them as more parameters (Gauss-Newton
+        # linearisation; derivatives by central differences, over +/- half a sample for the lag, which smooths
+        # over the interpolation's stencils). It is then carried into the coefficients:
+        # Cov = Cov(theta | phi) + dtheta/dphi Cov(phi) dtheta/dphi^T.
+        steps = {0: 0.5, 1: 0.02 * phi[1] if lowpass else 0.0, 2: 0.02}
+        R = design(phi, profile_src) / scale
         pi, *_ = np.linalg.lstsq(R, y, rcond=None)
         u = y - R @ pi
-        g = ((design(lag + h, profile_src)[0] - design(lag - h, profile_src)[0]) / (2 * h) / scale) @ pi
-        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(d * p, idx.size).T, np.sum(u * g, axis=1)])
-        jac = np.zeros((d * p + 1, d * p + 1))
+
+        def moved(j, sign):
+            return tuple(q + sign * steps[j] if i == j else q for i, q in enumerate(phi))
+
+        G = [((design(moved(j, 1), profile_src) - design(moved(j, -1), profile_src)) / (2 * steps[j]) / scale) @ pi
+             for j in free]
+        m = len(free)
+        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(d * p, idx.size).T]
+                             + [np.sum(u * g, axis=1) for g in G])
+        jac = np.zeros((d * p + m, d * p + m))
         jac[: d * p, : d * p] = np.kron(np.eye(d), R.T @ R)
-        jac[: d * p, -1] = np.concatenate([R.T @ g[:, r] for r in range(d)])
-        jac[-1, : d * p] = np.concatenate([g[:, r] @ R for r in range(d)])
-        jac[-1, -1] = float(np.sum(g * g))
+        for c, g in enumerate(G):
+            jac[: d * p, d * p + c] = np.concatenate([R.T @ g[:, r] for r in range(d)])
+            jac[d * p + c, : d * p] = jac[: d * p, d * p + c]
+            for c2, g2 in enumerate(G):
+                jac[d * p + c, d * p + c2] = float(np.sum(g * g2))
         inv = np.linalg.inv(jac)
         if use_iv and follows:  # the reduced form's regressors are the command's: condition on them
-            w = np.zeros((idx.size, d, d * p + 1))
+            w = np.zeros((idx.size, d, d * p + m))
             for r in range(d):
                 w[:, r, r * p : (r + 1) * p] = R
-                w[:, r, -1] = g[:, r]
-            delay_meat = conditional_hac(w, u).meat
+                for c, g in enumerate(G):
+                    w[:, r, d * p + c] = g[:, r]
+            nl_meat = conditional_hac(w, u).meat
         else:
-            delay_meat = _hac(sc, u).meat
-        delay_var = float((inv @ delay_meat @ inv.T)[-1, -1])  # samples^2
-        dtheta = (solve(lag + h)[0] - solve(lag - h)[0]).T.reshape(-1) / (2 * h)
-        cov_s = cov_s + np.outer(dtheta, dtheta) * delay_var
+            nl_meat = _hac(sc, u).meat
+        block = (inv @ nl_meat @ inv.T)[d * p :, d * p :]
+        for a_, i_ in enumerate(free):
+            for b_, j_ in enumerate(free):
+                phi_cov[i_, j_] = block[a_, b_]
+        D = np.column_stack([(solve(moved(j, 1))[0] - solve(moved(j, -1))[0]).T.reshape(-1) / (2 * steps[j])
+                             for j in free])
+        cov_s = cov_s + D @ block @ D.T
+    delay_var = float(phi_cov[0, 0])  # samples^2
     unscale = np.kron(np.eye(d), np.diag(1.0 / scale))
     cov = unscale @ cov_s @ unscale
     theta = theta_s / scale[:, None]
     # VAF (about the mean): the model, and each pathway against the force the other leaves (as in the
-    # parallel cascade's alternation: intrinsic against F - reflex, reflex against F - intrinsic)
-    f_int = X[:, 1 : 1 + 3 * d] @ theta[1 : 1 + 3 * d]
-    f_ref = X[:, 1 + 3 * d :] @ theta[1 + 3 * d :]
+    # parallel cascade's alternation: intrinsic against F - reflex, reflex against F - intrinsic); and the
+    # intrinsic-only model's (least squares on the intrinsic columns alone), which the reflex must beat
+    f_int = X[:, 1:n_int] @ theta[1:n_int]
+    f_ref = X[:, n_int:] @ theta[n_int:]
     vaf = lambda target, pred: 100.0 * (1.0 - float(np.sum(((target - target.mean(0)) - (pred - pred.mean(0))) ** 2))  # noqa: E731
                                         / float(np.sum((target - target.mean(0)) ** 2)))
-    vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref)}
+    alone, *_ = np.linalg.lstsq(X[:, :n_int], y, rcond=None)
+    vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref),
+            "intrinsic_only": vaf(y, X[:, :n_int] @ alone)}
+    crit = float(stats.t.ppf(1 - alpha / 2, hac.df))
     if delay is None:
-        half = float(stats.t.ppf(1 - alpha / 2, hac.df)) * np.sqrt(delay_var)
+        half = crit * np.sqrt(delay_var)
         delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
     else:
         delay_ci = (lag / rate, lag / rate)
+    shape = None
+    if lowpass:
+        shape = {"corner_hz": float(phi[1]), "corner_se_hz": float(np.sqrt(max(phi_cov[1, 1], 0.0))),
+                 "damping": float(phi[2]), "damping_se": float(np.sqrt(max(phi_cov[2, 2], 0.0)))}
     kind = (f"conditional on the instruments: flat-truncated kernel, residual autocovariances to "
             f"{hac.bandwidth:.0f} lags" if use_iv else
             f"Bartlett kernel, Andrews bandwidth from the residuals' colour {hac.bandwidth:.1f} samples")
     cov_type = (f"HAC ({kind} at {rate / step:g} Hz; t with {hac.df:.0f} df)"
                 + ("; instrument: commanded displacement" if use_iv else "")
-                + ("; delay uncertainty included" if delay is None else "; delay given"))
-    return CascadeFit(params=theta, cov=cov, columns=columns, delay=lag / rate, delay_ci=delay_ci,
+                + ("; delay uncertainty included" if delay is None else "; delay given")
+                + ("; the low-pass's corner and damping uncertainty included" if lowpass else ""))
+    fit = CascadeFit(params=theta, cov=cov, columns=columns, delay=lag / rate, delay_ci=delay_ci,
                       delay_given=delay is not None, profile=(lags / rate, logliks), nonlinearity=nonlinearity,
                       vaf=vafs, df=hac.df, cutoff=float(cutoff), n_samples=int(idx.size),
                       instrument="command" if use_iv else "none", source=source, cov_type=cov_type,
-                      reflex_to_endpoint=conv, rate=float(rate), metadata=dict(recording.metadata))
+                      reflex_to_endpoint=conv, rate=float(rate), metadata=dict(recording.metadata),
+                      reflex_dynamics=reflex_dynamics, reflex_lowpass=shape)
+    warn_if_force_sign_inverted(fit.matrix("M"), fit.matrix_se("M"), fit.matrix("K_i"), recording.metadata, source)
+    return fit
+
+
+def _second_order(z: NDArray[np.float64], corner: float, damping: float, rate: float) -> NDArray[np.float64]:
+    """z (n, c) through wn^2 / (s^2 + 2 zeta wn s + wn^2), wn = 2 pi corner, discretised by the bilinear
+    transform, from rest."""
+    from scipy import signal
+
+    wn = 2.0 * np.pi * corner
+    c = 2.0 * rate  # the bilinear transform s = c (1 - 1/z) / (1 + 1/z), written out
+    a0, a1, a2 = c * c + 2.0 * damping * wn * c + wn * wn, 2.0 * (wn * wn - c * c), c * c - 2.0 * damping * wn * c + wn * wn
+    b = wn * wn * np.array([1.0, 2.0, 1.0]) / a0
+    return signal.lfilter(b, np.array([1.0, a1 / a0, a2 / a0]), z, axis=0)
+
+
+def _refine_lowpass(loglik, start: tuple[float, float, float], lag_bounds: tuple[float, float]) -> tuple:
+    """Maximise the profile likelihood over (lag, corner, damping) from the best grid point (Nelder-Mead on
+    (lag, log corner, damping), the lag kept within `lag_bounds` and the shape within the grid's range)."""
+    lo_c, hi_c = np.log(LOWPASS_CORNERS_HZ[0]), np.log(LOWPASS_CORNERS_HZ[-1])
+    lo_z, hi_z = LOWPASS_DAMPINGS[0], LOWPASS_DAMPINGS[-1]
+
+    def unpack(u):
+        return (float(np.clip(u[0], *lag_bounds)), float(np.exp(np.clip(u[1], lo_c, hi_c))), float(np.clip(u[2], lo_z, hi_z)))
+
+    u = np.array([start[0], np.log(start[1]), start[2]])
+    fixed_lag = lag_bounds[0] == lag_bounds[1]
+    for _ in range(2):  # the shape at the lag, then the lag at the shape: the delay's ridge is sharp
+        shape = optimize.minimize(lambda w: -loglik(unpack([u[0], *w])), u[1:], method="Nelder-Mead",
+                                  options={"xatol": 1e-3, "fatol": 1e-4, "maxiter": 200,
+                                           "initial_simplex": u[1:] + np.array([[0, 0], [0.2, 0], [0, 0.1]])})
+        u[1:] = shape.x
+        if not fixed_lag:
+            u[0] = optimize.minimize_scalar(lambda L: -loglik(unpack([L, *u[1:]])), bounds=lag_bounds,
+                                            method="bounded", options={"xatol": 1e-3}).x
+    simplex = u + np.array([[0, 0, 0], [0.25, 0, 0], [0, 0.05, 0], [0, 0, 0.03]])
+    res = optimize.minimize(lambda w: -loglik(unpack(w)), u, method="Nelder-Mead",
+                            options={"xatol": 1e-4, "fatol": 1e-5, "maxiter": 300, "initial_simplex": simplex})
+    return unpack(res.x if -res.fun >= loglik(unpack(u)) else u)
 
 
 def _hac(scores: NDArray[np.float64], resid: NDArray[np.float64]) -> HacResult:

@@ -54,7 +54,7 @@ from scipy import optimize, stats
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
-from ..checks import check_excitation
+from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..hac import _bartlett_moving, conditional_hac
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
@@ -464,11 +464,13 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     # the intercept was fitted at the mean position; report F0 there (the model's d is x - mean x)
     resid = y - cols @ theta
     n_epochs = len(recording.epochs) if recording.phase is not None else 0
-    return DynamicFit(params=theta, cov=cov, residuals=resid, variant=variant, cov_type=cov_type, cutoff=float(cutoff),
+    fit = DynamicFit(params=theta, cov=cov, residuals=resid, variant=variant, cov_type=cov_type, cutoff=float(cutoff),
                       delay=lag / rate, n_samples=int(idx.size), condition_number=cond, source=recording.source,
                       metadata=dict(recording.metadata), n_epochs=n_epochs, df=df,
                       instrument="command" if use_iv else "none",
                       encoder_noise_m=None if noise_sd is None else tuple(float(v) for v in noise_sd))
+    warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, recording.source)
+    return fit
 
 
 def _constrained(gram, xty, scale, symmetric_mass):

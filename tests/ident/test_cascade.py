@@ -164,7 +164,7 @@ def test_cli_cascade_json(tmp_path, capsys):
     assert {"K", "K_se", "B", "B_se", "M", "M_se", "curl", "curl_se", "curl_p", "antisym_ratio"} <= set(d["intrinsic"])
     assert {"K", "K_se", "B", "B_se", "delay_s", "delay_ci_s", "curl", "curl_se", "curl_p", "antisym_ratio",
             "nonlinearity"} <= set(d["reflex"])
-    assert set(d["vaf"]) == {"total", "intrinsic", "reflex"} and d["curl_source"] == "reflex"
+    assert set(d["vaf"]) == {"total", "intrinsic", "reflex", "intrinsic_only"} and d["curl_source"] == "reflex"
     assert d["method"] == "cascade" and d["options"]["reflex_nonlinearity"] is None
     capsys.readouterr()
     assert main(["fit", str(path), "--method", "cascade", "--reflex-delay", "0.03", "--reflex-nonlinearity", "poly3",

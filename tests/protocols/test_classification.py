@@ -65,3 +65,36 @@ def test_a_continuous_recording_has_no_epochs_and_the_static_fit_says_what_to_us
                                              "cascade or timevarying"):
         fit_static(bare)
     assert fit_dynamic(bare).K.shape == (2, 2)
+
+
+def _offset_prbs(seed, rate=1000.0, duration=60.0, interval=0.15, amplitude=0.03):
+    """A PRBS like REKLAB's ankle records': a level held for whole switching intervals (each interval a coin
+    flip between 0 and +amplitude, so runs of 0.15 s and longer), through a 40 Hz second-order actuator."""
+    from scipy import signal
+
+    rng = np.random.default_rng(seed)
+    n = int(duration * rate)
+    levels = amplitude * rng.integers(0, 2, int(np.ceil(n / (interval * rate))))
+    x = np.repeat(levels, int(interval * rate))[:n]
+    x[: int(0.5 * rate)] = 0.0
+    b, a = signal.butter(2, 40.0, fs=rate)
+    t = np.arange(n) / rate
+    return t, signal.lfilter(b, a, x)[:, None] + rng.normal(0.0, 5e-6, (n, 1))
+
+
+def test_a_slow_offset_prbs_is_continuous_though_its_runs_look_like_holds():
+    """REKLAB's real ankle records (z_df of experimental_data.mat) were cut into 59 false epochs: the runs of a
+    slow PRBS at one level are plateaus with quiet between them. Their durations vary as a PRBS's do."""
+    for seed in range(20):
+        t, x = _offset_prbs(seed)
+        assert perturbation_kind(t, x) == "continuous", seed
+
+
+@pytest.mark.parametrize("build", ["ramp-hold", "pulses"])
+def test_one_dimensional_ramp_and_hold_and_pulses_are_ramp_and_hold(build):
+    from protocols.schedule import pulses
+
+    for seed in range(10):
+        sched = ramp_and_hold(dof=1, amplitude=0.03, seed=seed) if build == "ramp-hold" else pulses(seed=seed)
+        x = sched.displacement + np.random.default_rng(seed).normal(0.0, 5e-6, sched.displacement.shape)
+        assert perturbation_kind(sched.t, x) == "ramp-hold", seed
