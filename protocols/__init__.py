@@ -35,11 +35,13 @@ from .formats.rosbag import read_bag
 from .formats.tf import parse_pose_frame
 from .formats.units import parse_units
 from .recording import Recording
-from .schedule import Schedule, min_jerk, ramp_and_hold, read_schedule, schedule_files, write_schedule
+from .schedule import (SPACE_DIRECTIONS, Schedule, min_jerk, pulses, ramp_and_hold, read_schedule, schedule_files,
+                       sphere_directions, write_schedule)
 from .stochastic import STOCHASTIC_KINDS, multisine, stochastic
 
 __all__ = [
-    "Schedule", "ramp_and_hold", "stochastic", "multisine", "STOCHASTIC_KINDS", "min_jerk",
+    "Schedule", "ramp_and_hold", "pulses", "sphere_directions", "SPACE_DIRECTIONS", "stochastic", "multisine",
+    "STOCHASTIC_KINDS", "min_jerk",
     "read_schedule", "write_schedule", "schedule_files",
     "Recording", "Epoch", "epochs_from_labels", "label_epochs", "PHASES", "EPOCH_PHASES",
     "detect_phases", "perturbation_kind", "labels_from_schedule", "with_command", "with_epochs",

@@ -39,7 +39,13 @@ def _numbers(v: Any, n: int | None = None, lo: float = -math.inf, hi: float = ma
 
 
 def _matrix(v: Any) -> bool:
-    return isinstance(v, list) and len(v) == 2 and all(_numbers(row, 2) for row in v)
+    """A finite d x d matrix as nested lists, d = 1, 2 or 3."""
+    return isinstance(v, list) and len(v) in (1, 2, 3) and all(_numbers(row, len(v)) for row in v)
+
+
+def _k_rows(v: Any) -> bool:
+    """Rows of t and a d x d K row by row: 2, 5 or 10 numbers each, all rows alike."""
+    return isinstance(v, list) and len(v) > 0 and isinstance(v[0], list) and len(v[0]) in (2, 5, 10) and _rows(v, len(v[0]))
 
 
 def _rows(v: Any, width: int) -> bool:
@@ -59,12 +65,14 @@ _FIELDS = {
     "posture": (lambda v: isinstance(v, dict), "an object"),
     "posture.x": (_number, "a finite number (m)"),
     "posture.y": (_number, "a finite number (m)"),
+    "posture.z": (_number, "a finite number (m)"),
+    "dof": (lambda v: v in (1, 2, 3) and not isinstance(v, bool), "1, 2 or 3"),
     "posture.q_deg": (lambda v: _numbers(v, None, -720.0, 720.0), "a list of finite joint angles in [-720, 720] deg"),
     "truth": (lambda v: isinstance(v, dict), "an object"),
-    "truth.K": (_matrix, "a finite 2x2 matrix (N/m)"),
-    "truth.B": (_matrix, "a finite 2x2 matrix (N s/m)"),
-    "truth.M": (_matrix, "a finite 2x2 matrix (kg)"),
-    "truth.K_t": (lambda v: _rows(v, 5), "rows of 5 finite numbers (t, Kxx, Kxy, Kyx, Kyy)"),
+    "truth.K": (_matrix, "a finite 1x1, 2x2 or 3x3 matrix (N/m, or N m/rad for a joint)"),
+    "truth.B": (_matrix, "a finite 1x1, 2x2 or 3x3 matrix (N s/m, or N m s/rad)"),
+    "truth.M": (_matrix, "a finite 1x1, 2x2 or 3x3 matrix (kg, or kg m^2)"),
+    "truth.K_t": (_k_rows, "rows of finite numbers: t, then K row by row (5 numbers in the plane)"),
 }
 
 

@@ -6,22 +6,18 @@ leave a gap. Neither can be refused on format grounds (the file is valid),
 and either can move K by many standard errors, so both are named in a
 DataWarning before any fit uses the data.
 
-- **Spike**: the second difference s_i = x_i - (x_{i-1} + x_{i+1}) / 2 of a
-  channel exceeds `SPIKE_NOISE_RATIO` times its robust noise scale (1.4826
-  MAD of s) *and* `SPIKE_RANGE_FRACTION` of the channel's robust range (its
-  0.5-99.5 percentile span), so that smooth noise-free signals and small
-  harmless deviations are not flagged, *and* it has a lone sample's
-  signature: a jump of h in one sample on a smooth signal makes s_i = h and
-  s_(i-1) = s_(i+1) = -h/2, so both neighbours' second differences must be of
-  the opposite sign and at least a quarter of |s_i|, and the sample lies
-  beyond both neighbours (above both or below both), not between them, in
-  quiet surroundings (no second difference within 5 samples beyond the two
-  neighbours' reaches a quarter of |s_i|). A fast but genuine
-  transient is smooth over its few samples and has not that signature: the
-  torque peaks of a pseudo-random binary perturbation's switches (a 5 ms,
-  10 N m bump through the inertia in REKLAB's ankle records) have neighbours
-  whose second differences share the peak's sign, and were flagged by the
-  second difference alone (160-250 "spikes" per real record).
+- **Spike**: a short excursion, 1 to `MAX_SPIKE_RUN` (8) samples that jump
+  away from the signal and back: a first difference h larger than
+  `SPIKE_NOISE_RATIO` times the channel's robust first-difference scale
+  (1.4826 MAD) *and* `SPIKE_RANGE_FRACTION` of its robust range (its
+  0.5-99.5 percentile span), then a first difference back of -h within a
+  quarter of |h|, with every difference inside the excursion and the one on
+  either side under a quarter of |h| (a lone flipped value is the run of one;
+  a zeroed run of a damaged file is flat inside). A fast but genuine transient
+  is smooth over its samples and is not one: the torque bumps of a
+  pseudo-random binary perturbation's switches (5 ms, 10 N m through the
+  inertia in REKLAB's real ankle records, 146-256 per record) were flagged by
+  a second-difference rule that took any large curvature for a spike.
 - **Gap**: a time step longer than `GAP_RATIO` times the median step.
 """
 
@@ -33,36 +29,39 @@ import numpy as np
 
 from .errors import DataWarning
 
-__all__ = ["warn_on_damage", "SPIKE_NOISE_RATIO", "SPIKE_RANGE_FRACTION", "GAP_RATIO"]
+__all__ = ["warn_on_damage", "SPIKE_NOISE_RATIO", "SPIKE_RANGE_FRACTION", "MAX_SPIKE_RUN", "GAP_RATIO"]
 
 SPIKE_NOISE_RATIO = 50.0
+MAX_SPIKE_RUN = 8
 SPIKE_RANGE_FRACTION = 0.05
 GAP_RATIO = 5.0
 
 
 def _spikes(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices and sizes of the isolated spikes of one channel (see the module docstring)."""
+    """Indices (first sample) and sizes of the short excursions of one channel (see the module docstring)."""
     if x.size < 5:
         return np.zeros(0, np.int64), np.zeros(0)
-    s = x[1:-1] - 0.5 * (x[:-2] + x[2:])
-    scale = 1.4826 * np.median(np.abs(s - np.median(s)))
+    dx = np.diff(x)
+    scale = 1.4826 * np.median(np.abs(dx - np.median(dx)))
     lo, hi = np.percentile(x, [0.5, 99.5])
     limit = max(SPIKE_NOISE_RATIO * scale, SPIKE_RANGE_FRACTION * (hi - lo))
     if not limit > 0:
         return np.zeros(0, np.int64), np.zeros(0)
-    before = np.concatenate([[0.0], s[:-1]])
-    after = np.concatenate([s[1:], [0.0]])
-    lone = (before * s < 0) & (after * s < 0) & (np.minimum(np.abs(before), np.abs(after)) >= 0.25 * np.abs(s))
-    lone &= (x[1:-1] - x[:-2]) * (x[1:-1] - x[2:]) > 0  # beyond both neighbours, not between them
-    cand = np.flatnonzero(lone & (np.abs(s) > limit))
-    if cand.size:  # in quiet surroundings: no other large second difference within 5 samples
-        a = np.abs(s)
-        windows = np.stack([a[np.clip(cand + k, 0, a.size - 1)] for k in (-5, -4, -3, -2, 2, 3, 4, 5)])
-        quiet = windows.max(axis=0) < 0.25 * a[cand]
-        lone[:] = False
-        lone[cand[quiet]] = True
-    hit = np.flatnonzero((np.abs(s) > limit) & lone)
-    return hit + 1, s[hit]
+    a = np.abs(dx)
+    starts, sizes = [], []
+    for i in np.flatnonzero(a > limit):
+        h = dx[i]
+        quiet = 0.25 * abs(h)
+        if i > 0 and a[i - 1] >= quiet:
+            continue
+        for j in range(i + 1, min(i + 1 + MAX_SPIKE_RUN, dx.size)):
+            if a[j] < quiet:
+                continue  # inside the excursion: flat
+            if np.sign(dx[j]) == -np.sign(h) and abs(h + dx[j]) < quiet and (j + 1 >= dx.size or a[j + 1] < quiet):
+                starts.append(i + 1)
+                sizes.append(h)
+            break
+    return np.asarray(starts, dtype=np.int64), np.asarray(sizes)
 
 
 def warn_on_damage(recording, source: str) -> None:

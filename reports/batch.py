@@ -29,9 +29,18 @@ from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
 
 __all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult", "WARNING_SEPARATOR"]
 
-COLUMNS = ["file", "subject", "posture", "method", "options", "n_epochs", "Kxx", "Kxy", "Kyx", "Kyy", "l1", "l2", "size",
-           "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_p", "curl_p_holm", "antisym_ratio", "flag",
-           "Bxx", "Bxy", "Byx", "Byy", "Mxx", "Mxy", "Myx", "Myy", "mean_coherence", "warnings", "error", "springlike_version"]
+def _entries(name: str) -> list[str]:
+    from ident.frames import matrix_entries
+
+    return [c for c, _, _ in matrix_entries(name)]
+
+
+#: The table's columns. A fit of any number of coordinates has a row: a joint's K is Kxx (dof 1, no curl),
+#: the plane's fills the x-y entries, space's the z ones and the curl vector curl_x, curl_y, curl_z too.
+COLUMNS = (["file", "subject", "posture", "method", "options", "dof", "coordinates", "n_epochs"] + _entries("K")
+           + ["l1", "l2", "l3", "size", "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_x", "curl_y", "curl_z",
+              "curl_p", "curl_p_holm", "antisym_ratio", "flag"] + _entries("B") + _entries("M")
+           + ["mean_coherence", "warnings", "error", "springlike_version"])
 #: How the warnings of one recording are joined in its row.
 WARNING_SEPARATOR = " | "
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -54,12 +63,11 @@ def holm(p: Sequence[float | None]) -> list[float | None]:
 
 
 def _posture_text(meta: dict) -> str | None:
-    p = meta.get("posture")
-    if isinstance(p, dict) and isinstance(p.get("q_deg"), list):
-        return "q = (" + ", ".join(f"{float(v):.1f}" for v in p["q_deg"]) + ") deg"
-    if isinstance(p, dict) and {"x", "y"} <= set(p):
-        return f"x = ({float(p['x']):.3f}, {float(p['y']):.3f}) m"
-    return None
+    """'q = (45.0, 90.0) deg' or 'x = (0.000, 0.450) m' (a joint: 'q = 0.152 rad'), as the summaries say it."""
+    from ident.text import posture_text
+
+    text = posture_text({"posture": meta.get("posture"), "coordinates": meta.get("coordinates", "endpoint")})
+    return text.removeprefix("posture ") or None
 
 
 def _plain_options(options: dict) -> dict:
@@ -135,15 +143,14 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
             row["error"] = f"warning (--strict): {kept[0]}"
             return row
         meta = rec.metadata
-        l1, l2 = fit.stiffness.eigenvalues
+        from ident.frames import matrix_entries, stiffness_columns
+
         row.update(subject=meta.get("subject"), posture=_posture_text(meta), n_epochs=d["n_epochs"],
-                   Kxx=d["K"][0][0], Kxy=d["K"][0][1], Kyx=d["K"][1][0], Kyy=d["K"][1][1], l1=float(l1), l2=float(l2),
-                   size=d["ellipse"]["size"], shape=d["ellipse"]["shape"],
-                   orientation_deg=d["ellipse"]["orientation_deg"], ka=d["ka"], curl=d["curl"], curl_se=d["curl_se"],
-                   curl_p=d["curl_p"], antisym_ratio=d["antisym_ratio"], flag=bool(d["heteronymous_feedback"]))
+                   **stiffness_columns(d, fit.stiffness))
+        dof = fit.stiffness.dof
         for name in ("B", "M"):  # the dynamic, frf and irf fits' viscosity and mass
             if isinstance(d.get(name), list):
-                row.update({f"{name}{a}{b}": d[name][i][j] for i, a in enumerate("xy") for j, b in enumerate("xy")})
+                row.update({c: d[name][i][j] for c, i, j in matrix_entries(name) if i < dof and j < dof})
         if "coherence" in d:  # frf: the mean multiple coherence over the fitting band, both force rows
             f_hz, coh = np.asarray(d["frequencies_hz"]), np.asarray(d["coherence"])
             band = (f_hz >= d["band_hz"][0]) & (f_hz <= d["band_hz"][1])
@@ -152,7 +159,7 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
             from matplotlib.figure import Figure
 
             from .html import figure_data_uri
-            from .plots import plot_stiffness_ellipse
+            from .plots_space import plot_stiffness_any
 
             fig = Figure(figsize=(2.4, 2.4), layout="constrained")
             if method in ("frf", "irf"):  # the nonparametric estimate itself: |Z| or h of the diagonal
@@ -160,7 +167,7 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
 
                 plot_compact(fit, fig.add_subplot())
             else:
-                plot_stiffness_ellipse(fit.stiffness, ax=fig.add_subplot(), compact=True)
+                plot_stiffness_any(fit.stiffness, ax=fig.add_subplot(), compact=True)
             row["thumbnail"] = figure_data_uri(fig, dpi=60)
     except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
         message = _without_file(str(exc).splitlines()[0] if str(exc) else "", str(path))

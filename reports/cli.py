@@ -30,6 +30,7 @@ from protocols import (
     SpringlikeWarning,
     multisine,
     parse_columns,
+    pulses,
     parse_pose_frame,
     parse_units,
     ramp_and_hold,
@@ -72,13 +73,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_path, default="springlike-demo", help="output folder (default ./springlike-demo)")
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.add_argument("--dof", type=int, choices=(1, 2, 3), default=2,
+                   help="1: an ankle-like joint, 2: the arm in the plane (default), 3: a hand in space")
 
     p = sub.add_parser("protocol", help="write a perturbation schedule a robot can replay")
     psub = p.add_subparsers(dest="protocol", required=True, parser_class=_Parser)
     rh = psub.add_parser("ramp-hold", help="ramp-and-hold steps in several directions")
-    rh.add_argument("--directions", type=_number(1, 360, integer=True), default=8, help="number of directions, evenly spaced (default 8)")
+    rh.add_argument("--dof", type=int, choices=(1, 2, 3), default=2,
+                    help="1: one joint (+ and - steps, amplitude in rad), 2: the plane (default), 3: space")
+    rh.add_argument("--directions", type=_directions, default=None,
+                    help="the plane: number of directions, evenly spaced (default 8); a joint: 2 (+ and -, default) "
+                         "or 1 (+); space: axes (the six half-axes, default), diagonals (the cube's eight) or a "
+                         "number of directions spread over the sphere (D-optimal)")
     rh.add_argument("--start-deg", type=_number(-360, 360, unit="deg"), default=0.0, help="angle of the first direction, deg")
-    rh.add_argument("--amplitude", type=_number(1e-6, 0.1, unit="m"), default=0.008, help="step amplitude, m (default 0.008)")
+    rh.add_argument("--amplitude", type=_number(1e-6, 0.5, unit="m or rad"), default=None,
+                    help="step amplitude, m (default 0.008), or rad for a joint (default 0.03)")
     rh.add_argument("--ramp", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="ramp duration, s")
     rh.add_argument("--hold", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="hold duration, s")
     rh.add_argument("--return-time", type=_number(0, 60, lo_open=True, unit="s"), default=0.1, help="return duration, s")
@@ -90,6 +99,20 @@ def build_parser() -> argparse.ArgumentParser:
     rh.add_argument("--seed", type=_seed, default=0)
     rh.add_argument("-o", "--output", type=_path, required=True, help="schedule.csv or schedule.json")
     rh.add_argument("--force", action="store_true")
+
+    pu = psub.add_parser("pulses", help="one joint: brief position pulses of alternating sign at jittered intervals")
+    pu.add_argument("--amplitude", type=_number(1e-6, 0.5, unit="rad"), default=0.03, help="pulse amplitude, rad (default 0.03)")
+    pu.add_argument("--width", type=_number(0, 10, lo_open=True, unit="s"), default=0.05, help="pulse width, s (default 0.05)")
+    pu.add_argument("--ramp", type=_number(0, 10, lo_open=True, unit="s"), default=0.01, help="ramp each way, s (default 0.01)")
+    pu.add_argument("--interval", type=_number(0, 600, lo_open=True, unit="s"), default=1.0,
+                    help="mean time between pulse onsets, s (default 1)")
+    pu.add_argument("--jitter", type=_number(0, 0.9), default=0.25, help="uniform jitter of the interval, a fraction (default 0.25)")
+    pu.add_argument("--count", type=_number(1, 100_000, integer=True), default=40, help="number of pulses (default 40)")
+    pu.add_argument("--baseline", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="quiet time before, s")
+    pu.add_argument("--rate", type=_number(1, 1e5, unit="Hz"), default=1000.0, help="sampling rate, Hz")
+    pu.add_argument("--seed", type=_seed, default=0)
+    pu.add_argument("-o", "--output", type=_path, required=True, help="schedule.csv or schedule.json")
+    pu.add_argument("--force", action="store_true")
 
     st = psub.add_parser("stochastic", help="band-limited Gaussian noise or PRBS, independent x and y")
     st.add_argument("--kind", choices=STOCHASTIC_KINDS, default="gaussian")
@@ -103,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--period", type=_number(0, 3600, lo_open=True, unit="s"), default=10.0, help="period, s (default 10)")
     ms.add_argument("--periods", type=_number(1, 1000, integer=True), default=3, help="periods at full strength (default 3)")
     for q in (st, ms):
+        q.add_argument("--dof", type=int, choices=(1, 2, 3), default=2,
+                       help="coordinates perturbed, each independently (default 2: x and y)")
         q.add_argument("--taper", type=_number(0, 600, lo_open=True, unit="s"), default=0.5, help="fade-in and fade-out, s")
         q.add_argument("--baseline", type=_number(0, 600, lo_open=True, unit="s"), default=1.0, help="quiet time before, s")
         q.add_argument("--rest", type=_number(0, 600, lo_open=True, unit="s"), default=1.0, help="quiet time after, s")
@@ -199,6 +224,20 @@ def _inputs(*paths) -> list[Path]:
     return [q for p in paths if p for q in (Path(p), sidecar_path(p))]
 
 
+def _directions(text: str):
+    """--directions: a number, or 'axes' / 'diagonals' (directions in space)."""
+    if text in ("axes", "diagonals"):
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 1 <= value <= 360:
+        raise argparse.ArgumentTypeError(f"expected an integer in [1, 360] (or axes, diagonals with --dof 3), "
+                                         f"got {text!r}")
+    return value
+
+
 def _reader_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("reader options")
     g.add_argument("--columns", help="column/field mapping, e.g. t=time_s,x=HandX,y=HandY,fx=Fx,fy=Fy")
@@ -220,6 +259,9 @@ def _reader_options(p: argparse.ArgumentParser) -> None:
                    help="MATLAB, with --rate: the time of the first sample, s (default 0)")
     g.add_argument("--arm", choices=("right", "left"), help="KINARM (C3D, exam .zip, exam_load .mat): which arm (default right)")
     g.add_argument("--onset-event", metavar="NAME", help="KINARM: the event marking each perturbation's onset")
+    g.add_argument("--dof", dest="reader_dof", type=int, choices=(1, 2, 3), default=None,
+                   help="bags and MCAP: keep this many coordinates of the pose and wrench (default: those that "
+                        "moved, 3 when the handle moved in z, else 2)")
     g.add_argument("--pose-frame", metavar="PARENT:CHILD",
                    help="bags and MCAP: the handle position as CHILD's origin in PARENT, from /tf and /tf_static")
 
@@ -230,7 +272,8 @@ def _reader_kwargs(args) -> dict:
                 start=args.start, end=args.end, force_topic=args.force_topic, pose_topic=args.pose_topic,
                 joint_topic=args.joint_topic, phase_topic=args.phase_topic, time_source=args.time_source,
                 validate_crcs=args.validate_crcs, units=args.units, pose_frame=args.pose_frame,
-                arm=args.arm, onset_event=args.onset_event, rate=args.rate, start_time=args.start_time)
+                arm=args.arm, onset_event=args.onset_event, rate=args.rate, start_time=args.start_time,
+                dof=getattr(args, "reader_dof", None))
 
 
 def _read(args, path=None):
@@ -244,7 +287,7 @@ def _read(args, path=None):
 
 
 def _cmd_demo(args) -> int:
-    result = run_demo(args.out, seed=args.seed, force=args.force)
+    result = run_demo(args.out, seed=args.seed, force=args.force, dof=args.dof)
     print(result.summary)
     print()
     print(f"Wrote {len(result.files)} files to {Path(args.out).resolve()}:")
@@ -256,17 +299,27 @@ def _cmd_demo(args) -> int:
 def _cmd_protocol(args) -> int:
     check_outputs(schedule_files(args.output), force=args.force)
     if args.protocol == "ramp-hold":
+        directions = args.directions if args.directions is not None else {1: 2, 2: 8, 3: "axes"}[args.dof]
+        if isinstance(directions, str) and args.dof != 3:
+            raise UsageError(f"--directions {directions} is a set of directions in space: give it with --dof 3")
+        amplitude = args.amplitude if args.amplitude is not None else (0.03 if args.dof == 1 else 0.008)
+        if args.dof != 1 and amplitude > 0.1:
+            raise UsageError(f"argument --amplitude: expected at most 0.1 m for a hand's steps (0.5 rad is the bound "
+                             f"for a joint's, --dof 1), got {amplitude:g}")
         schedule = ramp_and_hold(
-            args.directions, args.amplitude, ramp=args.ramp, hold=args.hold, return_time=args.return_time,
+            directions, amplitude, ramp=args.ramp, hold=args.hold, return_time=args.return_time,
             rest=args.rest, repetitions=args.repetitions, baseline=args.baseline, rate=args.rate,
-            start_deg=args.start_deg, randomize=not args.no_randomize, seed=args.seed,
+            start_deg=args.start_deg, randomize=not args.no_randomize, seed=args.seed, dof=args.dof,
         )
+    elif args.protocol == "pulses":
+        schedule = pulses(args.amplitude, width=args.width, ramp=args.ramp, interval=args.interval, jitter=args.jitter,
+                          count=args.count, baseline=args.baseline, rate=args.rate, seed=args.seed)
     elif args.protocol == "stochastic":
         schedule = stochastic(args.rms, args.bandwidth, args.duration, kind=args.kind, taper=args.taper,
-                              baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed)
+                              baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed, dof=args.dof)
     else:
         schedule = multisine(args.rms, args.f_min, args.f_max, args.period, args.periods, taper=args.taper,
-                             baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed)
+                             baseline=args.baseline, rest=args.rest, rate=args.rate, seed=args.seed, dof=args.dof)
     path = write_schedule(schedule, args.output, force=args.force)
     print(f"{path}: {schedule.n_epochs} epochs, {schedule.duration:.1f} s at {schedule.rate:g} Hz (seed {args.seed})")
     return 0
@@ -344,7 +397,10 @@ def _reader_record(args) -> dict:
     """The reader options given, for a fit's JSON and a batch row's options (provenance)."""
     names = ("columns", "force_sign", "start", "end", "schedule", "time_source", "validate_crcs", "units", "pose_frame",
              "arm", "onset_event", "rate", "start_time")
-    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+    out = {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+    if getattr(args, "reader_dof", None) is not None:
+        out["dof"] = args.reader_dof
+    return out
 
 
 def _cmd_fit(args) -> int:

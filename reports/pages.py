@@ -5,13 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from matplotlib.figure import Figure
 
+from ident.text import units_of
 from ident import (fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static,
                    posture_from_metadata)
 
 from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
+from .plots_space import plot_joint_stiffness, plot_stiffness_ellipsoid
 from .plots_impedance import plot_frf, plot_irf
 from .plots_limb import plot_cascade, plot_postures, plot_residuals, plot_stiffness_timecourse
 
@@ -41,6 +44,19 @@ def run_fit(recording, method: str = "static", **options: Any):
     raise ValueError(f"unknown method {method!r}")
 
 
+def _k_interval(fit, alpha: float):
+    """The (1 - alpha) interval of a 1x1 K from the fit's own `conf_int`, or None when it has none."""
+    conf = getattr(fit, "conf_int", None)
+    if conf is None:
+        return None
+    ci = conf(alpha)
+    ci = ci.get("K") if isinstance(ci, dict) else ci
+    if ci is None:
+        return None
+    ci = np.asarray(ci, dtype=float)
+    return (float(ci[0, 0, 0]), float(ci[0, 0, 1])) if ci.ndim == 3 else None
+
+
 def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
     """The figures of a fit's page, with captions."""
     k = fit.stiffness
@@ -51,14 +67,24 @@ def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
     ci = None
     if hasattr(fit, "curl_test"):
         p, ci = fit.curl_test(alpha)
-    caption = "Stiffness ellipse (image of the unit circle under Ks) and the curl part"
-    if ci is not None and ci[0] == ci[0]:
-        caption += f"; curl {100 * (1 - alpha):g}% CI [{ci[0]:.3g}, {ci[1]:.3g}] N/m"
-    figs.append((caption, plot_stiffness_ellipse(k, curl_ci=ci)))
-    for part in ("K", "Ks", "Ka"):
-        figs.append((f"Pincushion diagram of {part}", plot_pincushion(k, part=part)))
-    extent = 0.01
-    figs.append(("Potential of Ks over +/- 10 mm (isopotential ellipses)", plot_potential(k, extent=extent)))
+    units = units_of(fit.metadata)
+    level = f"{100 * (1 - alpha):g}%"
+    if k.dof == 1:
+        k_ci = _k_interval(fit, alpha)
+        figs.append((f"Stiffness: the torque-angle line T = -K d with its {level} interval (one joint: no curl, no "
+                     "ellipse)", plot_joint_stiffness(k, ci=k_ci, units=units, level=level)))
+    elif k.dof == 3:
+        figs.append(("Stiffness ellipsoid (the image of the unit sphere under Ks) in the x-y, x-z and y-z projections, "
+                     "with the curl vector", plot_stiffness_ellipsoid(k, unit=units["K"])))
+    else:
+        caption = "Stiffness ellipse (image of the unit circle under Ks) and the curl part"
+        if ci is not None and ci[0] == ci[0]:
+            caption += f"; curl {level} CI [{ci[0]:.3g}, {ci[1]:.3g}] N/m"
+        figs.append((caption, plot_stiffness_ellipse(k, curl_ci=ci)))
+        for part in ("K", "Ks", "Ka"):
+            figs.append((f"Pincushion diagram of {part}", plot_pincushion(k, part=part)))
+        extent = 0.01
+        figs.append(("Potential of Ks over +/- 10 mm (isopotential ellipses)", plot_potential(k, extent=extent)))
     found = posture_from_metadata(fit.metadata)
     if found is not None:
         chain, q = found

@@ -10,6 +10,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ident.stiffness import Stiffness
+from ident.text import units_of
 from synthetic.chain import PlanarChain
 
 from .plots import new_axes, plot_stiffness_ellipse
@@ -73,82 +74,118 @@ def plot_mobility(chain: PlanarChain, postures: Sequence, ax: Axes | None = None
 
 def plot_stiffness_timecourse(fit, ax: Axes | None = None, *, alpha: float = 0.05, truth=None,
                               title: str | None = None) -> Figure:
-    """K(t) of a time-varying fit with its (1 - alpha) bands; `truth` rows (t, Kxx, Kxy, Kyx, Kyy) if known."""
+    """K(t) of a time-varying fit with its (1 - alpha) bands; `truth` rows (t, then K row by row) if known."""
+    from ident.text import entry_names
+
     fig, ax = new_axes(ax, figsize=(7.0, 4.0))
     lo, hi = fit.bands(alpha)
-    for c, (name, i, j) in enumerate((("Kxx", 0, 0), ("Kxy", 0, 1), ("Kyx", 1, 0), ("Kyy", 1, 1))):
-        ax.fill_between(fit.t, lo[:, i, j], hi[:, i, j], color=f"C{c}", alpha=0.25, linewidth=0)
-        ax.plot(fit.t, fit.K_t[:, i, j], color=f"C{c}", lw=1.2, label=name)
+    d = fit.K_t.shape[1]
+    for c, (name, i, j) in enumerate(entry_names(d)):
+        ax.fill_between(fit.t, lo[:, i, j], hi[:, i, j], color=f"C{c % 10}", alpha=0.25, linewidth=0)
+        ax.plot(fit.t, fit.K_t[:, i, j], color=f"C{c % 10}", lw=1.2, label=name)
         if truth is not None:
             tr = np.asarray(truth, dtype=float)
-            ax.plot(tr[:, 0], tr[:, 1 + 2 * i + j], "--", color=f"C{c}", lw=0.8)
+            ax.plot(tr[:, 0], tr[:, 1 + d * i + j], "--", color=f"C{c % 10}", lw=0.8)
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("stiffness (N/m)")
+    ax.set_ylabel(f"stiffness ({units_of(fit.metadata)['K']})")
     ax.set_title(title or f"K(t), {fit.tv_method}, {100 * (1 - alpha):g}% bands" + (" (dashed: truth)" if truth is not None else ""))
     ax.legend(loc="best", fontsize=8, ncol=4)
     return fig
 
 
 def plot_residuals(fit, fig: Figure | None = None) -> Figure:
-    """Residual diagnostics of a static fit: residual force against epoch (time order) and against direction."""
+    """Residual diagnostics of a static fit: residual force against epoch (time order) and against direction
+    (the angle from +x in the plane, the sign of the step for a joint, the azimuth in space)."""
     fig = fig or Figure(figsize=(8.0, 3.5), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     r = fit.residuals
     d = fit.means.displacement
+    dof = d.shape[1]
+    unit = units_of(fit.metadata)["force"]
     onsets = np.array([e.onset for e in fit.means.epochs])
-    direction = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360
-    for k, name in enumerate(("x", "y")):
+    if dof == 1:
+        direction, what = np.where(d[:, 0] >= 0, 0.0, 180.0), "displacement sign (0: +, 180: -)"
+    else:
+        direction, what = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 360, (
+            "displacement direction (deg)" if dof == 2 else "displacement azimuth in x-y (deg)")
+    for k in range(dof):
+        name = "" if dof == 1 else "xyz"[k]
         ax1.plot(onsets, r[:, k], "o", ms=3, label=f"F{name}")
         ax2.plot(direction, r[:, k], "o", ms=3, label=f"F{name}")
     for ax in (ax1, ax2):
         ax.axhline(0, color="0.6", lw=0.8)
-        ax.set_ylabel("residual force (N)")
+        ax.set_ylabel(f"residual force ({unit})")
         ax.legend(fontsize=8)
     ax1.set_xlabel("epoch onset (s)")
-    ax2.set_xlabel("displacement direction (deg)")
+    ax2.set_xlabel(what)
     ax1.set_title("Residuals against time")
     ax2.set_title("Residuals against direction")
     return fig
 
 
 def plot_cascade(fit, *, alpha: float = 0.05) -> Figure:
-    """The cascade's two pathways: their stiffness ellipses and curls side by side (top), and their
-    force impulse responses to a unit displacement impulse as the fit sees it, low-passed at its cutoff
-    (bottom: one panel per entry of the 2x2; the intrinsic pathway at lag 0, the reflex at its delay)."""
+    """The cascade's two pathways: their stiffnesses side by side (top: ellipses and curls in the plane, the
+    torque-angle line for a joint, the ellipsoid's x-y projection in space), and their force impulse
+    responses to a unit displacement impulse as the fit sees it, low-passed at its cutoff (below: one panel
+    per entry of the d x d; the intrinsic pathway at lag 0, the reflex at its delay, through its low-pass when
+    it has one; a rectified reflex's response is the one to a stretching velocity)."""
     from scipy import signal
 
-    fig = Figure(figsize=(9.0, 8.0), layout="constrained")
-    grid = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1])
+    from .plots_space import plot_joint_stiffness, plot_stiffness_ellipsoid
+
+    d = fit.dof
+    units = units_of(fit.metadata)
+    fig = Figure(figsize=(9.0, 3.0 + 2.6 * d), layout="constrained")
+    grid = fig.add_gridspec(1 + d, max(d, 2), height_ratios=[1.3] + [1] * d)
     for col, kind in enumerate(("intrinsic", "reflex")):
         ax = fig.add_subplot(grid[0, col])
         K = fit.matrix("K_i" if kind == "intrinsic" else "K_r")
-        c = fit.curl_of(kind, alpha)
-        plot_stiffness_ellipse(Stiffness(K), ax, title=f"{kind} pathway" + (
-            f" (delay {1e3 * fit.delay:.0f} ms)" if kind == "reflex" else ""), curl_ci=tuple(c["curl_ci"]),
-            color="C0" if kind == "intrinsic" else "C1")
+        title = f"{kind} pathway" + (f" (delay {1e3 * fit.delay:.0f} ms)" if kind == "reflex" else "")
+        if kind == "reflex" and fit.reflex_lowpass and d == 1:
+            lp = fit.reflex_lowpass
+            title = (f"reflex pathway: delay {1e3 * fit.delay:.0f} ms, gain {fit.matrix('B_r')[0, 0]:.3g} "
+                     f"{units['B']}\nthrough a {lp['corner_hz']:.2g} Hz low-pass (no static stiffness)")
+        if d == 1:
+            plot_joint_stiffness(Stiffness(K), ax, units=units, title=title)
+        elif d == 2:
+            c = fit.curl_of(kind, alpha)
+            plot_stiffness_ellipse(Stiffness(K), ax, title=title, curl_ci=tuple(c["curl_ci"]),
+                                   color="C0" if kind == "intrinsic" else "C1")
+        else:
+            ax.remove()
+            sub = fig.add_subfigure(grid[0, col])
+            plot_stiffness_ellipsoid(Stiffness(K), sub, compact=True)
+            sub.suptitle(title + " (x-y projection)", fontsize=9)
     rate = fit.rate
     dt = 1.0 / rate
-    lags = np.arange(-0.05, max(0.12, fit.delay + 0.05), dt)
+    lags = np.arange(-0.05, max(0.12, fit.delay + 0.05) + (0.4 if fit.reflex_lowpass else 0.0), dt)
     imp = np.zeros(lags.size)
     imp[np.argmin(np.abs(lags))] = 1.0 / dt
     h = signal.sosfiltfilt(signal.butter(2, fit.cutoff, fs=rate, output="sos"), imp)
     hd, hdd = np.gradient(h, dt), np.gradient(np.gradient(h, dt), dt)
     shift = int(round(fit.delay * rate))
     late = lambda z: np.concatenate([np.zeros(shift), z[:-shift]]) if shift else z  # noqa: E731
+    reflex_v = late(hd)
+    if fit.reflex_lowpass:  # the reflex pathway's own dynamics
+        from ident.timedomain.cascade import _second_order
+
+        lp = fit.reflex_lowpass
+        reflex_v = _second_order(reflex_v[:, None], lp["corner_hz"], lp["damping"], rate)[:, 0]
     Ki, Bi, M = fit.matrix("K_i"), fit.matrix("B_i"), fit.matrix("M")
     Kr, Br = fit.matrix("K_r"), fit.matrix("B_r")
-    for i in range(2):
-        for j in range(2):
+    names = ("",) if d == 1 else "xyz"
+    for i in range(d):
+        for j in range(d):
             ax = fig.add_subplot(grid[1 + i, j])
             intrinsic = -(Ki[i, j] * h + Bi[i, j] * hd + M[i, j] * hdd) * dt
-            reflex = -(Kr[i, j] * late(h) + Br[i, j] * late(hd)) * dt
+            reflex = -(Kr[i, j] * late(h) + Br[i, j] * reflex_v) * dt
             ax.plot(1e3 * lags, intrinsic, color="C0", lw=1, label="intrinsic (left axis)")
-            ax.set_ylabel("intrinsic, N / (m s)", color="C0", fontsize=8)
+            ax.set_ylabel(f"intrinsic, {units['force']} / ({units['position']} s)", color="C0", fontsize=8)
             ax2 = ax.twinx()  # the reflex is far smaller than the inertial peak: its own scale
             ax2.plot(1e3 * lags, reflex, color="C1", lw=1.5, label="reflex (right axis)")
-            ax2.set_ylabel("reflex, N / (m s)", color="C1", fontsize=8)
+            ax2.set_ylabel(f"reflex, {units['force']} / ({units['position']} s)", color="C1", fontsize=8)
             ax.axvline(1e3 * fit.delay, color="0.6", ls=":", lw=0.8)
-            ax.set_title(f"F{'xy'[i]} per unit d{'xy'[j]} impulse", fontsize=9)
+            ax.set_title(f"F{names[i]} per unit d{names[j]} impulse", fontsize=9)
             ax.set_xlabel("lag (ms)")
             if i == 0 and j == 0:
                 ax.legend(handles=ax.get_lines()[:1] + ax2.get_lines(), fontsize=7, loc="upper right")

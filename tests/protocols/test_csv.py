@@ -173,7 +173,7 @@ def test_messages_carry_no_numpy_reprs(tmp_path, recording):
 @pytest.mark.parametrize("field, value, match", [
     ("posture", {"x": 0.0, "y": 0.4, "q_deg": [1e308, "NaN"]}, r"'posture.q_deg' must be a list of finite joint angles"),
     ("posture", {"q_deg": [45, "ninety"]}, r"'posture.q_deg' must be .*got \[45, 'ninety'\]"),
-    ("truth", {"K": [[1, 2, 3], [4, 5, 6]]}, r"'truth.K' must be a finite 2x2 matrix"),
+    ("truth", {"K": [[1, 2, 3], [4, 5, 6]]}, r"'truth.K' must be a finite 1x1, 2x2 or 3x3 matrix"),
     ("force_sign", "minus", r"'force_sign' must be 1 or -1, but got 'minus'"),
     ("link_lengths_m", [0.3, -0.33], r"'link_lengths_m' must be a list of link lengths"),
     ("sampling_rate_hz", 0, r"'sampling_rate_hz' must be a positive number"),

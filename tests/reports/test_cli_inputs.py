@@ -9,7 +9,8 @@ from .test_cli import _one_line_error
 
 @pytest.mark.parametrize("argv, match", [
     (["protocol", "ramp-hold", "--start-deg", "nan"], "--start-deg: expected a number in [-360, 360] deg, got 'nan'"),
-    (["protocol", "ramp-hold", "--amplitude", "1e300"], "--amplitude: expected a number in [1e-06, 0.1] m"),
+    (["protocol", "ramp-hold", "--amplitude", "1e300"], "--amplitude: expected a number in [1e-06, 0.5] m or rad"),
+    (["protocol", "ramp-hold", "--amplitude", "0.3"], "--amplitude: expected at most 0.1 m for a hand's steps"),
     (["protocol", "ramp-hold", "--directions", "1e8"], "--directions: expected an integer in [1, 360]"),
     (["protocol", "ramp-hold", "--repetitions", "1e8"], "--repetitions: expected an integer in [1, 1000]"),
     (["protocol", "ramp-hold", "--rate", "1e9"], "--rate: expected a number in [1, 100000] Hz"),
