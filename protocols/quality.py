@@ -7,10 +7,12 @@ and either can move K by many standard errors, so both are named in a
 DataWarning before any fit uses the data.
 
 - **Spike**: a short excursion, 1 to `MAX_SPIKE_RUN` (8) samples that jump
-  away from the signal and back: a first difference h larger than
-  `SPIKE_NOISE_RATIO` times the channel's robust first-difference scale
-  (1.4826 MAD) *and* `SPIKE_RANGE_FRACTION` of its robust range (its
-  0.5-99.5 percentile span), then a first difference back of -h within a
+  away from the signal and back: a first difference h with 2|h| (the second
+  difference a lone spike makes) larger than `SPIKE_NOISE_RATIO` times the
+  channel's robust second-difference scale (1.4826 MAD: the noise, not the
+  signal's own motion, which a first-difference scale would count) *and*
+  |h| larger than `SPIKE_RANGE_FRACTION` of its robust range (its 0.5-99.5
+  percentile span), then a first difference back of -h within a
   quarter of |h|, with every difference inside the excursion and the one on
   either side under a quarter of |h| (a lone flipped value is the run of one;
   a zeroed run of a damaged file is flat inside). A fast but genuine transient
@@ -42,9 +44,10 @@ def _spikes(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if x.size < 5:
         return np.zeros(0, np.int64), np.zeros(0)
     dx = np.diff(x)
-    scale = 1.4826 * np.median(np.abs(dx - np.median(dx)))
+    d2 = np.diff(dx)
+    scale = 1.4826 * np.median(np.abs(d2 - np.median(d2)))
     lo, hi = np.percentile(x, [0.5, 99.5])
-    limit = max(SPIKE_NOISE_RATIO * scale, SPIKE_RANGE_FRACTION * (hi - lo))
+    limit = max(0.5 * SPIKE_NOISE_RATIO * scale, SPIKE_RANGE_FRACTION * (hi - lo))
     if not limit > 0:
         return np.zeros(0, np.int64), np.zeros(0)
     a = np.abs(dx)
