@@ -1,4 +1,5 @@
-"""Nonparametric 2x2 endpoint impedance: frequency response with coherence, then K, B, M fitted to it.
+"""Nonparametric d x d impedance (d = 1, 2 or 3 coordinates; a joint's torque over its angle for d = 1):
+frequency response with coherence, then K, B, M fitted to it.
 
 A multisine is evaluated at its excited lines instead (`spectrum`, `ident.frequency.lines`); below, Welch.
 
@@ -16,13 +17,13 @@ servo feeds back into the position, so the instrumented estimate is not
 biased by that feedback (the direct one is pulled towards minus the servo's
 impedance wherever the noise moves the handle).
 
-Coherence: the multiple coherence of force row i with both displacements,
-gamma_i^2 = c^H G_dd^-1 c / G_ff,ii with c = G_df[:, i].
+Coherence: the multiple coherence of force row i with all d displacements,
+gamma_i^2 = c^H G_dd^-1 c / G_ff,ii with c = G_df[:, i] (for d = 1 the ordinary coherence), (n_f, d).
 
 Bands (Bendat & Piersol, Random Data, multiple-input/single-output random
 errors; equivalently complex least squares over the segments' DFTs): with
 n_d the equivalent number of independent averages (Welch 1967, from the
-window's overlap correlation) and q = 2 inputs,
+window's overlap correlation) and q = d inputs,
 
     Var(Z_ik) = (1 - gamma_i^2) G_ff,ii [G_dd^-1]_kk / (n_d - q),
 
@@ -48,8 +49,15 @@ weighted residual variance, s^2 = sum w r^2 / (n_b - 1), with n_b - 1 df
 (`B_df`): with Var alone the diagonal B's SEs were 1.4-1.6 times its
 errors' SD. (Scaling the real parts too gave K's diagonal an RMS standardised
 error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let the direct closed-loop
-fit's misfit hide its bias in its own SE.) `vaf`: variance of the
-force (low-passed at 1.5 x the band's top) accounted for by F0 - K d - B d' - M d''.
+fit's misfit hide its bias in its own SE.) The elements are fitted one at a
+time, so Cov(vec K) is taken diagonal (K_se^2): across rows that is exact for
+force noise independent between axes; within a row it leaves out the
+correlation that [G_dd^-1]_kl gives the estimates, near zero for inputs
+independent between axes. Each of the curl's entries pairs two rows (Kyx - Kxy;
+in space K32 - K23, K13 - K31, K21 - K12), so its variance is the two entries'
+sum, and in space only the small cross-covariances of its components are left
+out (`ident.frequency.kbm.curl_cov_of`). `vaf`: variance of the force
+(low-passed at 1.5 x the band's top) accounted for by F0 - K d - B d' - M d''.
 """
 
 from __future__ import annotations
@@ -62,19 +70,19 @@ from numpy.typing import NDArray
 from scipy import signal, stats
 
 from protocols.errors import DesignError, RecordingError
-from protocols.recording import Recording
+from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation
 from ..kinematics import filtered_kinematics
+from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
-from .kbm import KbmFitMixin
+from .kbm import KbmFitMixin, curl_cov_of
 
 __all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
 
 FRF_INSTRUMENTS = ("auto", "command", "none")
 #: 'lines': a multisine's excited lines (`ident.frequency.lines`); 'welch': averaged segments; 'auto': lines for a multisine.
 FRF_SPECTRA = ("auto", "welch", "lines")
-_CURL = np.array([0.0, -1.0, 1.0, 0.0])  # Kyx - Kxy on vec(K) row-major
 
 
 def window_moment(window: NDArray, fs: float) -> float:
@@ -100,12 +108,13 @@ def welch_dof(window: NDArray, step: int, n_segments: int) -> float:
 
 @dataclass(frozen=True, eq=False)
 class FrfFit(KbmFitMixin):
-    """Z(jw) with coherence and bands, and K, B, M fitted to it over `band_hz`."""
+    """Z(jw) (d x d) with coherence and bands, and K, B, M fitted to it over `band_hz`. (`dof` is the df of
+    the bands' variance estimate; the number of coordinates is `n_coordinates`.)"""
 
     frequencies_hz: NDArray[np.float64]
-    impedance: NDArray[np.complex128]  # (n_f, 2, 2)
-    impedance_var: NDArray[np.float64]  # (n_f, 2, 2): E|Z^ - Z|^2
-    coherence: NDArray[np.float64]  # (n_f, 2)
+    impedance: NDArray[np.complex128]  # (n_f, d, d)
+    impedance_var: NDArray[np.float64]  # (n_f, d, d): E|Z^ - Z|^2
+    coherence: NDArray[np.float64]  # (n_f, d): each force row's multiple coherence
     dof: float  # 2 (n_d - q): the real df of the variance estimate
     band_hz: tuple[float, float]
     param_df: float
@@ -122,8 +131,12 @@ class FrfFit(KbmFitMixin):
     def test_df(self) -> float:
         return self.param_df
 
+    @property
+    def B_test_df(self) -> float:
+        return self.B_df
+
     def bands(self, alpha: float = 0.05) -> tuple[NDArray, NDArray]:
-        """|Z| -/+ the radius of the (1 - alpha) confidence disc of each element, (n_f, 2, 2) each."""
+        """|Z| -/+ the radius of the (1 - alpha) confidence disc of each element, (n_f, d, d) each."""
         r = np.sqrt(self.impedance_var * stats.f.ppf(1 - alpha, 2, self.dof))
         mag = np.abs(self.impedance)
         return np.maximum(mag - r, 0.0), mag + r
@@ -151,7 +164,7 @@ class FrfFit(KbmFitMixin):
         import dataclasses
 
         from ..inference import satterthwaite_sum_df
-        from .kbm import kbm_minus
+        from .kbm import curl_df_minus, kbm_minus
 
         if self.frequencies_hz.shape != empty.frequencies_hz.shape or not np.allclose(self.frequencies_hz,
                                                                                        empty.frequencies_hz):
@@ -159,7 +172,7 @@ class FrfFit(KbmFitMixin):
                               "and sampling rate")
         dof = float(satterthwaite_sum_df(np.median(self.impedance_var), self.dof, np.median(empty.impedance_var),
                                          empty.dof))
-        pdf = float(satterthwaite_sum_df(self.curl_se**2, self.param_df, empty.curl_se**2, empty.param_df))
+        pdf = curl_df_minus(self, self.param_df, empty, empty.param_df)
         bdf = float(satterthwaite_sum_df(np.median(self.B_se**2), self.B_df, np.median(empty.B_se**2), empty.B_df))
         return dataclasses.replace(
             self, impedance=self.impedance - empty.impedance, impedance_var=self.impedance_var + empty.impedance_var,
@@ -170,20 +183,30 @@ class FrfFit(KbmFitMixin):
         """This fit with a handle of `mass` kg removed from M and Z (`ident.robot.remove_handle_mass`)."""
         import dataclasses
 
+        eye = np.eye(self.n_coordinates)
         w2 = (2 * np.pi * self.frequencies_hz) ** 2
-        return dataclasses.replace(self, M=self.M - mass * np.eye(2), metadata={**self.metadata, "handle_mass_kg": mass},
-                                   impedance=self.impedance + w2[:, None, None] * mass * np.eye(2))
+        return dataclasses.replace(self, M=self.M - mass * eye, metadata={**self.metadata, "handle_mass_kg": mass},
+                                   impedance=self.impedance + w2[:, None, None] * mass * eye)
+
+    def coherence_text(self) -> str:
+        """'coherence in the band: x a-b, y c-d[, z e-f]' (each force row's range), or '... a-b' for d = 1."""
+        sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
+        coh = self.coherence[sel] if sel.any() else self.coherence
+        ranges = [f"{coh[:, i].min():.2f}-{coh[:, i].max():.2f}" for i in range(coh.shape[1])]
+        if len(ranges) == 1:
+            return f"coherence in the band {ranges[0]}"
+        return "coherence in the band: " + ", ".join(f"{a} {r}" for a, r in zip(AXES, ranges))
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
-        sel = (self.frequencies_hz >= self.band_hz[0]) & (self.frequencies_hz <= self.band_hz[1])
         how = (f"excited lines of {self.n_averages:.0f} periods" if self.spectrum == "lines" else
                f"Welch, {self.n_averages:.1f} equivalent averages")
-        lines = [f"springlike frequency-response fit: {self.source}",
-                 f"{how}; instrument: {self.instrument}; "
+        unit = units_of(self.coordinates)
+        lines = [self._kbm_head("frequency-response"),
+                 f"Z = -F/D in {unit['K']} ({self.n_coordinates} x {self.n_coordinates}); {how}; "
+                 f"instrument: {self.instrument}; "
                  f"K, B, M fitted over {self.band_hz[0]:g}-{self.band_hz[1]:g} Hz; VAF {self.vaf:.1f} %",
-                 f"coherence in the band: x {self.coherence[sel, 0].min():.2f}-{self.coherence[sel, 0].max():.2f}, "
-                 f"y {self.coherence[sel, 1].min():.2f}-{self.coherence[sel, 1].max():.2f}", ""]
-        return "\n".join(lines + self._kbm_lines(alpha))
+                 self.coherence_text(), f"covariance: {self._cov_text()}", ""]
+        return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
 
 
 #: Welch segments transformed together: bounds the working memory to a few times this many segments' samples.
@@ -218,7 +241,8 @@ def _cross_spectra(x, fs: float, nperseg: int, noverlap: int, window: str):
 
 def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5, window: str = "hann",
             band: tuple[float, float] = (0.5, 10.0), instrument: str = "auto", spectrum: str = "auto") -> FrfFit:
-    """2x2 impedance of a recording by Welch cross-spectra, and K, B, M fitted to it (module docstring).
+    """d x d impedance of a recording (d = `recording.dof`) by Welch cross-spectra, or at a multisine's lines,
+    and K, B, M fitted to it (module docstring).
 
     Parameters
     ----------
@@ -272,15 +296,17 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     noverlap = int(round(overlap * nperseg))
     # each segment is detrended, so the channels need no mean removed first (and are not copied)
     channels = [recording.position, recording.force] + ([recording.commanded] if use == "command" else [])
-    freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window)  # d 0:2, f 2:4, command 4:6
-    G_dd, G_df, G_ff = G[:, 0:2, 0:2], G[:, 0:2, 2:4], G[:, 2:4, 2:4]
+    d = recording.position.shape[1]
+    pos, frc, cmd = slice(0, d), slice(d, 2 * d), slice(2 * d, 3 * d)
+    freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window)  # displacement, force, command: d each
+    G_dd, G_df, G_ff = G[:, pos, pos], G[:, pos, frc], G[:, frc, frc]
     keep = freqs > 0
     freqs, G_dd, G_df, G_ff = freqs[keep], G_dd[keep], G_df[keep], G_ff[keep]
     step = nperseg - noverlap
     n_seg = 1 + (n - nperseg) // step
     n_d = welch_dof(signal.get_window(window, nperseg), step, n_seg)
     if use == "command":
-        G_rd, G_rf, G_rr = G[keep, 4:6, 0:2], G[keep, 4:6, 2:4], G[keep, 4:6, 4:6]
+        G_rd, G_rf, G_rr = G[keep, cmd, pos], G[keep, cmd, frc], G[keep, cmd, cmd]
         Zt = -np.linalg.solve(G_rd, G_rf)
         ref, cross = G_rr, G_rf
         # Var of the IV estimate: residual force power times [G_rd^-1 G_rr G_rd^-H]_kk / (n_d - q)
@@ -299,7 +325,7 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     # residual force power per row, E|F_i + sum_k Z_ik D_k|^2, from the spectra and the estimate
     resid = np.maximum(power + 2 * np.einsum("fik,fki->fi", Z, G_df.conj()).real
                        + np.einsum("fik,fkl,fil->fi", Z.conj(), G_dd, Z).real, 0.0)
-    q = 2
+    q = d
     if n_d <= q + 1:
         raise RecordingError(f"{src}: {n_d:.1f} equivalent averages; at least 4 are needed (a longer record)")
     var = resid[:, :, None] * np.einsum("fkk->fk", gain)[:, None, :] / (n_d - q)
@@ -321,10 +347,10 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     X[: f_b.size, 0] = 1.0
     X[f_b.size :, 1] = two_pi * f_b + two_pi * m2 * rho
     X[: f_b.size, 2] = -(two_pi**2) * (f_b**2 + m2 + 2 * m2 * f_b * rho)
-    est = np.zeros((3, 2, 2))
-    cov = np.zeros((3, 3, 2, 2))
-    for i in range(2):
-        for k in range(2):
+    est = np.zeros((3, d, d))
+    cov = np.zeros((3, 3, d, d))
+    for i in range(d):
+        for k in range(d):
             y = np.concatenate([Z[in_band, i, k].real, Z[in_band, i, k].imag])
             wt = np.tile(2.0 / np.maximum(var[in_band, i, k], 1e-300), 2)
             xtw = X.T * wt
@@ -336,10 +362,10 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
             cov[:, :, i, k] = c * np.outer(scale, scale)
     K, B, M = est
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
-    curl_se = float(np.sqrt(cov[0, 0, 1, 0] + cov[0, 0, 0, 1]))  # the rows' estimates are independent here
+    curl_cov = curl_cov_of(np.diag(cov[0, 0].reshape(-1)))  # elements fitted one at a time (module docstring)
     vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * hi_hz, 0.45 * fs))
     return FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
-                  band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_se=curl_se,
+                  band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_cov=curl_cov,
                   param_df=dof, B_df=float(f_b.size - 1), instrument=use, vaf=vaf, source=src,
                   n_averages=float(n_d),
                   metadata=dict(recording.metadata))
@@ -350,12 +376,13 @@ def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use
     if band[1] > recording.rate / 2:
         raise DesignError(f"invalid value for the 'band' parameter: the band must lie below {recording.rate / 2:g} Hz")
     li = line_impedance(recording, lines, src)
-    (K, B, M), (K_se, B_se, M_se), curl_se, df = fit_lines_kbm(li["own"], band, li["quiet"], src)
+    (K, B, M), (K_se, B_se, M_se), df = fit_lines_kbm(li["own"], band, li["quiet"], src)
     vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * band[1], 0.45 * recording.rate))
     return FrfFit(frequencies_hz=li["frequencies"], impedance=li["impedance"], impedance_var=li["variance"],
                   coherence=li["coherence"], dof=2.0 * NOISE_BINS, band_hz=band, K=K, K_se=K_se, B=B, B_se=B_se, M=M,
-                  M_se=M_se, curl_se=curl_se, param_df=df, B_df=df, instrument=use, vaf=vaf, source=src,
-                  n_averages=float(li["periods"]), spectrum="lines", metadata=dict(recording.metadata))
+                  M_se=M_se, curl_cov=curl_cov_of(np.diag(K_se.reshape(-1) ** 2)), param_df=df, B_df=df,
+                  instrument=use, vaf=vaf, source=src, n_averages=float(li["periods"]), spectrum="lines",
+                  metadata=dict(recording.metadata))
 
 
 def _vaf(recording: Recording, K, B, M, *, cutoff: float) -> float:

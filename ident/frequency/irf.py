@@ -1,4 +1,4 @@
-"""Two-sided 2x2 impulse response of the endpoint impedance, and K, B, M from its moments.
+"""Two-sided d x d impulse response of the impedance (d = 1, 2 or 3 coordinates), and K, B, M from its moments.
 
 Model (Kearney & Hunter; REKLAB's ``irf``): F_i(t) = F0_i - sum_k sum_tau h_ik(tau) d_k(t - tau) dt over
 lags tau = -L..L, so that Z(jw) = sum_tau h(tau) e^(-jw tau) dt is the impedance (Z = K + jwB - w^2 M for
@@ -7,7 +7,7 @@ decimated to `rate` Hz, which leaves the linear model exact.
 
 Solution: least squares on the lagged displacements with a pseudo-inverse of reduced rank: the
 singular values of the (centred, scaled) design are taken in decreasing order and the rank r minimises
-Rissanen's MDL, n log(RSS_r / n) + r log n, summed over both force rows (the rows share the design).
+Rissanen's MDL, n log(RSS_r / n) + r log n, summed over the d force rows (the rows share the design).
 Directions of the design that the perturbation does not excite (frequencies above its band) are left
 out, which is what keeps the estimate from amplifying noise there.
 
@@ -32,8 +32,10 @@ command, K and B
 are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
 (the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
 errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
-(`ident.hac.hac_auto`), as in the dynamic fit; bounds on h are +/- t quantiles at its df. `vaf`: the
-variance of the (filtered) force accounted for by the IRF, %.
+(`ident.hac.hac_auto`), as in the dynamic fit; bounds on h are +/- t quantiles at its df. The moments are
+linear in the IRF, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
+3 x 3 in space) is its contrasts' (`ident.frequency.kbm.curl_cov_of`). `vaf`: the variance of the
+(filtered) force accounted for by the IRF, %.
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ from protocols.recording import Recording
 from ..checks import check_excitation
 from ..kinematics import instrument_band
 from ..hac import conditional_hac, hac_auto
-from .kbm import KbmFitMixin
+from ..text import units_of
+from .kbm import KbmFitMixin, curl_cov_of
 
 __all__ = ["IrfFit", "fit_irf", "mdl_rank", "IRF_INSTRUMENTS"]
 
@@ -67,7 +70,7 @@ def mdl_rank(rss: NDArray[np.float64], n: int) -> int:
 @dataclass(frozen=True, eq=False)
 class IrfFit(KbmFitMixin):
     lags_s: NDArray[np.float64]  # (n_lag,)
-    h: NDArray[np.float64]  # (n_lag, 2, 2): h[:, i, k], N/m/s
+    h: NDArray[np.float64]  # (n_lag, d, d): h[:, i, k], N/m/s (N m/rad/s for a joint)
     h_se: NDArray[np.float64]
     df: float
     rank: int
@@ -90,9 +93,7 @@ class IrfFit(KbmFitMixin):
     def to_dict(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> dict[str, Any]:
         lo, hi = self.bounds(alpha)
         return {**self._kbm_dict(alpha, min_ratio),
-                "cov_type": (f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
-                             "conditional on them" if self.instrument == "command" else
-                             f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC"),
+                "cov_type": self._cov_text(),
                 "instrument": self.instrument,
                 "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
                 "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
@@ -101,13 +102,12 @@ class IrfFit(KbmFitMixin):
         """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
         import dataclasses
 
-        from ..inference import satterthwaite_sum_df
-        from .kbm import kbm_minus
+        from .kbm import curl_df_minus, kbm_minus
 
         if self.lags_s.shape != empty.lags_s.shape or not np.allclose(self.lags_s, empty.lags_s):
             raise DesignError("the calibration's lags differ from the subject's; use the same --max-lag and "
                               "sampling rate")
-        df = float(satterthwaite_sum_df(self.curl_se**2, self.df, empty.curl_se**2, empty.df))
+        df = curl_df_minus(self, self.df, empty, empty.df)
         return dataclasses.replace(self, h=self.h - empty.h, h_se=np.hypot(self.h_se, empty.h_se), df=df,
                                    metadata={**self.metadata, "calibration": empty.source}, **kbm_minus(self, empty))
 
@@ -115,14 +115,22 @@ class IrfFit(KbmFitMixin):
         """M without a handle of `mass` kg (from the IRF's second moment; h keeps the handle's m delta'')."""
         import dataclasses
 
-        return dataclasses.replace(self, M=self.M - mass * np.eye(2), metadata={**self.metadata, "handle_mass_kg": mass})
+        return dataclasses.replace(self, M=self.M - mass * np.eye(self.n_coordinates),
+                                   metadata={**self.metadata, "handle_mass_kg": mass})
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
-        lines = [f"springlike impulse-response fit: {self.source}",
-                 f"lags {1e3 * self.lags_s[0]:g} to {1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
+        d = self.n_coordinates
+        lines = [self._kbm_head("impulse-response"),
+                 f"h ({d} x {d}, ({units_of(self.coordinates)['K']})/s), lags {1e3 * self.lags_s[0]:g} to "
+                 f"{1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
                  f"{self.rank} (MDL); instrument: {self.instrument}; VAF {self.vaf:.1f} %; K, B, M from the IRF's "
-                 "moments", ""]
-        return "\n".join(lines + self._kbm_lines(alpha))
+                 "moments", f"covariance: {self._cov_text()}", ""]
+        return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
+
+    def _cov_text(self) -> str:
+        return (f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
+                "conditional on them" if self.instrument == "command" else
+                f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC")
 
 
 def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
@@ -131,13 +139,13 @@ def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
 
     Sandwich: coef = A y with A = V_r S^-1 U_r^T; the scores are U_r[t] times each row's residual.
     """
-    m = y_c.shape[0]
+    m, d = y_c.shape
     pinv_rows = Vt[:rank].T / s[:rank]  # (p, r): coef = pinv_rows @ (U_r^T y)
-    coef_s = pinv_rows @ proj[:rank]  # (p, 2)
+    coef_s = pinv_rows @ proj[:rank]  # (p, d)
     resid = y_c - Xs @ coef_s
-    hac = hac_auto(np.hstack([U[:, :rank] * resid[:, [0]], U[:, :rank] * resid[:, [1]]]))  # (m, 2r)
-    A = np.kron(np.eye(2), pinv_rows)  # (2p, 2r) acting on [row x; row y]
-    unscale = np.tile(1.0 / scale, 2)
+    hac = hac_auto(np.hstack([U[:, :rank] * resid[:, [i]] for i in range(d)]))  # (m, d r)
+    A = np.kron(np.eye(d), pinv_rows)  # (d p, d r) acting on [row x; row y; ...]
+    unscale = np.tile(1.0 / scale, d)
     cov = (A @ hac.meat @ A.T * m / (m - rank)) * np.outer(unscale, unscale)
     return coef_s / scale[:, None], cov, resid, hac
 
@@ -150,7 +158,7 @@ MIN_FIRST_STAGE_F = 10.0
 def _iv_solution(Xs, Zs, y_c, scale):
     """The IRF instrumented by the lagged command's principal directions (module docstring): (coef, covariance
     of vec(coef) with row x's coefficients first, residuals, the HAC, rank)."""
-    m = y_c.shape[0]
+    m, d = y_c.shape
     U, sv, Vt = np.linalg.svd(Zs, full_matrices=False)
     proj = U.T @ y_c
     rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
@@ -159,20 +167,21 @@ def _iv_solution(Xs, Zs, y_c, scale):
     first = Xs - U @ (U.T @ Xs)
     noise = float(np.sqrt(np.mean(first**2)))
     strong = int(np.sum(sv >= np.sqrt(MIN_FIRST_STAGE_F) * noise))
-    rank = min(mdl_rank(rss, 2 * m), max(strong, 1))
+    rank = min(mdl_rank(rss, d * m), max(strong, 1))
     Ur, Vr = U[:, :rank], Vt[:rank].T
     a_inv = np.linalg.inv(Ur.T @ Xs @ Vr)
     coef_s = Vr @ (a_inv @ proj[:rank])
     resid = y_c - Xs @ coef_s
     hac = conditional_hac(Ur, resid)
-    T = np.kron(np.eye(2), Vr @ a_inv)
-    unscale = np.tile(1.0 / scale, 2)
+    T = np.kron(np.eye(d), Vr @ a_inv)
+    unscale = np.tile(1.0 / scale, d)
     cov = (T @ hac.meat @ T.T) * np.outer(unscale, unscale)
     return coef_s / scale[:, None], cov, resid, hac, rank
 
 
 def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0, instrument: str = "auto") -> IrfFit:
-    """Two-sided 2x2 IRF of the impedance, lags -`max_lag`..`max_lag` s at `rate` Hz (module docstring).
+    """Two-sided d x d IRF of the impedance (d = `recording.dof`), lags -`max_lag`..`max_lag` s at `rate` Hz
+    (module docstring).
 
     `instrument`: 'command' (the commanded position instruments the measured one; the default 'auto' when
     the recording has it) or 'none' (least squares on the measured displacement).
@@ -200,16 +209,17 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     both = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)[::step]
     trim = int(np.ceil(0.1 * fs))
     both = both[trim:-trim]
-    d, f = both[:, :2] - both[:, :2].mean(axis=0), both[:, 2:4]
+    nd = recording.position.shape[1]
+    d, f = both[:, :nd] - both[:, :nd].mean(axis=0), both[:, nd : 2 * nd]
     n_lag = int(round(max_lag * fs))
     lags = np.arange(-n_lag, n_lag + 1)
     m = d.shape[0] - 2 * n_lag
-    p = 2 * lags.size
+    p = nd * lags.size
     if m < 10 * (p + 1):
         raise RecordingError(f"{src}: {m} samples at {fs:g} Hz are too few for a +/- {1e3 * max_lag:g} ms IRF "
                              f"({p} lags; at least {10 * (p + 1)} samples)")
     # X[t, (k, j)] = d_k(t - lag_j), t over the samples with every lag inside the record
-    cols = [d[n_lag - lag : n_lag - lag + m, k] for k in range(2) for lag in lags]
+    cols = [d[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags]
     X = np.column_stack(cols)
     y = f[n_lag : n_lag + m]
     X = X - X.mean(axis=0)
@@ -217,20 +227,20 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     scale = np.sqrt(np.mean(X**2, axis=0))
     Xs = X / scale
     if use_iv:
-        c = both[:, 4:6] - both[:, 4:6].mean(axis=0)
-        Z = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(2) for lag in lags])
+        c = both[:, 2 * nd : 3 * nd] - both[:, 2 * nd : 3 * nd].mean(axis=0)
+        Z = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
         coef, cov, resid, hac, r = _iv_solution(Xs, (Z - Z.mean(axis=0)) / scale, y_c, scale)
         coef_full, cov_full = coef, cov  # K and B from the rank-r IRF too (module docstring)
     else:
         U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
-        proj = U.T @ y_c  # (p, 2)
+        proj = U.T @ y_c  # (p, d)
         rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
-        r = mdl_rank(rss, 2 * m)
+        r = mdl_rank(rss, nd * m)
         coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
         coef_full, cov_full, _, _ = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, p)
     dt = 1.0 / fs
-    h = -(coef / dt).T.reshape(2, 2, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
-    h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(2, 2, lags.size).transpose(2, 0, 1)
+    h = -(coef / dt).T.reshape(nd, nd, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
+    h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(nd, nd, lags.size).transpose(2, 0, 1)
     tau = lags * dt
     # K and B come from the moments of the full-rank least-squares IRF: the rank truncation that cleans h
     # biases its low-frequency moments (K's diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full
@@ -240,18 +250,17 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     mom = {"K": -np.ones_like(tau), "B": tau, "M": -(tau**2) / 2}  # times coef (note h dt = -coef)
     est, se = {}, {}
     for name, wts in mom.items():
-        L = np.zeros((4, 2 * p))
-        for i in range(2):
-            for k in range(2):
-                L[2 * i + k, i * p + k * lags.size : i * p + (k + 1) * lags.size] = wts
+        L = np.zeros((nd * nd, nd * p))  # row nd i + k: the (i, k) entry (vec K row-major)
+        for i in range(nd):
+            for k in range(nd):
+                L[nd * i + k, i * p + k * lags.size : i * p + (k + 1) * lags.size] = wts
         c_use, cov_use = (coef, cov) if name == "M" else (coef_full, cov_full)
         vals = L @ c_use.T.reshape(-1)
         cv = L @ cov_use @ L.T
-        est[name], se[name] = vals.reshape(2, 2), np.sqrt(np.clip(np.diag(cv), 0.0, None)).reshape(2, 2)
+        est[name], se[name] = vals.reshape(nd, nd), np.sqrt(np.clip(np.diag(cv), 0.0, None)).reshape(nd, nd)
         if name == "K":
-            c = np.array([0.0, -1.0, 1.0, 0.0])
-            curl_se = float(np.sqrt(max(float(c @ cv @ c), 0.0)))
+            curl_cov = curl_cov_of(cv)
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
     return IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
-                  M=est["M"], M_se=se["M"], curl_se=curl_se, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
+                  M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
                   n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")

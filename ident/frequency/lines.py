@@ -1,13 +1,14 @@
-"""The 2x2 impedance of a multisine recording at its excited lines.
+"""The d x d impedance (d = 1, 2 or 3) of a multisine recording at its excited lines.
 
-The project's multisine excites x on the odd and y on the even harmonics of 1/T
-(`protocols.multisine`), so each line measures one column of Z: at an x line k,
+The project's multisine gives each axis its own harmonics of 1/T (`protocols.multisine`: axis j the k with
+k mod d = (j + 1) mod d; in the plane x the odd and y the even ones, for one coordinate every one), so each
+line measures one column of Z: at a line k of axis a,
 
-    F_k = -Z_x(f_k) D_x,k - Z_y(f_k) D_y,k + N_k,
+    F_k = -Z_a(f_k) D_a,k - sum_(b != a) Z_b(f_k) D_b,k + N_k,
 
-with D_y,k only noise or what a compliant servo lets the force move. The x column is
-Z_x(f_k) = -(F_k + Z~_y(f_k) D_y,k) / D_x,k, where Z~_y is the y column linearly interpolated from the
-neighbouring y lines (two passes: the first without the correction). The DFT is taken over the whole
+with D_b,k only noise or what a compliant servo lets the force move. The a column is
+Z_a(f_k) = -(F_k + sum_b Z~_b(f_k) D_b,k) / D_a,k, where Z~_b is the b column linearly interpolated from the
+neighbouring b lines (two passes: the first without the correction). The DFT is taken over the whole
 periods at full strength (`phase == "hold"`), so a line falls on one bin and nothing leaks between lines;
 at a line the command's ratio cancels, so the command as instrument gives the same estimate.
 
@@ -17,9 +18,9 @@ power of force row i at a line is the mean |R_i|^2 over its `NOISE_BINS` nearest
 with 2 `NOISE_BINS` real df. A measured element has Var = sigma_i^2 / |D_a,k|^2 (first order; for a
 circular complex error the mean of 1 / (D + n) is 1 / D while |n| < |D|, so the ratio is unbiased), an
 interpolated one w_l^2 Var_l + w_r^2 Var_r; both give the F(2, 2 `NOISE_BINS`) discs of `FrfFit.bands`.
-Linear interpolation errs by |Z''| h^2 / 8 at the midpoint (h the line spacing of the other axis), 0.6 N/m
+Linear interpolation errs by |Z''| h^2 / 8 at the midpoint (h the line spacing of the other axis, d / T), 0.6 N/m
 for M = 1.5 kg and 0.1 Hz lines. Coherence of row i at a line: 1 - sigma_i^2 / |F_i,k|^2, the share of the
-force at that frequency that the displacements explain.
+force at that frequency that the displacements explain (the multiple coherence of that row), (n_lines, d).
 
 `NOISE_BINS` is 24 (48 df): with 8, the noise powers' own scatter made the mean |Z^ - Z|^2 / Var 1.14
 (nu / (nu - 2) for nu = 16) and the parametric SEs 10-30 % short (z RMS 1.15-1.29 over 100 records at
@@ -27,7 +28,9 @@ force at that frequency that the displacements explain.
 
 Parametric fit: each element from its measured column only (independent lines, circular errors), by
 weighted least squares of Z = K + jwB - w^2 M on the real and imaginary parts with weights 2 / Var;
-Cov = (X^T W X)^-1, whose df are the real df of the noise bins behind the band's lines.
+Cov = (X^T W X)^-1, whose df are the real df of the noise bins behind the band's lines. The elements'
+estimates are independent (a column's rows carry independent force noise, a row's columns other lines),
+so Cov(vec K) is diagonal.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocols.errors import DesignError, RecordingError
-from protocols.recording import Recording
+from protocols.recording import AXES, Recording
 
 __all__ = ["multisine_lines", "NOISE_BINS"]
 
@@ -47,19 +50,23 @@ NOISE_BINS = 24
 
 
 def multisine_lines(recording: Recording) -> dict[str, Any] | None:
-    """The multisine's period and excited frequencies (Hz) per axis from the recording's protocol
-    metadata, or None when the recording is not a multisine."""
+    """The multisine's period and excited frequencies (Hz) per axis ('x', 'y', 'z': the recording's d axes,
+    listed under 'axes') from the recording's protocol metadata, or None when the recording is not a
+    multisine (of as many axes as the recording)."""
     proto = recording.metadata.get("protocol") if isinstance(recording.metadata, dict) else None
     if not isinstance(proto, dict) or proto.get("protocol") != "multisine":
         return None
+    axes = AXES[: recording.position.shape[1]]
     try:
         freqs = proto["frequencies_hz"]
-        out = {"period": float(proto["period_s"]), "x": np.asarray(freqs["x"], dtype=float),
-               "y": np.asarray(freqs["y"], dtype=float), "start": float(proto.get("baseline_s", 0.0))
+        if set(freqs) != set(axes):
+            return None
+        out = {"period": float(proto["period_s"]), "axes": axes, "start": float(proto.get("baseline_s", 0.0))
                + float(proto.get("taper_s", 0.0))}
+        out.update({a: np.asarray(freqs[a], dtype=float).reshape(-1) for a in axes})
     except (KeyError, TypeError, ValueError):
         return None
-    return out if out["x"].size >= 2 and out["y"].size >= 2 and out["period"] > 0 else None
+    return out if all(out[a].size >= 2 for a in axes) and out["period"] > 0 else None
 
 
 def _full_strength(recording: Recording, lines: dict, src: str) -> tuple[int, int, int]:
@@ -84,7 +91,7 @@ def _full_strength(recording: Recording, lines: dict, src: str) -> tuple[int, in
 
 
 def _interp(f_to: NDArray, f_from: NDArray, values: NDArray) -> NDArray:
-    """Complex linear interpolation of values (n_from, 2) at f_to, clamped at the ends."""
+    """Complex linear interpolation of values (n_from, d) at f_to, clamped at the ends."""
     return np.stack([np.interp(f_to, f_from, values[:, i].real) + 1j * np.interp(f_to, f_from, values[:, i].imag)
                      for i in range(values.shape[1])], axis=1)
 
@@ -101,56 +108,62 @@ def line_impedance(recording: Recording, lines: dict, src: str) -> dict[str, Any
     """Z, its variance and the coherence at the lines (module docstring), and each column's own
     measurements (frequency, Z column, variance) for the parametric fit."""
     start, n_per, periods = _full_strength(recording, lines, src)
+    axes = lines["axes"]
+    d = len(axes)
     seg = slice(start, start + n_per * periods)
-    d = recording.position[seg] - recording.position[seg].mean(axis=0)
+    disp = recording.position[seg] - recording.position[seg].mean(axis=0)
     f = recording.force[seg] - recording.force[seg].mean(axis=0)
-    D, F = np.fft.rfft(d, axis=0), np.fft.rfft(f, axis=0)
+    D, F = np.fft.rfft(disp, axis=0), np.fft.rfft(f, axis=0)
     n_bins = D.shape[0]
     freq_of = lambda b: b / (periods * lines["period"])  # noqa: E731
-    bins = {a: np.round(lines[a] * lines["period"]).astype(int) * periods for a in "xy"}
+    bins = {a: np.round(lines[a] * lines["period"]).astype(int) * periods for a in axes}
     if any(np.any(b >= n_bins - 1) or np.any(b < 1) for b in bins.values()):
         raise DesignError(f"{src}: the multisine's lines lie outside the recording's band")
     excited = np.zeros(n_bins, dtype=bool)
     excited[0] = True
-    excited[bins["x"]] = excited[bins["y"]] = True
-    fq = {a: freq_of(bins[a]) for a in "xy"}
-    col = {a: -F[bins[a]] / D[bins[a], i][:, None] for i, a in enumerate("xy")}
-    for _ in range(2):  # the other column's force at each line, from its interpolation
-        col = {a: -(F[bins[a]] + _interp(fq[a], fq[o], col[o]) * D[bins[a], j][:, None]) / D[bins[a], i][:, None]
-               for (i, a), (j, o) in (((0, "x"), (1, "y")), ((1, "y"), (0, "x")))}
+    for a in axes:
+        excited[bins[a]] = True
+    fq = {a: freq_of(bins[a]) for a in axes}
+    col = {a: -F[bins[a]] / D[bins[a], i][:, None] for i, a in enumerate(axes)}
+    for _ in range(2 if d > 1 else 0):  # the other columns' force at each line, from their interpolation
+        col = {a: -(F[bins[a]] + sum(_interp(fq[a], fq[o], col[o]) * D[bins[a], j][:, None]
+                                     for j, o in enumerate(axes) if o != a)) / D[bins[a], i][:, None]
+               for i, a in enumerate(axes)}
     # noise power per force row at every bin, from the nearest non-excited bins' residuals
     quiet = np.flatnonzero(~excited)
     if quiet.size < NOISE_BINS:
         raise RecordingError(f"{src}: too few bins between the multisine's lines to measure its noise")
     fj = freq_of(quiet)
-    resid = F[quiet] + _interp(fj, fq["x"], col["x"]) * D[quiet, 0][:, None] + _interp(fj, fq["y"], col["y"]) * D[quiet, 1][:, None]
+    resid = F[quiet] + sum(_interp(fj, fq[a], col[a]) * D[quiet, j][:, None] for j, a in enumerate(axes))
     power = np.abs(resid) ** 2
 
     def noise_at(b: NDArray) -> tuple[NDArray, NDArray]:
         near = np.argsort(np.abs(quiet[None, :] - b[:, None]), axis=1, kind="stable")[:, :NOISE_BINS]
-        return power[near].mean(axis=1), near  # (len(b), 2)
+        return power[near].mean(axis=1), near  # (len(b), d)
 
     own = {}
-    for i, a in enumerate("xy"):
+    for i, a in enumerate(axes):
         sig, near = noise_at(bins[a])
         own[a] = (fq[a], col[a], sig / np.abs(D[bins[a], i])[:, None] ** 2, near, np.abs(F[bins[a]]) ** 2, sig)
-    lo_f, hi_f = max(fq["x"][0], fq["y"][0]), min(fq["x"][-1], fq["y"][-1])
+    lo_f, hi_f = max(fq[a][0] for a in axes), min(fq[a][-1] for a in axes)
     rows = []
-    for i, a in enumerate("xy"):
-        o, j = ("y", 1) if a == "x" else ("x", 0)
+    for i, a in enumerate(axes):
         keep = (fq[a] >= lo_f) & (fq[a] <= hi_f)
         f_a = fq[a][keep]
-        left, w_l, w_r = _weights(f_a, fq[o])
-        z = np.zeros((f_a.size, 2, 2), dtype=complex)
-        var = np.zeros((f_a.size, 2, 2))
+        z = np.zeros((f_a.size, d, d), dtype=complex)
+        var = np.zeros((f_a.size, d, d))
         z[:, :, i] = col[a][keep]
         var[:, :, i] = own[a][2][keep]
-        z[:, :, j] = _interp(f_a, fq[o], col[o])
-        var[:, :, j] = w_l[:, None] ** 2 * own[o][2][left] + w_r[:, None] ** 2 * own[o][2][left + 1]
+        for j, o in enumerate(axes):
+            if o == a:
+                continue
+            left, w_l, w_r = _weights(f_a, fq[o])
+            z[:, :, j] = _interp(f_a, fq[o], col[o])
+            var[:, :, j] = w_l[:, None] ** 2 * own[o][2][left] + w_r[:, None] ** 2 * own[o][2][left + 1]
         coh = np.clip(1.0 - own[a][5][keep] / np.maximum(own[a][4][keep], np.finfo(float).tiny), 0.0, 1.0)
         rows.append((f_a, z, var, coh))
     f_all = np.concatenate([r[0] for r in rows])
-    order = np.argsort(f_all)
+    order = np.argsort(f_all, kind="stable")
     return {"frequencies": f_all[order], "impedance": np.concatenate([r[1] for r in rows])[order],
             "variance": np.concatenate([r[2] for r in rows])[order],
             "coherence": np.concatenate([r[3] for r in rows])[order], "own": own, "periods": periods,
@@ -158,11 +171,13 @@ def line_impedance(recording: Recording, lines: dict, src: str) -> dict[str, Any
 
 
 def fit_lines_kbm(own: dict, band: tuple[float, float], quiet: NDArray, src: str):
-    """K, B, M (2, 2) each with SEs, and the df, from each column's measured lines in the band."""
-    est, se = np.zeros((3, 2, 2)), np.zeros((3, 2, 2))
-    cov_k = np.zeros((2, 2))
+    """K, B, M (d, d) each with SEs, and the df, from each column's measured lines in the band (the
+    elements' estimates are independent: module docstring)."""
+    axes = list(own)
+    d = len(axes)
+    est, se = np.zeros((3, d, d)), np.zeros((3, d, d))
     used = set()
-    for a_idx, a in enumerate("xy"):
+    for a_idx, a in enumerate(axes):
         f_a, col, var, near, _, _ = own[a]
         sel = (f_a >= band[0]) & (f_a <= band[1])
         if sel.sum() < 3:
@@ -172,11 +187,10 @@ def fit_lines_kbm(own: dict, band: tuple[float, float], quiet: NDArray, src: str
         w = 2 * np.pi * f_a[sel]
         X = np.zeros((2 * w.size, 3))
         X[: w.size, 0], X[: w.size, 2], X[w.size :, 1] = 1.0, -(w**2), w
-        for i in range(2):
+        for i in range(d):
             y = np.concatenate([col[sel, i].real, col[sel, i].imag])
             wt = np.tile(2.0 / np.maximum(var[sel, i], 1e-300), 2)
             c = np.linalg.inv((X.T * wt) @ X)
             est[:, i, a_idx] = c @ ((X.T * wt) @ y)
             se[:, i, a_idx] = np.sqrt(np.diag(c))
-            cov_k[i, a_idx] = c[0, 0]
-    return est, se, float(np.sqrt(cov_k[0, 1] + cov_k[1, 0])), float(2 * len(used))
+    return est, se, float(2 * len(used))
