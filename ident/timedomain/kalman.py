@@ -5,12 +5,14 @@ differentiated as in `ident.timedomain.dynamic`, thinned to `rate` Hz):
 
     z_k = H_k theta_k + e_k,      theta_k = theta_{k-1} + w_k,
 
-with theta = (F0, K, B, M) (14 entries, row-major), H_k the regressors
-(1, -d, -v, -a) of each force row, w_k ~ N(0, Q dt) and e_k the measurement
-noise. Q is diagonal with one variance per parameter group: K diagonal, K
-off-diagonal, B and F0 (each q_g^2 times the square of the group's scale from
-the time-invariant fit, so q_g is a fractional change per sqrt(s)); M is held
-constant. A group at the lower bound `Q_FLOOR` is, to the filter, constant.
+with theta = (F0, K, B, M) (d + 3 d^2 entries, row-major, for d = 1, 2 or 3
+coordinates: 14 in the plane), H_k the regressors (1, -d, -v, -a) of each of
+the d force rows, w_k ~ N(0, Q dt) and e_k the measurement noise. Q is
+diagonal with one variance per parameter group: K diagonal, K off-diagonal
+(none for d = 1), B and F0 (each q_g^2 times the square of the group's scale
+from the time-invariant fit, the RMS of its entries ||.||_F / d, so q_g is a
+fractional change per sqrt(s)); M is held constant. A group at the lower
+bound `Q_FLOOR` is, to the filter, constant.
 
 Steps:
 
@@ -22,8 +24,9 @@ Steps:
    the smoother itself are not used: the random walk absorbs part of the
    low-frequency noise, and the whitened noise then stays coloured; its bands
    were 2x too wide in our tests.)
-2. Maximum likelihood. The 2x2 covariance R of u_k (two log SDs and atanh of
-   the correlation) and the four log q_g maximise the prediction-error
+2. Maximum likelihood. The d x d covariance R of u_k (d log SDs and the atanh
+   of the d (d - 1) / 2 canonical partial correlations, which keep R positive
+   definite; in the plane the one correlation) and the log q_g maximise the prediction-error
    log-likelihood, by Levenberg-damped Newton steps on finite-difference
    derivatives; the filter is batched over the parameter sets of one step
    (`kalman_loglik`, Joseph-form updates). Then each drifting group faces a
@@ -52,10 +55,12 @@ from protocols.recording import Recording
 from ..kinematics import MAX_NOISE_SHARE, encoder_noise_sd, filtered_kinematics
 from .dynamic import fit_dynamic
 from ..hac import MAX_VAR_EIGENVALUE, _var_fit
+from ..stiffness import CURL_CONTRASTS
 
-__all__ = ["fit_kalman", "kalman_loglik", "PROCESS_NOISE_GROUPS", "Q_FLOOR", "MAX_AR_ORDER"]
+__all__ = ["fit_kalman", "kalman_loglik", "PROCESS_NOISE_GROUPS", "process_noise_groups", "Q_FLOOR", "MAX_AR_ORDER"]
 
-#: Parameter groups that drift, each with its own process noise; M is constant.
+#: Parameter groups that drift, each with its own process noise; M is constant. For one coordinate
+#: (d = 1) there is no "K_offdiagonal" (`process_noise_groups`).
 PROCESS_NOISE_GROUPS = ("K_diagonal", "K_offdiagonal", "B", "F0")
 #: Bounds on each q_g (fractional change per sqrt(s)).
 Q_FLOOR, Q_CEIL = 1e-4, 3.0
@@ -65,18 +70,47 @@ DRIFT_LR = 5.411894431054342
 LOCAL_WINDOW_S = 4.0
 #: Highest VAR order tried for the pre-whitening of the measurement noise.
 MAX_AR_ORDER = 10
-_GROUP_INDEX = {"K_diagonal": [2, 5], "K_offdiagonal": [3, 4], "B": [6, 7, 8, 9], "F0": [0, 1]}
+
+
+def process_noise_groups(d: int) -> dict[str, list[int]]:
+    """The drifting groups of d coordinates and their entries in theta = (F0, vec K, vec B, vec M):
+    {'K_diagonal': [2, 5], 'K_offdiagonal': [3, 4], 'B': [6, 7, 8, 9], 'F0': [0, 1]} in the plane."""
+    k = [d + i * d + j for i in range(d) for j in range(d)]
+    groups = {"K_diagonal": [k[i * d + i] for i in range(d)],
+              "K_offdiagonal": [k[i * d + j] for i in range(d) for j in range(d) if i != j],
+              "B": list(range(d + d * d, d + 2 * d * d)), "F0": list(range(d))}
+    return {name: groups[name] for name in PROCESS_NOISE_GROUPS if groups[name]}
+
+
+def _n_state(d: int) -> int:
+    return d + 3 * d * d
+
+
+def _dof_of(n: int) -> int:
+    """d from the state's size d + 3 d^2."""
+    return {_n_state(d): d for d in (1, 2, 3)}[n]
 
 
 def kalman_loglik(z: NDArray, H: NDArray, q_var: NDArray, R: NDArray, x0: NDArray, p0: NDArray) -> NDArray:
     """Prediction-error log-likelihoods of random-walk models, batched over parameter sets.
 
-    z (m, 2) and H (m, 2, n) are shared; q_var (b, n) are the per-step process
-    variances and R (b, 2, 2) the measurement covariances of b models. Returns (b,).
+    z (m, d) and H (m, d, n) are shared; q_var (b, n) are the per-step process
+    variances and R (b, d, d) the measurement covariances of b models. Returns (b,).
     Equal to filterpy's summed `log_likelihood` (tested).
     """
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # an indefinite S gives nan: -inf
         return _loglik(z, H, q_var, R, x0, p0)
+
+
+def _logdet(S: NDArray) -> NDArray:
+    """log det of a batch of d x d covariances (nan where one is not positive definite)."""
+    d = S.shape[-1]
+    if d == 1:
+        return np.log(S[:, 0, 0])
+    if d == 2:
+        return np.log(S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0])
+    sign, logdet = np.linalg.slogdet(S)
+    return np.where(sign > 0, logdet, np.nan)
 
 
 def _loglik(z, H, q_var, R, x0, p0):
@@ -86,23 +120,22 @@ def _loglik(z, H, q_var, R, x0, p0):
     Q = np.zeros((b, n, n))
     Q[:, np.arange(n), np.arange(n)] = q_var
     ll = np.zeros(b)
-    Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, 2)
+    Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, d)
     eye = np.eye(n)
     for k in range(z.shape[0]):
         P += Q
-        PH = P @ Ht[k]  # (b, n, 2)
-        S = H[k] @ PH + R  # (b, 2, 2)
+        PH = P @ Ht[k]  # (b, n, d)
+        S = H[k] @ PH + R  # (b, d, d)
         Si = np.linalg.inv(S)
-        e = z[k][:, None] - H[k] @ x  # (b, 2, 1)
-        G = PH @ Si  # (b, n, 2)
-        ll -= 0.5 * (np.log(S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0])
-                     + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
+        e = z[k][:, None] - H[k] @ x  # (b, d, 1)
+        G = PH @ Si  # (b, n, d)
+        ll -= 0.5 * (_logdet(S) + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
         x += G @ e
         # Joseph form: P = (I - G H) P (I - G H)' + G R G', which stays positive definite when one
         # update shrinks P by orders of magnitude (the short form lost it at the optimum in our tests)
         A = eye - G @ H[k]
         P = A @ P @ np.transpose(A, (0, 2, 1)) + G @ R @ np.transpose(G, (0, 2, 1))
-    return ll - z.shape[0] * np.log(2 * np.pi)
+    return ll - 0.5 * z.shape[1] * z.shape[0] * np.log(2 * np.pi)
 
 
 def _local_residuals(z: NDArray, H: NDArray, window: int) -> NDArray:
@@ -116,16 +149,16 @@ def _local_residuals(z: NDArray, H: NDArray, window: int) -> NDArray:
     edges = np.linspace(0, m, max(1, m // window) + 1).astype(int)
     for lo, hi in zip(edges[:-1], edges[1:]):
         tau = np.linspace(-1.0, 1.0, hi - lo)[:, None, None]
-        X = np.concatenate([H[lo:hi], tau * H[lo:hi]], axis=2).reshape(2 * (hi - lo), -1)
+        X = np.concatenate([H[lo:hi], tau * H[lo:hi]], axis=2).reshape(z.shape[1] * (hi - lo), -1)
         y = z[lo:hi].reshape(-1)
-        out[lo:hi] = (y - X @ np.linalg.lstsq(X, y, rcond=None)[0]).reshape(-1, 2)
+        out[lo:hi] = (y - X @ np.linalg.lstsq(X, y, rcond=None)[0]).reshape(-1, z.shape[1])
     return out
 
 
 def _ar_order(resid: NDArray):
     """VAR(p) model of the residuals, A(L) e = u, order 0..`MAX_AR_ORDER` by BIC: (order, [A_1..A_p])."""
     best = (np.inf, 0, [])
-    m = resid.shape[0]
+    m, d = resid.shape
     n_eff = m - MAX_AR_ORDER
     for order in range(0, MAX_AR_ORDER + 1):
         mats: list = []
@@ -135,26 +168,67 @@ def _ar_order(resid: NDArray):
             if radius >= MAX_VAR_EIGENVALUE:
                 continue
         v = v[-n_eff:]
-        bic = np.linalg.slogdet(v.T @ v / n_eff)[1] + np.log(n_eff) * 4 * order / n_eff
+        bic = np.linalg.slogdet(v.T @ v / n_eff)[1] + np.log(n_eff) * d * d * order / n_eff
         if bic < best[0]:
             best = (bic, order, mats)
     return best[1], best[2]
 
 
+def _correlation(z: NDArray) -> NDArray:
+    """Correlation matrices (b, d, d) from canonical partial correlations z (b, d (d - 1) / 2) in (-1, 1),
+    (z_10, z_20, z_21, ...): C = L L' with L[i, j] = z_ij sqrt(1 - sum_(k<j) L[i, k]^2) below the
+    diagonal; positive definite for any z, and C[1, 0] = z_10 (in the plane, the correlation)."""
+    b, d = z.shape[0], _n_corr_dof(z.shape[1])
+    L = np.zeros((b, d, d))
+    L[:, 0, 0] = 1.0
+    c = 0
+    for i in range(1, d):
+        for j in range(i):
+            L[:, i, j] = z[:, c] * np.sqrt(1.0 - np.sum(L[:, i, :j] ** 2, axis=1))
+            c += 1
+        L[:, i, i] = np.sqrt(np.clip(1.0 - np.sum(L[:, i, :i] ** 2, axis=1), 0.0, None))
+    C = L @ np.transpose(L, (0, 2, 1))
+    C[:, np.arange(d), np.arange(d)] = 1.0
+    return C
+
+
+def _n_corr_dof(n_corr: int) -> int:
+    return {0: 1, 1: 2, 3: 3}[n_corr]
+
+
+def _partial_correlations(corr: NDArray) -> NDArray:
+    """The inverse of `_correlation` for one correlation matrix: its canonical partial correlations."""
+    d = corr.shape[0]
+    L = np.zeros((d, d))
+    out = []
+    for i in range(d):
+        for j in range(i):
+            L[i, j] = (corr[j, i] - L[i, :j] @ L[j, :j]) / L[j, j]  # the upper triangle, as np.corrcoef's [0, 1]
+            out.append(L[i, j] / np.sqrt(max(1.0 - float(L[i, :j] @ L[i, :j]), 1e-300)))
+        L[i, i] = np.sqrt(max(1.0 - float(L[i, :i] @ L[i, :i]), 1e-300))
+    return np.array(out)
+
+
 def _unpack(theta: NDArray, block: NDArray, dt: float, fixed_q: float | None):
-    """theta (b, 7), or (b, 3) with `fixed_q`: (log q_g..., log sd_x, log sd_y, atanh rho) ->
-    per-step process variances (b, n), R (b, 2, 2) and q (b, 4)."""
+    """theta (b, G + d + d (d - 1) / 2), without the G log q_g with `fixed_q`: (log q_g..., log sd of each
+    force row, atanh of the partial correlations) -> per-step process variances (b, n), R (b, d, d) and q (b, G).
+    In the plane (b, 7): (log q_g x 4, log sd_x, log sd_y, atanh rho)."""
     b = theta.shape[0]
-    q = np.exp(theta[:, :4]) if fixed_q is None else np.full((b, 4), fixed_q)
-    noise = theta[:, -3:]
+    d = _dof_of(block.size)
+    groups = process_noise_groups(d)
+    n_groups = len(groups)
+    q = np.exp(theta[:, :n_groups]) if fixed_q is None else np.full((b, n_groups), fixed_q)
+    noise = theta[:, theta.shape[1] - d - d * (d - 1) // 2 :]
     q_var = np.zeros((b, block.size))
-    for g, name in enumerate(PROCESS_NOISE_GROUPS):
-        idx = _GROUP_INDEX[name]
+    for g, idx in enumerate(groups.values()):
         q_var[:, idx] = (q[:, g : g + 1] * block[idx]) ** 2 * dt
-    sx, sy, rho = np.exp(noise[:, 0]), np.exp(noise[:, 1]), np.tanh(noise[:, 2])
-    R = np.empty((b, 2, 2))
-    R[:, 0, 0], R[:, 1, 1] = sx * sx, sy * sy
-    R[:, 0, 1] = R[:, 1, 0] = rho * sx * sy
+    sd = np.exp(noise[:, :d])
+    corr = _correlation(np.tanh(noise[:, d:]))
+    R = np.empty((b, d, d))
+    for i in range(d):
+        R[:, i, i] = sd[:, i] * sd[:, i]
+        for j in range(i + 1, d):
+            R[:, i, j] = R[:, j, i] = corr[:, i, j] * sd[:, i] * sd[:, j]
     return q_var, R, q
 
 
@@ -212,7 +286,7 @@ def _prune(z, H, x0, p0, block, dt, theta, loglik, lower, upper):
     re-estimated.
     """
     floor = np.log(Q_FLOOR)
-    free = [g for g in range(4) if theta[g] > floor + 1e-6]
+    free = [g for g in range(len(process_noise_groups(_dof_of(block.size)))) if theta[g] > floor + 1e-6]
     if not free:
         return theta, loglik
     pts = np.repeat(theta[None], len(free), axis=0)
@@ -234,7 +308,7 @@ def _smooth(z, H, q_var, R, x0, p0):
     from filterpy.kalman import KalmanFilter
 
     n = x0.size
-    kf = KalmanFilter(dim_x=n, dim_z=2)
+    kf = KalmanFilter(dim_x=n, dim_z=z.shape[1])
     kf.x, kf.P, kf.F = x0.copy(), p0.copy(), np.eye(n)
     kf.Q, kf.R = np.diag(q_var), R.copy()
     xs, ps, _, _ = kf.batch_filter(z, Hs=list(H))
@@ -267,19 +341,20 @@ def _noise_cov(ps: NDArray, gains: NDArray, info: NDArray) -> NDArray:
 
 
 def _regressors(d, v, a):
-    """H (m, 2, 14): each force row's (1, -d, -v, -a) against (F0, K, B, M) in row-major order."""
-    m = d.shape[0]
-    H = np.zeros((m, 2, 14))
-    for row in range(2):
+    """H (m, n_d, n_d + 3 n_d^2): each of the n_d force rows' (1, -d, -v, -a) against (F0, K, B, M) in
+    row-major order ((m, 2, 14) in the plane)."""
+    m, n_d = d.shape
+    H = np.zeros((m, n_d, _n_state(n_d)))
+    for row in range(n_d):
         H[:, row, row] = 1.0
-        H[:, row, 2 + 2 * row : 4 + 2 * row] = -d
-        H[:, row, 6 + 2 * row : 8 + 2 * row] = -v
-        H[:, row, 10 + 2 * row : 12 + 2 * row] = -a
+        for block, x in enumerate((d, v, a)):
+            start = n_d + block * n_d * n_d + n_d * row
+            H[:, row, start : start + n_d] = -x
     return H
 
 
 def _whiten_with(x: NDArray, mats: list) -> NDArray:
-    """Apply A(L) = I - sum_j A_j L^j along axis 0 of x (m, 2, ...); drops the first p instants."""
+    """Apply A(L) = I - sum_j A_j L^j along axis 0 of x (m, d, ...); drops the first p instants."""
     p, m = len(mats), x.shape[0]
     out = x[p:].copy()
     for j, A in enumerate(mats, start=1):
@@ -305,7 +380,7 @@ def _eiv_correction(recording: Recording, idx, cutoff, mats, Ht, R, sc, n_rep: i
         noise = rng.standard_normal(recording.position.shape) * sd
         xn, vn, an, _ = filtered_kinematics(recording.t, noise, None, cutoff=cutoff, at=idx)
         Hn = _regressors(xn - xn.mean(axis=0), vn, an) * sc
-        Hn[:, 0, 0] = Hn[:, 1, 1] = 0.0  # the constant column carries no noise
+        Hn[:, np.arange(Hn.shape[1]), np.arange(Hn.shape[1])] = 0.0  # the constant columns carry no noise
         Hn = _whiten_with(Hn, mats) if mats else Hn
         N += np.einsum("mji,jk,mkl->il", Hn, Ri, Hn) / n_rep
     share = float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(A, N)))))
@@ -314,7 +389,9 @@ def _eiv_correction(recording: Recording, idx, cutoff, mats, Ht, R, sc, n_rep: i
 
 def fit_kalman(recording: Recording, *, process_noise: float | None = None, cutoff: float = 30.0,
                rate: float = 100.0, whiten: bool = True):
-    """K(t), B(t) of one recording by a random-walk Kalman filter and RTS smoother (module docstring).
+    """K(t), B(t) of one recording of d = 1, 2 or 3 coordinates by a random-walk Kalman filter and RTS
+    smoother (module docstring); K(t) is (m, d, d), and for d > 1 the result holds the curl's covariance
+    at each instant.
 
     Parameters
     ----------
@@ -342,28 +419,33 @@ def fit_kalman(recording: Recording, *, process_noise: float | None = None, cuto
                              "expected at least 50)")
     xf, v, a, z = filtered_kinematics(recording.t, recording.position, recording.force, cutoff=cutoff, at=idx)
     d = xf - xf.mean(axis=0)
-    m = idx.size
+    m, dof = idx.size, d.shape[1]
+    n, sizes = _n_state(dof), [dof, dof * dof, dof * dof, dof * dof]
     H = _regressors(d, v, a)
-    x0 = np.concatenate([np.zeros(2), base.K.ravel(), base.B.ravel(), base.M.ravel()])
-    x0[:2] = np.mean(z + d @ base.K.T + v @ base.B.T + a @ base.M.T, axis=0)
-    scale = [max(float(np.std(z)), 1e-6), max(np.linalg.norm(base.K) / 2, 1e-6),
-             max(np.linalg.norm(base.B) / 2, 1e-6), max(np.linalg.norm(base.M) / 2, 1e-6)]
+    x0 = np.concatenate([np.zeros(dof), base.K.ravel(), base.B.ravel(), base.M.ravel()])
+    x0[:dof] = np.mean(z + d @ base.K.T + v @ base.B.T + a @ base.M.T, axis=0)
+    # each group's scale: the RMS of its entries, ||.||_F / d (the force's SD for F0)
+    scale = [max(float(np.std(z)), 1e-6), max(np.linalg.norm(base.K) / dof, 1e-6),
+             max(np.linalg.norm(base.B) / dof, 1e-6), max(np.linalg.norm(base.M) / dof, 1e-6)]
     # the state in units of each group's scale, so the prior covariance is I and the filter well conditioned
-    sc = np.repeat(scale, [2, 4, 4, 4])
-    block = np.repeat([1.0, 1.0, 1.0, 0.0], [2, 4, 4, 4])  # M does not drift
+    sc = np.repeat(scale, sizes)
+    block = np.repeat([1.0, 1.0, 1.0, 0.0], sizes)  # M does not drift
     # the noise model: a VAR of residuals of local fits with parameters linear in time over `LOCAL_WINDOW_S` windows
     resid = _local_residuals(z, H, max(int(round(LOCAL_WINDOW_S / (step / recording.rate))), 100))
-    H, x0, p0 = H * sc, x0 / sc, np.eye(14)
+    H, x0, p0 = H * sc, x0 / sc, np.eye(n)
     dt = step / recording.rate
     order, mats = _ar_order(resid) if whiten else (0, [])
     zt, Ht = (_whiten_with(z, mats), _whiten_with(H, mats)) if order else (z, H)
     white = _whiten_with(resid, mats) if order else resid
-    sd, rho = np.std(white, axis=0), np.corrcoef(white.T)[0, 1]
-    noise0 = np.array([np.log(sd[0]), np.log(sd[1]), np.arctanh(np.clip(rho, -0.95, 0.95))])
-    q0 = [] if process_noise is not None else [np.log(0.01)] * 4
-    # noise SDs from e^-3 to e^2 times the local fits' residuals'
-    lower = np.concatenate([[np.log(Q_FLOOR)] * len(q0), noise0[:2] - 3, [-3.0]])
-    upper = np.concatenate([[np.log(Q_CEIL)] * len(q0), noise0[:2] + 2, [3.0]])
+    sd, corr = np.std(white, axis=0), np.atleast_2d(np.corrcoef(white.T))
+    np.fill_diagonal(corr, 1.0)
+    noise0 = np.concatenate([np.log(sd), np.arctanh(np.clip(_partial_correlations(corr), -0.95, 0.95))])
+    groups = process_noise_groups(dof)
+    q0 = [] if process_noise is not None else [np.log(0.01)] * len(groups)
+    # noise SDs from e^-3 to e^2 times the local fits' residuals'; atanh of the partial correlations in [-3, 3]
+    n_corr = dof * (dof - 1) // 2
+    lower = np.concatenate([[np.log(Q_FLOOR)] * len(q0), noise0[:dof] - 3, [-3.0] * n_corr])
+    upper = np.concatenate([[np.log(Q_CEIL)] * len(q0), noise0[:dof] + 2, [3.0] * n_corr])
     theta, loglik = _maximise(zt, Ht, x0, p0, block, dt, process_noise, np.concatenate([q0, noise0]), lower, upper)
     if process_noise is None:
         theta, loglik = _prune(zt, Ht, x0, p0, block, dt, theta, loglik, lower, upper)
@@ -379,12 +461,16 @@ def fit_kalman(recording: Recording, *, process_noise: float | None = None, cuto
                           f"information at a {cutoff:g} Hz cutoff (at most {MAX_NOISE_SHARE:.0%}); lower --cutoff")
     xs = (xs @ C.T) * sc
     ps = (C @ ps @ C.T) * np.outer(sc, sc)
-    groups = {name: float(q[0, g]) for g, name in enumerate(PROCESS_NOISE_GROUPS)}
+    q_groups = {name: float(q[0, g]) for g, name in enumerate(groups)}
     sd = np.sqrt(np.clip(np.einsum("mii->mi", ps), 0, None))
-    return TimeVaryingFit(t=recording.t[idx], K_t=xs[:, 2:6].reshape(m, 2, 2), K_t_se=sd[:, 2:6].reshape(m, 2, 2),
-                          B_t=xs[:, 6:10].reshape(m, 2, 2), B_t_se=sd[:, 6:10].reshape(m, 2, 2), tv_method="kalman",
-                          source=recording.source, process_noise=max(groups.values()),
+    k_sl, b_sl = slice(dof, dof + dof * dof), slice(dof + dof * dof, dof + 2 * dof * dof)
+    contrasts = CURL_CONTRASTS[dof]  # on vec K: the curl's covariance at each instant (none for d = 1)
+    curl_cov = None if dof == 1 else np.einsum("ci,mij,dj->mcd", contrasts, ps[:, k_sl, k_sl], contrasts)
+    return TimeVaryingFit(t=recording.t[idx], K_t=xs[:, k_sl].reshape(m, dof, dof),
+                          K_t_se=sd[:, k_sl].reshape(m, dof, dof), B_t=xs[:, b_sl].reshape(m, dof, dof),
+                          B_t_se=sd[:, b_sl].reshape(m, dof, dof), tv_method="kalman", curl_t_cov=curl_cov,
+                          source=recording.source, process_noise=max(q_groups.values()),
                           log_likelihoods={"maximum": float(loglik)},
                           n_epochs=len(recording.epochs) if recording.phase is not None else 0,
-                          metadata=dict(recording.metadata), process_noise_groups=groups,
+                          metadata=dict(recording.metadata), process_noise_groups=q_groups,
                           measurement_cov=R[0], whitening_order=order, eiv_correction=share)
