@@ -7,38 +7,67 @@ from pathlib import Path
 
 import numpy as np
 
-from ident.design import (NoiseModel, compare_protocols, default_candidates, optimal_directions, power,
-                          predict_static, repetitions_needed)
+from ident.design import (NoiseModel, compare_protocols, default_candidates, dynamic_power, optimal_directions,
+                          power, predict_dynamic, predict_static, repetitions_needed)
 from ident.stiffness import Stiffness
+from ident.text import ONE_COORDINATE, units_of
 from protocols import SpringlikeError, atomic_path, check_outputs, ramp_and_hold, read_schedule, to_jsonable, write_text
 
 __all__ = ["run_design", "run_cascade_design", "load_stiffness"]
 
 
 def load_stiffness(path: str | None, *, only_k: bool = False) -> np.ndarray:
-    """K from {"K": ...}, from a subject file (its true K; not when `only_k`), or the demo arm's K when `path` is None."""
+    """K from {"K": ...}, from a subject file (its true K; not when `only_k`), or the demo arm's K when `path` is None.
+    K is 1x1 (a joint), 2x2 (the plane) or 3x3 (space)."""
+    return _read_stiffness(path, only_k=only_k)[0]
+
+
+def _read_stiffness(path: str | None, *, only_k: bool = False) -> tuple[np.ndarray, str]:
+    """(K, coordinates) of `load_stiffness`: 'joint' for a 1x1 K unless the file says 'endpoint'."""
     from synthetic import LinearSubject, Subject
 
     if path is None:
-        return LinearSubject.from_arm(np.radians([45.0, 90.0])).K
+        return LinearSubject.from_arm(np.radians([45.0, 90.0])).K, "endpoint"
     try:
         obj = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SpringlikeError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SpringlikeError(f"{path}: not valid JSON ({exc})") from None
-    if isinstance(obj, dict) and set(obj) == {"K"}:
-        K = np.asarray(obj["K"], dtype=float) if isinstance(obj["K"], list) else None
-        if K is None or K.shape != (2, 2) or not np.all(np.isfinite(K)):
-            raise SpringlikeError(f"{path}: 'K' must be a finite 2x2 matrix (N/m)")
-        return K
+    if isinstance(obj, dict) and "K" in obj and set(obj) <= {"K", "coordinates"}:
+        K = _square(obj["K"]) if isinstance(obj["K"], list) else None
+        if K is None:
+            raise SpringlikeError(f"{path}: 'K' must be a finite 1x1, 2x2 or 3x3 matrix (N m/rad for a joint, N/m "
+                                  "for the plane or space)")
+        coords = obj.get("coordinates", "joint" if K.shape[0] == 1 else "endpoint")
+        if coords not in ("endpoint", "joint") or (coords == "joint" and K.shape[0] != 1):
+            raise SpringlikeError(f"{path}: 'coordinates' must be 'endpoint', or 'joint' with a 1x1 K, but got "
+                                  f"{coords!r} with a {K.shape[0]}x{K.shape[0]} K")
+        return K, coords
     if only_k:
         raise SpringlikeError(f"{path}: expected {{\"K\": [[Kxx, Kxy], [Kyx, Kyy]]}} (N/m)")
     try:
         subject = Subject.from_dict(obj)
     except SpringlikeError as exc:
         raise SpringlikeError(f"{path}: {exc}") from None
-    return np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K)
+    K = _square(np.asarray(subject.endpoint_stiffness() if hasattr(subject, "endpoint_stiffness") else subject.K,
+                           dtype=float).tolist())
+    if K is None:
+        raise SpringlikeError(f"{path}: the subject's K is not a finite 1x1, 2x2 or 3x3 matrix")
+    return K, getattr(subject, "coordinates", "joint" if K.shape[0] == 1 else "endpoint")
+
+
+def _square(value) -> np.ndarray | None:
+    """A finite d x d array (d = 1, 2, 3) from nested lists (a number is 1x1), else None."""
+    try:
+        K = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if K.ndim == 0:
+        K = K.reshape(1, 1)
+    if K.ndim != 2 or K.shape[0] != K.shape[1] or K.shape[0] not in (1, 2, 3) or not np.all(np.isfinite(K)):
+        return None
+    return K
 
 
 #: A design estimated to take longer than this shows a progress bar (on a terminal), s.
@@ -104,6 +133,9 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
             raise SpringlikeError("--reflex-stiffness is the nominal reflex of --estimate-delay; with the delay given "
                                   "the reflex's values do not change the prediction")
         reflex = load_stiffness(args.reflex_stiffness, only_k=True)
+        if reflex.shape != (2, 2):
+            raise SpringlikeError(f"{args.reflex_stiffness}: the reflex K of --cascade must be 2x2 (N/m), but it is "
+                                  f"{reflex.shape[0]}x{reflex.shape[0]}")
         curl = Stiffness(reflex).curl
         if curl == 0:
             raise SpringlikeError(f"{args.reflex_stiffness}: the reflex K has no curl (Kyx = Kxy), so there is no power to predict")
@@ -160,62 +192,113 @@ def run_cascade_design(args, K: np.ndarray, noise) -> int:
     return 0
 
 
+def _ramp_name(d: int, directions, amplitude: float, reps: int) -> str:
+    if d == 1:
+        return f"{'+/- steps' if directions == 2 else '+ steps'} x {reps} reps, {amplitude:g} rad"
+    what = {"axes": "6 axes", "diagonals": "8 diagonals"}.get(directions, f"{directions} directions")
+    return f"{what} x {reps} reps, {1e3 * amplitude:g} mm"
+
+
+def _noise_text(args, u: dict) -> str:
+    colour = "white" if args.force_bandwidth is None else f"{args.force_bandwidth:g} Hz"
+    if u["position"] == "rad":
+        return (f"torque noise {args.force_noise:g} {u['force']} ({colour}), encoder {args.position_noise:g} rad, "
+                f"stiffness CV {args.stiffness_cv:g}")
+    return (f"force noise {args.force_noise:g} N ({colour}), encoder {1e6 * args.position_noise:g} um, "
+            f"stiffness CV {args.stiffness_cv:g}")
+
+
 def run_design(args) -> int:
     check_outputs([args.json_out, args.plot], inputs=[p for p in (args.stiffness, args.protocol, args.reflex_stiffness) if p],
                   force=args.force)
     if not args.alpha < args.power:
         raise SpringlikeError(f"--power {args.power:g} must be above --alpha {args.alpha:g}: a test detects no "
                               "effect with probability alpha, so a smaller power asks for nothing")
-    K = load_stiffness(args.stiffness)
+    K, coords = _read_stiffness(args.stiffness)
+    d = K.shape[0]
+    u = units_of(coords)
     if not np.linalg.norm((K + K.T) / 2) > 0:
         raise SpringlikeError(f"{args.stiffness or 'the stiffness'}: K's symmetric part is zero; the curl ratio to "
                               "detect is relative to ||Ks||, so give a K with a non-zero spring-like part")
     noise = NoiseModel(force_rms=args.force_noise, force_bandwidth=args.force_bandwidth,
                        position_rms=args.position_noise, stiffness_cv=args.stiffness_cv)
     if args.cascade:
+        if d != 2:
+            raise SpringlikeError(f"--cascade designs the plane's intrinsic and reflex pathways: give a 2x2 K "
+                                  f"({args.stiffness} holds a {d}x{d} one)")
         return run_cascade_design(args, K, noise)
     if args.max_seconds is not None:
         raise SpringlikeError("--max-seconds bounds the simulated fits of --cascade; the other designs are computed, "
                               "not simulated")
+    if args.optimal and d != 2:
+        raise SpringlikeError(f"--optimal designs directions in the plane (a 2x2 K); {args.stiffness} holds a {d}x{d} K")
+    if args.plot and d == 1:
+        raise SpringlikeError("--plot draws power against the curl ratio, but a 1x1 K (one coordinate) has no curl "
+                              "to test")
     built = any(v is not None for v in (args.directions, args.amplitude, args.repetitions, args.hold))
     if args.protocol and built:
         raise SpringlikeError("give either --protocol or the protocol options (--directions, ...), not both")
     if args.protocol:
-        schedules = {Path(args.protocol).name: read_schedule(args.protocol)}
+        sched = read_schedule(args.protocol)
+        if sched.dof != d:
+            raise SpringlikeError(f"{args.protocol}: the protocol moves {sched.dof} coordinate(s), but K "
+                                  f"({args.stiffness or 'the demo arm'}) is {d}x{d}")
+        schedules = {Path(args.protocol).name: sched}
         makers = {}
     elif built:
         given = lambda value, default: default if value is None else value  # noqa: E731  (0 is refused by the parser)
-        opts = dict(directions=given(args.directions, 8), amplitude=given(args.amplitude, 0.008), hold=given(args.hold, 0.5))
+        opts = dict(directions=given(args.directions, {1: 2, 2: 8, 3: "axes"}[d]),
+                    amplitude=given(args.amplitude, 0.03 if d == 1 else 0.008), hold=given(args.hold, 0.5))
         reps = given(args.repetitions, 5)
-        name = f"{opts['directions']} directions x {reps} reps, {1e3 * opts['amplitude']:g} mm"
-        schedules = {name: ramp_and_hold(opts["directions"], opts["amplitude"], repetitions=reps, hold=opts["hold"], seed=0)}
-        makers = {name: lambda r, o=opts: ramp_and_hold(o["directions"], o["amplitude"], repetitions=r, hold=o["hold"], seed=0)}
+        name = _ramp_name(d, opts["directions"], opts["amplitude"], reps)
+        schedules = {name: ramp_and_hold(opts["directions"], opts["amplitude"], repetitions=reps, hold=opts["hold"],
+                                         seed=0, dof=d)}
+        makers = {name: lambda r, o=opts: ramp_and_hold(o["directions"], o["amplitude"], repetitions=r, hold=o["hold"],
+                                                        seed=0, dof=d)}
     else:
-        schedules = default_candidates()
+        schedules = default_candidates(dof=d)
         makers = {}
         for name, sched in schedules.items():
             o = sched.options
             if o.get("protocol") == "ramp-hold":
-                makers[name] = lambda r, o=o: ramp_and_hold(o["directions_deg"], o["amplitude_m"], repetitions=r,
-                                                            hold=o["hold_s"], seed=0)
+                key = "directions" if d == 3 else "directions_deg"
+                makers[name] = lambda r, o=o, key=key: ramp_and_hold(o[key], o["amplitude_m"], repetitions=r,
+                                                                     hold=o["hold_s"], seed=0, dof=d)
+    if d == 1:
+        makers = {}  # no curl: no power to reach
     rows = compare_protocols(schedules, K, noise, ratio=args.curl_ratio, alpha=args.alpha, target=args.power)
     for row in rows:
         maker = makers.get(row["protocol"])
         row["repetitions_needed"] = (repetitions_needed(maker, K, noise, ratio=args.curl_ratio, alpha=args.alpha,
                                                         target=args.power) if maker else None)
-    print(f"Predicted precision of the static estimate; K = {np.round(K, 1).tolist()} N/m; force noise "
-          f"{args.force_noise:g} N ({'white' if args.force_bandwidth is None else f'{args.force_bandwidth:g} Hz'}), "
-          f"encoder {1e6 * args.position_noise:g} um, stiffness CV {args.stiffness_cv:g}")
-    print(f"power at curl ratio {args.curl_ratio:g} (alpha {args.alpha:g}); minimum detectable ratio at power {args.power:g}")
+    what = {1: "a joint" if coords == "joint" else "one coordinate", 2: "the plane", 3: "space"}[d]
+    print(f"Predicted precision of the static estimate; K = {np.round(K, 1).tolist()} {u['K']}"
+          + (f" ({what})" if d != 2 else "") + f"; {_noise_text(args, u)}")
+    if d == 1:
+        print(f"{ONE_COORDINATE}: the table gives K's predicted standard error, and no power or detectable ratio")
+    elif d == 2:
+        print(f"power at curl ratio {args.curl_ratio:g} (alpha {args.alpha:g}); minimum detectable ratio at power {args.power:g}")
+    else:
+        print(f"power of the joint F(3, df) test of Ka = 0 at curl ratio {args.curl_ratio:g} (alpha {args.alpha:g}), in "
+              f"the least favourable curl direction; minimum detectable ratio at power {args.power:g}; 'curl se' is the "
+              "largest component's")
     print()
     head = f"{'protocol':<44} {'epochs':>6} {'time s':>7} {'K se':>8} {'curl se':>8} {'power':>6} {'min ratio':>9} {'reps':>5}"
     print(head)
     for r in rows:
         reps = str(r["repetitions_needed"]) if r["repetitions_needed"] else (">200" if r["protocol"] in makers else "-")
+        cse = r["curl_se"]
+        cse = "-" if cse is None else f"{float(np.max(cse)):.3f}"
+        pw = "-" if r["power"] is None else f"{r['power']:.3f}"
+        mdr = "-" if r["min_detectable_ratio"] is None else f"{r['min_detectable_ratio']:.4f}"
         print(f"{r['protocol']:<44} {r['n_epochs']:>6} {r['duration_s']:>7.1f} {r['K_se_mean']:>8.3f} "
-              f"{r['curl_se']:>8.3f} {r['power']:>6.3f} {r['min_detectable_ratio']:>9.4f} {reps:>5}")
-    result = {"K": K.tolist(), "noise": noise.__dict__, "curl_ratio": args.curl_ratio, "power": args.power,
-              "alpha": args.alpha, "protocols": rows}
+              f"{cse:>8} {pw:>6} {mdr:>9} {reps:>5}")
+    result = {"K": K.tolist(), "dof": d, "coordinates": coords, "noise": noise.__dict__, "curl_ratio": args.curl_ratio,
+              "power": args.power, "alpha": args.alpha, "protocols": rows}
+    if d == 1:
+        result["note"] = ONE_COORDINATE
+    elif d == 3:
+        result["curl_test"] = "joint F(3, df) test of Ka = 0; power in the least favourable curl direction"
     if args.optimal:
         ramp = [sc for sc in schedules.values() if sc.options.get("protocol") == "ramp-hold"]
         sigma = predict_static(ramp[0], K, noise).sigma if ramp else np.eye(2)
@@ -236,9 +319,12 @@ def run_design(args) -> int:
         by_name = {r["protocol"]: r for r in rows}
         for name, sched in schedules.items():
             row = by_name[name]
-            if row.get("estimate") == "dynamic":
+            if row.get("estimate") == "dynamic" and d == 2:
                 curl = lambda x: np.sqrt(2.0) * x * np.linalg.norm((K + K.T) / 2)  # noqa: E731
                 curve = [power(curl(x), row["curl_se"], row["curl_df"], args.alpha) for x in ratios]
+            elif row.get("estimate") == "dynamic":  # space: the F(3, df) test, least favourable direction
+                pred = predict_dynamic(sched, K, np.zeros_like(K), np.zeros_like(K), noise)
+                curve = [dynamic_power(pred, K, x, args.alpha) for x in ratios]
             else:  # the static row's own (exact) power, as in the table
                 des = predict_static(sched, K, noise)
                 curve = [des.power(x, args.alpha) for x in ratios]
@@ -246,7 +332,7 @@ def run_design(args) -> int:
         ax.axhline(args.power, color="0.5", ls="--", lw=0.8)
         ax.axvline(args.curl_ratio, color="0.5", ls=":", lw=0.8)
         ax.set_xlabel("antisym_ratio ||Ka|| / ||Ks||")
-        ax.set_ylabel(f"power (alpha = {args.alpha:g})")
+        ax.set_ylabel(f"power (alpha = {args.alpha:g})" + (", least favourable direction" if d == 3 else ""))
         ax.set_ylim(0, 1.02)
         ax.legend(fontsize=7)
         with atomic_path(args.plot, force=args.force) as tmp:
