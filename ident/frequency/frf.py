@@ -72,7 +72,7 @@ from scipy import signal, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
-from ..checks import check_excitation
+from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..kinematics import filtered_kinematics
 from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
@@ -280,7 +280,7 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
         raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines)")
     if lines is not None:
         try:
-            return _fit_lines(recording, lines, (lo_hz, hi_hz), use)
+            return _checked(_fit_lines(recording, lines, (lo_hz, hi_hz), use), recording)
         except RecordingError:
             if spectrum == "lines":
                 raise  # 'auto': a multisine that cannot be read at its lines (one period...) goes to Welch
@@ -364,11 +364,17 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
     curl_cov = curl_cov_of(np.diag(cov[0, 0].reshape(-1)))  # elements fitted one at a time (module docstring)
     vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * hi_hz, 0.45 * fs))
-    return FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
+    return _checked(FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
                   band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_cov=curl_cov,
                   param_df=dof, B_df=float(f_b.size - 1), instrument=use, vaf=vaf, source=src,
                   n_averages=float(n_d),
-                  metadata=dict(recording.metadata))
+                  metadata=dict(recording.metadata)), recording)
+
+
+def _checked(fit: FrfFit, recording: Recording) -> FrfFit:
+    """`fit`, after the warning of an inverted force sign (`ident.checks.warn_if_force_sign_inverted`)."""
+    warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, fit.source)
+    return fit
 
 
 def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use: str) -> FrfFit:

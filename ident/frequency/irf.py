@@ -50,7 +50,7 @@ from scipy import signal, stats
 from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
-from ..checks import check_excitation
+from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..kinematics import instrument_band
 from ..hac import conditional_hac, hac_auto
 from ..text import units_of
@@ -261,6 +261,8 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
         if name == "K":
             curl_cov = curl_cov_of(cv)
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
-    return IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
-                  M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
-                  n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")
+    fit = IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
+                 M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
+                 n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")
+    warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, src)
+    return fit
