@@ -199,3 +199,15 @@ def test_handle_mass_is_removed_from_m_and_z():
         assert hand.metadata["handle_mass_kg"] == 0.4
     w2 = (2 * np.pi * fit.frequencies_hz) ** 2
     np.testing.assert_allclose(hand.impedance - fit.impedance, w2[:, None, None] * 0.4 * np.eye(2))
+
+
+def test_the_closed_loop_simulator_equals_scipy_lsim():
+    """closed_loop.lsim_modal (the fast path the closed-loop cases use) against scipy.signal.lsim itself."""
+    rng = np.random.default_rng(5)
+    Mi, Ks = np.linalg.inv(M), 3000.0 * np.eye(2)
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Mi @ (K + Ks), -Mi @ (B + 30.0 * np.eye(2))]])
+    Bu = np.block([[np.zeros((2, 4))], [Mi @ Ks, Mi]])
+    t = np.arange(3000) / 1000.0
+    U = rng.standard_normal((t.size, 4)) * [0.002, 0.002, 1.0, 1.0]
+    _, y, _ = signal.lsim((A, Bu, np.eye(4), np.zeros((4, 4))), U, t)
+    np.testing.assert_allclose(closed_loop.lsim_modal(A, Bu, U, 1e-3), y, rtol=0, atol=1e-9 * np.abs(y).max())

@@ -9,6 +9,9 @@ from ident.timedomain.kalman import _noise_cov, _smooth
 
 from .kalman_cases import recording, run
 
+# one worker computes the module's seeded outcomes (36 Kalman fits) for all the tests that read them
+pytestmark = pytest.mark.xdist_group("kalman_outcomes")
+
 
 def _model(seed=0, m=40, n=4):
     rng = np.random.default_rng(seed)
