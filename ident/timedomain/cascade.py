@@ -51,6 +51,7 @@ than one epoch) outright: a static hold mixes the two pathways.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize, stats
 
-from protocols.errors import DesignError, RecordingError
+from protocols.errors import DataWarning, DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
@@ -71,7 +72,7 @@ from ..text import entry_names, units_of, vector_text
 
 __all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "REFLEX_DYNAMICS", "LOWPASS_CORNERS_HZ",
            "LOWPASS_DAMPINGS", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
-           "FOLLOW_TOLERANCE", "curl_source"]
+           "FOLLOW_TOLERANCE", "curl_source", "SPLIT_RELATIVE_SE_MAX", "PROFILE_LL_UNITS"]
 
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
 #: The reflex pathway's dynamics (see `fit_cascade`).
@@ -83,13 +84,28 @@ LOWPASS_DAMPINGS = (0.4, 0.7, 1.0, 1.5)
 DELAY_RANGE_S = (0.010, 0.100)
 #: Smallest share of the delayed displacement's variance that the intrinsic regressors may leave unexplained.
 MIN_REFLEX_INNOVATION = 0.02
+#: The pathways are poorly separated (a warning) when K_i's largest SE exceeds this share of the total K's size
+#: (||K||_F / d; a 95 % interval wider than +/- 20 % of it): `CascadeFit.split_relative_se`. The design's own measures, `split_correlation` and
+#: `split_se_ratio`, are reported but are no threshold: they do not improve with the record's length (0.998 and
+#: 6.4 for both 20 s and 60 s at 15 Hz with K_r and B_r both fitted), while the relative SE does (0.02-0.04 at
+#: 20-60 s and 15 Hz, whose K_i errors are within 4 %; 0.29-0.57 at 6-10 s and 4-6 Hz, whose errors are 59-98 %;
+#: two such records at 4 Hz gave 0.08 with errors of 53 %, from a delay at the end of the range, which the
+#: delay's own warning names). REKLAB's real ankle records: 0.06 (z_pf).
+SPLIT_RELATIVE_SE_MAX = 0.10
+#: Delays whose profile log-likelihood is within this of the maximum are all plausible: when they are not one
+#: run of delays around the maximum, or reach an end of the searched range, the delay is not determined.
+PROFILE_LL_UNITS = 2.0
 #: The hand "follows the command" when their filtered RMS difference is at most this share of the displacement.
 FOLLOW_TOLERANCE = 0.05
 
 
-def curl_source(intrinsic_p: float, reflex_p: float, alpha: float = 0.05) -> str:
-    """'reflex', 'intrinsic', 'both' or 'none': which pathways' curls are significant at `alpha`."""
+def curl_source(intrinsic_p: float, reflex_p: float, alpha: float = 0.05, total_p: float | None = None) -> str:
+    """'reflex', 'intrinsic', 'both' or 'none': which pathways' curls are significant at `alpha`; 'undetermined'
+    when the total K's curl is (`total_p` < alpha) but neither pathway's is: the data show a curl and cannot
+    say where it comes from."""
     i, r = bool(intrinsic_p < alpha), bool(reflex_p < alpha)
+    if not (i or r) and total_p is not None and total_p < alpha:
+        return "undetermined"
     return {(False, True): "reflex", (True, False): "intrinsic", (True, True): "both"}.get((i, r), "none")
 
 
@@ -122,6 +138,10 @@ class CascadeFit:
     metadata: dict[str, Any] = field(default_factory=dict)
     reflex_dynamics: str = "static"  # or 'lowpass': the reflex through a profiled second-order low-pass
     reflex_lowpass: dict[str, float] | None = None  # lowpass: corner_hz, damping and their SEs
+    split_correlation: float = float("nan")  # the largest |correlation| of an intrinsic and a reflex coefficient
+    split_se_ratio: float = float("nan")  # K_i's SE over the intrinsic-only design's (the largest over entries)
+    split_relative_se: float = float("nan")  # K_i's largest SE over ||K||_F / d (SPLIT_RELATIVE_SE_MAX)
+    delay_determined: bool = True  # False: the profile is flat, has several maxima or peaks at a range's end
 
     method = "cascade"
 
@@ -210,7 +230,9 @@ class CascadeFit:
             M, M_se, _ = self._mat("M")
             out.update(M=M.tolist(), M_se=M_se.tolist())
         else:
-            out.update(delay_s=self.delay, delay_ci_s=list(self.delay_ci), delay_given=self.delay_given)
+            out.update(delay_s=self.delay, delay_ci_s=list(self.delay_ci), delay_given=self.delay_given,
+                       delay_determined=self.delay_determined,
+                       delay_profile={"delay_s": self.profile[0].tolist(), "loglik": self.profile[1].tolist()})
         if self.dof > 1:
             out.update(self.curl_of(kind, alpha))
         out["antisym_ratio"] = Stiffness(K).antisym_ratio
@@ -232,7 +254,7 @@ class CascadeFit:
         extra = {}
         if self.dof > 1:
             extra["curl_df"] = self.df
-            extra["curl_source"] = (curl_source(intrinsic["curl_p"], reflex["curl_p"], alpha)
+            extra["curl_source"] = (curl_source(intrinsic["curl_p"], reflex["curl_p"], alpha, total["curl_p"])
                                     if out["heteronymous_feedback"] else "none")
         else:
             extra["df"] = self.df
@@ -240,6 +262,8 @@ class CascadeFit:
                 "reflex": reflex, "vaf": dict(self.vaf), "cov_type": self.cov_type,
                 "instrument": self.instrument, "cutoff_hz": self.cutoff, "n_samples": self.n_samples,
                 "delay_profile": {"delay_s": self.profile[0].tolist(), "loglik": self.profile[1].tolist()},
+                "split_correlation": self.split_correlation, "split_se_ratio": self.split_se_ratio,
+                "split_relative_se": self.split_relative_se,
                 "variant": self.nonlinearity}
 
     def summary(self, *, alpha: float = 0.05, min_ratio: float = 0.05) -> str:
@@ -271,7 +295,9 @@ class CascadeFit:
         if self.dof == 1:
             return "\n".join(lines)
         where = {"reflex": "all in the reflex pathway", "intrinsic": "in the intrinsic pathway, not the reflex",
-                 "both": "in both pathways", "none": "in neither pathway significantly"}[d["curl_source"]]
+                 "both": "in both pathways",
+                 "none": "not attributed to a pathway (the total curl is not flagged as heteronymous feedback)",
+                 "undetermined": "significant in the total K but in neither pathway: the data cannot say which"}[d["curl_source"]]
         shown = (lambda c, s_: f"{c:.1f} +/- {s_:.1f}") if self.dof == 2 else (
             lambda c, s_: f"{vector_text(c, '.1f')} +/- {vector_text(s_, '.1f')}")
         lines.append("")
@@ -584,10 +610,36 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     alone, *_ = np.linalg.lstsq(X[:, :n_int], y, rcond=None)
     vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref),
             "intrinsic_only": vaf(y, X[:, :n_int] @ alone)}
+    split_corr, split_ratio = _split_diagnostics(Xs, cov, n_int, d)
+    k_i_se = np.sqrt(np.clip(np.diag(cov), 0.0, None)).reshape(d, -1)[:, 1 : 1 + d]
+    k_total = theta[1 : 1 + d].T + (0.0 if lowpass else theta[n_int : n_int + d].T)
+    split_rel = float(k_i_se.max() / max(np.linalg.norm(k_total) / d, 1e-300))
+    if split_rel > SPLIT_RELATIVE_SE_MAX:
+        warnings.warn(f"{source}: the intrinsic and reflex pathways are poorly separated: K_i's largest standard "
+                      f"error is {100 * split_rel:.0f} % of the stiffness's size (the largest intrinsic-reflex "
+                      f"correlation {split_corr:.3f}), so their split is uncertain though the total K is not; a "
+                      "wider perturbation bandwidth, a longer record, a larger amplitude or a known --reflex-delay "
+                      "would separate them", DataWarning, stacklevel=2)
     crit = float(stats.t.ppf(1 - alpha / 2, hac.df))
+    determined = True
     if delay is None:
         half = crit * np.sqrt(delay_var)
         delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
+        ok = np.where(separable, logliks, -np.inf)
+        near = np.flatnonzero(ok >= ok.max() - PROFILE_LL_UNITS)
+        several = near.size > 1 and np.any(np.diff(near) > 1)
+        at_edge = near[0] == 0 or near[-1] == lags.size - 1
+        if several or at_edge:
+            determined = False
+            delay_ci = (min(delay_ci[0], float(lags[near[0]]) / rate), max(delay_ci[1], float(lags[near[-1]]) / rate))
+            why = ("several maxima" if several else
+                   f"its maximum at the {'lower' if near[0] == 0 else 'upper'} end of the delays searched")
+            warnings.warn(f"{source}: the reflex delay is not determined: its profile likelihood has {why} within "
+                          f"{PROFILE_LL_UNITS:g} log-likelihood units ({1e3 * lags[near[0]] / rate:.0f}-"
+                          f"{1e3 * lags[near[-1]] / rate:.0f} ms of {1e3 * lags[0] / rate:.0f}-"
+                          f"{1e3 * lags[-1] / rate:.0f} ms); its interval is widened to "
+                          f"{1e3 * delay_ci[0]:.0f}-{1e3 * delay_ci[1]:.0f} ms and the pathways' estimates depend on "
+                          "it; give --reflex-delay if it is known", DataWarning, stacklevel=2)
     else:
         delay_ci = (lag / rate, lag / rate)
     shape = None
@@ -606,9 +658,27 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                       vaf=vafs, df=hac.df, cutoff=float(cutoff), n_samples=int(idx.size),
                       instrument="command" if use_iv else "none", source=source, cov_type=cov_type,
                       reflex_to_endpoint=conv, rate=float(rate), metadata=dict(recording.metadata),
-                      reflex_dynamics=reflex_dynamics, reflex_lowpass=shape)
+                      reflex_dynamics=reflex_dynamics, reflex_lowpass=shape, split_correlation=split_corr,
+                      split_se_ratio=split_ratio, split_relative_se=split_rel,
+                      delay_determined=determined)
     warn_if_force_sign_inverted(fit.matrix("M"), fit.matrix_se("M"), fit.matrix("K_i"), recording.metadata, source)
     return fit
+
+
+def _split_diagnostics(Xs: NDArray, cov: NDArray, n_int: int, d: int) -> tuple[float, float]:
+    """How well the design separates the pathways: the largest |correlation| between an intrinsic coefficient
+    (K_i, B_i, M) and a reflex one in `cov` (any force rows), and K_i's SE inflation by the reflex columns,
+    the largest over K_i's columns of sqrt([(X'X)^-1]_jj / [(X_i'X_i)^-1]_jj) (X_i the intrinsic columns
+    alone; the same residual variance: the variance-inflation factor the reflex columns cause)."""
+    p = Xs.shape[1]
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr = cov / np.outer(sd, sd)
+    intrinsic = [r * p + j for r in range(d) for j in range(1, n_int)]
+    reflex = [r * p + j for r in range(d) for j in range(n_int, p)]
+    split_corr = float(np.max(np.abs(corr[np.ix_(intrinsic, reflex)]))) if reflex else 0.0
+    full = np.diag(np.linalg.inv(Xs.T @ Xs))[1 : 1 + d]
+    alone = np.diag(np.linalg.inv(Xs[:, :n_int].T @ Xs[:, :n_int]))[1 : 1 + d]
+    return split_corr, float(np.sqrt(np.max(full / alone)))
 
 
 def _second_order(z: NDArray[np.float64], corner: float, damping: float, rate: float) -> NDArray[np.float64]:

@@ -27,6 +27,8 @@ predicts 0.900 +/- 0.021 (175.8 N/m), 0.890 +/- 0.022 is observed.
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import signal
 
-from protocols.errors import DesignError
+from protocols.errors import DataWarning, DesignError
 from protocols.recording import Recording
 
 from .cascade import fit_cascade
@@ -167,8 +169,10 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
     protocol = {"kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth, "duration_s": duration, "delay_s": delay}
     for k in range(int(draws if draws is not None else 200 if estimate_delay else 4)):
         try:
-            fit = fit_cascade(_record(K, B, M, Kr, Br, delay, noise, rms, bandwidth, duration, kind, rng, seed + k),
-                              delay=None if estimate_delay else delay)
+            with warnings.catch_warnings():  # a simulated draw's weak split or flat delay profile is what is
+                warnings.simplefilter("ignore", DataWarning)  # being predicted, not news about the user's data
+                fit = fit_cascade(_record(K, B, M, Kr, Br, delay, noise, rms, bandwidth, duration, kind, rng,
+                                          seed + k), delay=None if estimate_delay else delay)
         except DesignError:  # too slow to separate the pathways
             nan = np.full((2, 2), np.nan)
             return CascadeDesign(nan, nan, float("nan"), float("nan"), False, protocol)

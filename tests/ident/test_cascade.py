@@ -60,6 +60,7 @@ def test_standard_errors_are_calibrated(repeats):
     assert 0.7 < np.sqrt(np.mean(zd**2)) < 1.35
 
 
+@pytest.mark.filterwarnings("ignore:.*poorly separated:protocols.errors.DataWarning")  # honest here: a weak split
 def test_hac_under_coloured_force_noise():
     """5 Hz coloured force noise (0.4 N), the delay given: z RMS within [0.7, 1.35] over 30 fits (0.96-1.15
     with the covariance conditional on the command). An iid covariance is 2-4 times too small here, and a
@@ -177,6 +178,8 @@ def test_cli_cascade_json(tmp_path, capsys):
     assert "all in the reflex pathway" in html
 
 
+@pytest.mark.filterwarnings("ignore:.*poorly separated:protocols.errors.DataWarning")  # honest here: a weak split
+@pytest.mark.filterwarnings("ignore:.*delay is not determined:protocols.errors.DataWarning")  # and a weak reflex
 def test_design_predicts_the_reflex_curl_se():
     """`predict_cascade`'s reflex curl SE against the spread of 40 fits of the same protocol (delay given, as
     the design assumes): within 25 %. Ignoring the encoder noise predicts 7.0 against about 11 N/m."""
