@@ -3,38 +3,68 @@
 Uses protocols, and synthetic's mechanics only. The estimator families are folders (`static`,
 `timedomain`, `frequency`, `design`); each imports the shared core at this level (the n-D `Stiffness`,
 checks, kinematics, inference: HAC, CR2, the exact reference) and nothing of a sibling family.
+
+Public names load their module on first use (`protocols.lazy`).
 """
 
-from .design import (NoiseModel, StaticDesign, compare_protocols, default_candidates, min_detectable_ratio,
-                     optimal_directions, power, predict_dynamic, predict_static, repetitions_needed)
-from .timedomain import DYNAMIC_VARIANTS, DynamicFit, fit_dynamic
-from .kinematics import filtered_kinematics
-from .checks import check_excitation
-from .hac import conditional_hac, default_lags, hac_auto, newey_west, newey_west_direct
-from .inference import format_p, heteronymous_flag, satterthwaite_df, t_test
-from .joint import JointStiffness, joint_stiffness, posture_from_metadata
-from .robot import remove_handle_mass, subtract_calibration
-from .robust import bm_df, cr2_cov
-from .static import COV_TYPES, VARIANTS, EpochMeans, StaticFit, epoch_means, fit_static
-from .stiffness import Ellipse, Stiffness, orientation_deg
-from .text import posture_text
-from .static import static_summary
-from .timedomain import dynamic_summary
-from .frequency import FrfFit, IrfFit, fit_frf, fit_irf
-from .timedomain import REFLEX_NONLINEARITIES, CascadeFit, fit_cascade
-from .timedomain import PROCESS_NOISE_GROUPS, fit_kalman, kalman_loglik
-from .timedomain import TimeVaryingFit, fit_ensemble
+from protocols.lazy import lazy_exports
 
-__all__ = [
-    "Stiffness", "Ellipse", "orientation_deg",
-    "fit_static", "StaticFit", "epoch_means", "EpochMeans", "VARIANTS", "COV_TYPES", "cr2_cov", "bm_df",
-    "check_excitation", "hac_auto", "conditional_hac",
-    "heteronymous_flag", "satterthwaite_df", "t_test", "format_p",
-    "static_summary", "dynamic_summary", "posture_text",
-    "fit_dynamic", "DynamicFit", "DYNAMIC_VARIANTS", "filtered_kinematics", "newey_west", "newey_west_direct", "default_lags",
-    "fit_frf", "FrfFit", "fit_irf", "IrfFit", "fit_cascade", "CascadeFit", "REFLEX_NONLINEARITIES", "remove_handle_mass", "subtract_calibration",
-    "fit_kalman", "fit_ensemble", "TimeVaryingFit", "PROCESS_NOISE_GROUPS", "kalman_loglik",
-    "joint_stiffness", "JointStiffness", "posture_from_metadata",
-    "NoiseModel", "StaticDesign", "predict_static", "predict_dynamic", "power", "min_detectable_ratio",
-    "repetitions_needed", "optimal_directions", "compare_protocols", "default_candidates",
-]
+_EXPORTS = {
+    "Stiffness": ".stiffness",
+    "Ellipse": ".stiffness",
+    "orientation_deg": ".stiffness",
+    "fit_static": ".static",
+    "StaticFit": ".static",
+    "epoch_means": ".static",
+    "EpochMeans": ".static",
+    "VARIANTS": ".static",
+    "COV_TYPES": ".static",
+    "cr2_cov": ".robust",
+    "bm_df": ".robust",
+    "check_excitation": ".checks",
+    "hac_auto": ".hac",
+    "conditional_hac": ".hac",
+    "heteronymous_flag": ".inference",
+    "satterthwaite_df": ".inference",
+    "t_test": ".inference",
+    "format_p": ".inference",
+    "static_summary": ".static",
+    "dynamic_summary": ".timedomain",
+    "posture_text": ".text",
+    "fit_dynamic": ".timedomain",
+    "DynamicFit": ".timedomain",
+    "DYNAMIC_VARIANTS": ".timedomain",
+    "filtered_kinematics": ".kinematics",
+    "newey_west": ".hac",
+    "newey_west_direct": ".hac",
+    "default_lags": ".hac",
+    "fit_frf": ".frequency",
+    "FrfFit": ".frequency",
+    "fit_irf": ".frequency",
+    "IrfFit": ".frequency",
+    "fit_cascade": ".timedomain",
+    "CascadeFit": ".timedomain",
+    "REFLEX_NONLINEARITIES": ".timedomain",
+    "remove_handle_mass": ".robot",
+    "subtract_calibration": ".robot",
+    "fit_kalman": ".timedomain",
+    "fit_ensemble": ".timedomain",
+    "TimeVaryingFit": ".timedomain",
+    "PROCESS_NOISE_GROUPS": ".timedomain",
+    "kalman_loglik": ".timedomain",
+    "joint_stiffness": ".joint",
+    "JointStiffness": ".joint",
+    "posture_from_metadata": ".joint",
+    "NoiseModel": ".design",
+    "StaticDesign": ".design",
+    "predict_static": ".design",
+    "predict_dynamic": ".design",
+    "power": ".design",
+    "min_detectable_ratio": ".design",
+    "repetitions_needed": ".design",
+    "optimal_directions": ".design",
+    "compare_protocols": ".design",
+    "default_candidates": ".design",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

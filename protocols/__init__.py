@@ -1,55 +1,80 @@
 """springlike.protocols: perturbation schedules, the Recording data model, log readers and writers.
 
 Depends on nothing else of springlike.
+
+Public names load their module on first use (`protocols.lazy`).
 """
 
-from .atomic import atomic_path, check_outputs, check_writable, write_text
-from .budget import BudgetError
-from .metadata import validate_metadata
-from .version import SPRINGLIKE_VERSION
-from .formats.csvfile import REQUIRED_COLUMNS, parse_columns, read_csv, write_csv
-from .detect import detect_phases, labels_from_schedule, perturbation_kind, with_command, with_epochs
-from .formats.dispatch import READERS, WRITERS, output_files, read_recording, write_recording
-from .epochs import EPOCH_PHASES, PHASES, Epoch, epochs_from_labels, label_epochs
-from .errors import (
-    ConditioningWarning,
-    DataWarning,
-    DesignError,
-    OutputError,
-    OutputExistsError,
-    RecordingError,
-    ScheduleError,
-    SpringlikeError,
-    SpringlikeWarning,
-    SubjectError,
-    TruncatedFileWarning,
-)
-from .jsonutil import read_sidecar, sidecar_path, to_jsonable
-from .formats.mcap_read import TIME_SOURCES, read_mcap
-from .formats.mcap_write import PROFILES, write_mcap
-from .formats.parquetfile import read_parquet, write_parquet
-from .formats.c3d import write_c3d
-from .formats.kinarm import read_c3d, read_kinarm_zip
-from .formats.matlab import read_mat, write_mat
-from .formats.rosbag import read_bag
-from .formats.tf import parse_pose_frame
-from .formats.units import parse_units
-from .recording import Recording
-from .schedule import (SPACE_DIRECTIONS, Schedule, min_jerk, pulses, ramp_and_hold, read_schedule, schedule_files,
-                       sphere_directions, write_schedule)
-from .stochastic import STOCHASTIC_KINDS, multisine, stochastic
+from .lazy import lazy_exports
 
-__all__ = [
-    "Schedule", "ramp_and_hold", "pulses", "sphere_directions", "SPACE_DIRECTIONS", "stochastic", "multisine",
-    "STOCHASTIC_KINDS", "min_jerk",
-    "read_schedule", "write_schedule", "schedule_files",
-    "Recording", "Epoch", "epochs_from_labels", "label_epochs", "PHASES", "EPOCH_PHASES",
-    "detect_phases", "perturbation_kind", "labels_from_schedule", "with_command", "with_epochs",
-    "read_recording", "write_recording", "output_files", "READERS", "WRITERS",
-    "read_csv", "write_csv", "read_parquet", "write_parquet", "read_mcap", "write_mcap",
-    "read_bag", "read_c3d", "write_c3d", "read_kinarm_zip", "read_mat", "write_mat", "parse_units", "parse_pose_frame",
-    "parse_columns", "REQUIRED_COLUMNS", "TIME_SOURCES", "PROFILES",
-    "SPRINGLIKE_VERSION", "validate_metadata", "atomic_path", "check_writable", "check_outputs", "write_text", "to_jsonable", "read_sidecar", "sidecar_path",
-    "SpringlikeError", "BudgetError", "RecordingError", "ScheduleError", "SubjectError", "DesignError",
-    "OutputExistsError", "OutputError", "SpringlikeWarning", "ConditioningWarning", "TruncatedFileWarning", "DataWarning",
-]
+_EXPORTS = {
+    "Schedule": ".schedule",
+    "ramp_and_hold": ".schedule",
+    "pulses": ".schedule",
+    "sphere_directions": ".schedule",
+    "SPACE_DIRECTIONS": ".schedule",
+    "stochastic": ".stochastic",
+    "multisine": ".stochastic",
+    "STOCHASTIC_KINDS": ".stochastic",
+    "min_jerk": ".schedule",
+    "read_schedule": ".schedule",
+    "write_schedule": ".schedule",
+    "schedule_files": ".schedule",
+    "Recording": ".recording",
+    "Epoch": ".epochs",
+    "epochs_from_labels": ".epochs",
+    "label_epochs": ".epochs",
+    "PHASES": ".epochs",
+    "EPOCH_PHASES": ".epochs",
+    "detect_phases": ".detect",
+    "perturbation_kind": ".detect",
+    "labels_from_schedule": ".detect",
+    "with_command": ".detect",
+    "with_epochs": ".detect",
+    "read_recording": ".formats.dispatch",
+    "write_recording": ".formats.dispatch",
+    "output_files": ".formats.dispatch",
+    "READERS": ".formats.dispatch",
+    "WRITERS": ".formats.dispatch",
+    "read_csv": ".formats.csvfile",
+    "write_csv": ".formats.csvfile",
+    "read_parquet": ".formats.parquetfile",
+    "write_parquet": ".formats.parquetfile",
+    "read_mcap": ".formats.mcap_read",
+    "write_mcap": ".formats.mcap_write",
+    "read_bag": ".formats.rosbag",
+    "read_c3d": ".formats.kinarm",
+    "write_c3d": ".formats.c3d",
+    "read_kinarm_zip": ".formats.kinarm",
+    "read_mat": ".formats.matlab",
+    "write_mat": ".formats.matlab",
+    "parse_units": ".formats.units",
+    "parse_pose_frame": ".formats.tf",
+    "parse_columns": ".formats.csvfile",
+    "REQUIRED_COLUMNS": ".formats.csvfile",
+    "TIME_SOURCES": ".formats.mcap_read",
+    "PROFILES": ".formats.mcap_write",
+    "SPRINGLIKE_VERSION": ".version",
+    "validate_metadata": ".metadata",
+    "atomic_path": ".atomic",
+    "check_writable": ".atomic",
+    "check_outputs": ".atomic",
+    "write_text": ".atomic",
+    "to_jsonable": ".jsonutil",
+    "read_sidecar": ".jsonutil",
+    "sidecar_path": ".jsonutil",
+    "SpringlikeError": ".errors",
+    "BudgetError": ".budget",
+    "RecordingError": ".errors",
+    "ScheduleError": ".errors",
+    "SubjectError": ".errors",
+    "DesignError": ".errors",
+    "OutputExistsError": ".errors",
+    "OutputError": ".errors",
+    "SpringlikeWarning": ".errors",
+    "ConditioningWarning": ".errors",
+    "TruncatedFileWarning": ".errors",
+    "DataWarning": ".errors",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

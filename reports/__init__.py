@@ -1,7 +1,17 @@
-"""springlike.reports: figures, reports and the command line (the top of the import graph)."""
+"""springlike.reports: figures, reports and the command line (the top of the import graph).
 
-from .cli import build_parser, main
-from .demo import DEMO_POSTURE_DEG, DemoResult, run_demo
-from .plots import plot_stiffness_ellipse
+Public names load their module on first use (`protocols.lazy`).
+"""
 
-__all__ = ["main", "build_parser", "run_demo", "DemoResult", "DEMO_POSTURE_DEG", "plot_stiffness_ellipse"]
+from protocols.lazy import lazy_exports
+
+_EXPORTS = {
+    "main": ".cli",
+    "build_parser": ".cli",
+    "run_demo": ".demo",
+    "DemoResult": ".demo",
+    "DEMO_POSTURE_DEG": ".demo",
+    "plot_stiffness_ellipse": ".plots",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

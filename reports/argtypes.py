@@ -6,7 +6,12 @@ import argparse
 
 import numpy as np
 
-from protocols import SpringlikeError
+from protocols.errors import SpringlikeError
+
+#: The library's choices, written out so that parsing imports no reader (tests/test_startup.py checks them).
+STOCHASTIC_KINDS = ("gaussian", "prbs")  # protocols.stochastic
+TIME_SOURCES = ("header", "log")  # protocols.formats.mcap_read
+PROFILES = ("ros2", "json")  # protocols.formats.mcap_write
 
 __all__ = ["UsageError", "Parser", "seed", "positive", "fraction", "number", "path", "band", "ALPHA"]
 

@@ -1,25 +1,46 @@
 """springlike.synthetic: limb mechanics, muscles, synthetic subjects and their simulation.
 
 Uses protocols only.
+
+Public names load their module on first use (`protocols.lazy`).
 """
 
-from .chain import TWO_LINK_ARM, PlanarChain
-from .joint_space import endpoint_to_joint_stiffness, geometric_stiffness, joint_to_endpoint_stiffness
-from .linear import DEFAULT_JOINT_STIFFNESS, DEFAULT_JOINT_VISCOSITY, LinearSubject, Noise
-from .muscles import FEASIBILITY_TOL, MuscleStiffness, fit_muscle_groups, muscle_joint_stiffness, solve_muscle_stiffness
-from .ankle import ANKLE_DEFAULTS, AnkleSubject
-from .arm import DEFAULT_GROUPS, ArmNoise, ArmSubject, Movement, Muscles, Reflex, Robot
-from .batch import BatchChain
-from .population import SPREAD_KEYS, draw_population
-from .simulator import DEFAULT_DT, rk4_step, simulate
-from .subjects import SUBJECT_TYPES, Subject, load_subject, subject_from_dict
+from protocols.lazy import lazy_exports
 
-__all__ = [
-    "PlanarChain", "TWO_LINK_ARM",
-    "endpoint_to_joint_stiffness", "joint_to_endpoint_stiffness", "geometric_stiffness",
-    "solve_muscle_stiffness", "fit_muscle_groups", "MuscleStiffness", "muscle_joint_stiffness", "FEASIBILITY_TOL",
-    "LinearSubject", "Noise", "DEFAULT_JOINT_STIFFNESS", "DEFAULT_JOINT_VISCOSITY", "AnkleSubject", "ANKLE_DEFAULTS",
-    "Subject", "load_subject", "subject_from_dict", "SUBJECT_TYPES",
-    "ArmSubject", "Muscles", "Reflex", "Robot", "ArmNoise", "Movement", "DEFAULT_GROUPS",
-    "BatchChain", "simulate", "rk4_step", "DEFAULT_DT", "draw_population", "SPREAD_KEYS",
-]
+_EXPORTS = {
+    "PlanarChain": ".chain",
+    "TWO_LINK_ARM": ".chain",
+    "endpoint_to_joint_stiffness": ".joint_space",
+    "joint_to_endpoint_stiffness": ".joint_space",
+    "geometric_stiffness": ".joint_space",
+    "solve_muscle_stiffness": ".muscles",
+    "fit_muscle_groups": ".muscles",
+    "MuscleStiffness": ".muscles",
+    "muscle_joint_stiffness": ".muscles",
+    "FEASIBILITY_TOL": ".muscles",
+    "LinearSubject": ".linear",
+    "Noise": ".linear",
+    "DEFAULT_JOINT_STIFFNESS": ".linear",
+    "DEFAULT_JOINT_VISCOSITY": ".linear",
+    "AnkleSubject": ".ankle",
+    "ANKLE_DEFAULTS": ".ankle",
+    "Subject": ".subjects",
+    "load_subject": ".subjects",
+    "subject_from_dict": ".subjects",
+    "SUBJECT_TYPES": ".subjects",
+    "ArmSubject": ".arm",
+    "Muscles": ".arm",
+    "Reflex": ".arm",
+    "Robot": ".arm",
+    "ArmNoise": ".arm",
+    "Movement": ".arm",
+    "DEFAULT_GROUPS": ".arm",
+    "BatchChain": ".batch",
+    "simulate": ".simulator",
+    "rk4_step": ".simulator",
+    "DEFAULT_DT": ".simulator",
+    "draw_population": ".population",
+    "SPREAD_KEYS": ".population",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -44,6 +44,8 @@ class Subject:
 
     def simulate(self, schedule, *, seed: int | None = 0, **options):
         """Run `schedule` on this subject with its registered simulator; returns one Recording."""
+        if type(self) not in Subject._simulators:
+            _import_kinds()  # the simulators register themselves when their modules load
         run = Subject._simulators.get(type(self))
         if run is None:
             raise SubjectError(f"no simulator is registered for {type(self).__name__} (import synthetic)")
@@ -75,6 +77,15 @@ class Subject:
 
 
 SUBJECT_TYPES = ("linear", "arm", "ankle")
+#: The modules that define each kind (and register its simulator): loaded when a kind is first asked for.
+_KIND_MODULES = ("synthetic.linear", "synthetic.arm", "synthetic.ankle", "synthetic.simulator")
+
+
+def _import_kinds() -> None:
+    import importlib
+
+    for name in _KIND_MODULES:
+        importlib.import_module(name)
 
 
 def subject_from_dict(obj: Any) -> Subject:
@@ -82,6 +93,8 @@ def subject_from_dict(obj: Any) -> Subject:
     if not isinstance(obj, dict):
         raise SubjectError(f"a subject must be a JSON object, but got {type(obj).__name__}")
     kind = obj.get("type", "linear")
+    if kind not in Subject._types:
+        _import_kinds()
     types = Subject._types
     if kind not in types:
         raise SubjectError(f"invalid subject 'type' {kind!r}: expected one of {', '.join(types)}")
