@@ -122,14 +122,24 @@ def _loglik(z, H, q_var, R, x0, p0):
     ll = np.zeros(b)
     Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, d)
     eye = np.eye(n)
+    plane = z.shape[1] == 2
     for k in range(z.shape[0]):
         P += Q
         PH = P @ Ht[k]  # (b, n, d)
         S = H[k] @ PH + R  # (b, d, d)
-        Si = np.linalg.inv(S)
         e = z[k][:, None] - H[k] @ x  # (b, d, 1)
+        if plane:  # the 2x2 inverse, log det and quadratic form in closed form: the generic calls cost more
+            s00, s01, s10, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
+            det = s00 * s11 - s01 * s10
+            Si = np.empty_like(S)
+            Si[:, 0, 0], Si[:, 0, 1], Si[:, 1, 0], Si[:, 1, 1] = s11 / det, -s01 / det, -s10 / det, s00 / det
+            e0, e1 = e[:, 0, 0], e[:, 1, 0]
+            quad = (s11 * e0 * e0 - (s01 + s10) * e0 * e1 + s00 * e1 * e1) / det
+            ll -= 0.5 * (np.log(det) + quad)
+        else:
+            Si = np.linalg.inv(S)
+            ll -= 0.5 * (_logdet(S) + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
         G = PH @ Si  # (b, n, d)
-        ll -= 0.5 * (_logdet(S) + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
         x += G @ e
         # Joseph form: P = (I - G H) P (I - G H)' + G R G', which stays positive definite when one
         # update shrinks P by orders of magnitude (the short form lost it at the optimum in our tests)

@@ -12,6 +12,9 @@ from protocols import DesignError, Recording, ramp_and_hold, stochastic
 from synthetic import ArmSubject, LinearSubject, Reflex
 from tests.ident.cascade_cases import BR, KI, KR, cascade_recording
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("cascade")
+
 
 def _rel(est, truth):
     return float(np.abs(np.asarray(est) - truth).max() / np.abs(truth).max())

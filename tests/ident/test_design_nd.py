@@ -13,6 +13,9 @@ from protocols import DesignError, ramp_and_hold
 from reports import main
 from synthetic import LinearSubject, Noise
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("design_nd")
+
 K3 = np.array([[400.0, 30.0, -20.0], [30.0, 300.0, 25.0], [-20.0, 25.0, 250.0]])
 SPACE_FITS = 240  # binomial SD of a rejection rate near 0.6: 0.032
 JOINT_FITS = 300  # relative SD of an SD estimate: 1 / sqrt(2 (n - 1)) = 0.041

@@ -6,6 +6,9 @@ from ident import fit_dynamic
 from protocols import DesignError, Recording, RecordingError, multisine, ramp_and_hold
 from synthetic import LinearSubject, Noise
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("dynamic")
+
 K = np.array([[320.0, -40.0], [-20.0, 210.0]])
 B = np.array([[8.0, 1.0], [1.0, 6.0]])
 M = np.array([[1.5, -0.3], [-0.3, 1.1]])

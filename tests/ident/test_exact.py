@@ -9,6 +9,9 @@ from scipy import stats
 from ident.exact import ExactReference, ratio_tail
 from ident.robust import bm_df, cr2_cov
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("exact")
+
 CURL = np.array([0.0, -1.0, 1.0, 0.0])
 K = np.array([[320.0, -45.0], [-45.0, 210.0]])
 

@@ -10,6 +10,9 @@ from synthetic import LinearSubject, Noise
 
 from . import closed_loop
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("frf_lines")
+
 K, B, M = closed_loop.K, closed_loop.B, closed_loop.M
 
 

@@ -10,6 +10,9 @@ from synthetic import LinearSubject, Noise
 
 from .closed_loop import B, K, M
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("irf")
+
 
 def _rec(seed, noise, duration=60.0):
     sched = stochastic(rms=0.002, bandwidth=10.0, duration=duration, seed=seed)

@@ -16,6 +16,9 @@ from protocols.quality import warn_on_damage
 from reports import main
 from synthetic import AnkleSubject, LinearSubject, Noise, subject_from_dict
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("nd")
+
 K1 = [[300.0]]  # N m/rad
 K3 = np.array([[300.0, 60.0, 20.0], [30.0, 450.0, -30.0], [20.0, -10.0, 200.0]])  # curl (20, 0, -30) N/m
 B3, M3 = np.eye(3) * 6.0 + 0.5, np.eye(3) * 1.5

@@ -12,6 +12,9 @@ from protocols import DataWarning, Recording, ramp_and_hold
 from synthetic import LinearSubject, Noise
 from tests.ident import calibration as cal
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("static_inference")
+
 KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 FAST = ramp_and_hold(directions=8, repetitions=3, seed=0)
 

@@ -21,6 +21,9 @@ from ident.timedomain.kalman import PROCESS_NOISE_GROUPS, _correlation, _partial
 from protocols import DesignError, stochastic
 from synthetic import LinearSubject, Noise
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("timevarying_nd")
+
 K1, K1_FINAL, B1, M1 = [[150.0]], [[250.0]], [[1.5]], [[0.02]]  # N m/rad, N m s/rad, kg m^2
 K3 = np.array([[300.0, 20.0, 10.0], [30.0, 250.0, 5.0], [0.0, 15.0, 200.0]])  # curl (10, 10, 10) N/m
 K3_FINAL = 1.6 * K3

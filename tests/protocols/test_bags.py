@@ -11,6 +11,9 @@ from protocols import DataWarning, RecordingError, ramp_and_hold, read_recording
 from synthetic import LinearSubject
 from tests.protocols.bag_helpers import messages, write_rosbag1, write_rosbag2, write_split
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("bags")
+
 
 @pytest.fixture(scope="module")
 def recording():

@@ -12,6 +12,9 @@ from protocols import (DataWarning, RecordingError, SpringlikeWarning, Truncated
 from synthetic import LinearSubject
 from tests.protocols.mcap_helpers import BASE_NS, pose, wrench, write_ros2
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("mcap")
+
 
 @pytest.fixture(scope="module")
 def recording():

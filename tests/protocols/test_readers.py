@@ -6,6 +6,9 @@ import pytest
 from protocols import Recording, ramp_and_hold, read_recording, write_recording
 from synthetic import LinearSubject
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("readers")
+
 FORMATS = [("csv", {}), ("parquet", {}), ("mcap", {"profile": "ros2"}), ("mcap", {"profile": "json"}),
            ("mcap", {"profile": "ros2", "compression": "lz4"}), ("mcap", {"profile": "ros2", "compression": "none"})]
 

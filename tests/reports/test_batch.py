@@ -13,6 +13,9 @@ from reports import main
 from reports.batch import COLUMNS, holm, run_batch
 from synthetic import LinearSubject
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("batch")
+
 SCHED = ramp_and_hold(repetitions=2, seed=1)
 
 

@@ -14,6 +14,9 @@ from reports.batch import COLUMNS, WARNING_SEPARATOR, run_batch
 from synthetic import LinearSubject
 from tests.ident.cascade_cases import cascade_recording
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("batch_warnings")
+
 
 def _spiked(rec: Recording, where: float = 0.6) -> Recording:
     """`rec` with one force sample ruined (a flipped exponent digit: +25 N on fx)."""

@@ -13,6 +13,9 @@ from reports.plots_limb import plot_mobility, plot_postures, plot_residuals, plo
 from synthetic import ArmSubject, LinearSubject, PlanarChain
 from tests.reference.paper import FIG2A_FORCE_MATRIX, FIG2B_FORCE_MATRIX
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("figures")
+
 
 @pytest.mark.parametrize("part", ["K", "Ks", "Ka"])
 def test_pincushion_draws_forces_from_the_tips(part):

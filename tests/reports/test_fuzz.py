@@ -15,6 +15,9 @@ from hypothesis import strategies as st
 
 from reports import main
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("fuzz")
+
 NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**12, 10**12),
                     st.sampled_from(["0", "-0", "1e-300", "1e300", "nan", "inf", "-1", "abc", "", "1,5", "0x10"]))
 RAMP_OPTIONS = ["--directions", "--start-deg", "--amplitude", "--ramp", "--hold", "--return-time", "--rest",

@@ -14,6 +14,9 @@ from synthetic import LinearSubject
 
 from .test_cli import _one_line_error
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("info")
+
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):

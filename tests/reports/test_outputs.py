@@ -13,6 +13,9 @@ from reports import main
 
 from .test_cli import _one_line_error
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("outputs")
+
 
 @pytest.fixture(scope="module")
 def rec(tmp_path_factory):

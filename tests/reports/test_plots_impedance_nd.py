@@ -9,6 +9,9 @@ from matplotlib.figure import Figure
 from protocols import stochastic
 from synthetic import LinearSubject
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("plots_impedance_nd")
+
 K3 = np.array([[400.0, 30.0, -20.0], [30.0, 300.0, 25.0], [-20.0, 25.0, 250.0]])
 
 

@@ -13,6 +13,9 @@ from tests.ident.cascade_cases import cascade_recording
 
 from .test_cli import _one_line_error
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("report_options")
+
 
 @pytest.fixture(scope="module")
 def ramp(tmp_path_factory):

@@ -9,6 +9,9 @@ from synthetic import (ArmNoise, ArmSubject, BatchChain, Movement, Muscles, Plan
                        simulate, solve_muscle_stiffness)
 from synthetic.simulator import _lognormal
 
+# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("arm")
+
 QUIET = ArmNoise(force_rms=0.0, position_rms=0.0)
 
 
