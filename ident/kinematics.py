@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from protocols.errors import DesignError, RecordingError
 
@@ -81,6 +80,8 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
     if n < 16:
         raise RecordingError(f"{n} samples are too few to filter and differentiate")
+    from scipy import signal  # loaded by the fits that filter (a second to import)
+
     sos = signal.butter(order, cutoff, fs=rate, output="sos")
     d = x.shape[1]
     both = np.empty((d if f is None else 2 * d, n))  # (2d, n): contiguous rows
@@ -114,6 +115,8 @@ def filtered_noise_gain(rate: float, cutoff: float, order: int = 2, *, lags: NDA
     half = int(np.ceil(40.0 * rate / cutoff)) + (0 if lags is None else int(np.max(lags, initial=0)))
     imp = np.zeros(2 * half + 1)
     imp[half] = 1.0
+    from scipy import signal
+
     h = signal.sosfiltfilt(signal.butter(order, cutoff, fs=rate, output="sos"), imp)
     dt = 1.0 / rate
     hv = np.convolve(h, _D1[::-1], mode="same") / dt

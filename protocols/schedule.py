@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
 from .atomic import atomic_path
@@ -399,6 +398,8 @@ def write_schedule(schedule: Schedule, path: str | os.PathLike, *, force: bool =
     schedule has degrees of freedom) and a sidecar JSON with the same stem holding the generator's options;
     ``.json`` holds both in one object.
     """
+    import pandas as pd  # loaded by the commands that write or read schedules
+
     path = Path(path)
     names = _COMMANDS[: schedule.dof]
     frame = pd.DataFrame({"t": schedule.t, **{c: schedule.displacement[:, k] for k, c in enumerate(names)},
@@ -425,6 +426,8 @@ def schedule_files(path: str | os.PathLike) -> list[Path]:
 
 def read_schedule(path: str | os.PathLike) -> Schedule:
     """Read a schedule written by `write_schedule` (or any CSV with its columns)."""
+    import pandas as pd
+
     path = Path(path)
     try:
         if path.suffix.lower() == ".json":

@@ -28,7 +28,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from .epochs import epochs_from_labels
 from .errors import ScheduleError
@@ -137,6 +136,8 @@ def stochastic(
     else:
         bit = max(1, int(round(rate / (2.0 * bandwidth))))  # samples per PRBS bit
         nbits = max(4, int(np.ceil(np.log2(m / bit + 2))))
+        from scipy import signal  # scipy.signal costs a second to import: only a PRBS needs it
+
         seq = np.resize(np.repeat(signal.max_len_seq(nbits)[0] * 2.0 - 1.0, bit), m)
         shifts = rng.integers(0, m, 2)
         cols = [np.roll(seq, shifts[0]), np.roll(seq[::-1], shifts[1])]

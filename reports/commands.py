@@ -8,13 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ident import joint_stiffness, posture_from_metadata
 from protocols import (
     check_outputs,
     multisine,
     output_files,
     parse_columns,
-    parse_pose_frame,
     parse_units,
     pulses,
     ramp_and_hold,
@@ -33,10 +31,8 @@ from protocols import (
 from protocols.budget import (BYTES_PER_SAMPLE, MAX_POPULATION_SAMPLES, check_budget, check_free_space,
                               check_simulation, largest_batch)
 from protocols.errors import one_line, shown
-from synthetic import LinearSubject, load_subject
 
 from .argtypes import UsageError
-from .demo import run_demo
 from .fitting import check_fit_options, fit_request, run_request
 
 __all__ = ["COMMANDS"]
@@ -68,6 +64,8 @@ def _read(args, path=None):
 
 
 def _cmd_demo(args) -> int:
+    from .demo import run_demo  # matplotlib and the synthetic arm: loaded by the command that needs them
+
     result = run_demo(args.out, seed=args.seed, force=args.force, dof=args.dof)
     print(result.summary)
     print()
@@ -165,6 +163,8 @@ def _cmd_synth(args) -> int:
         raise UsageError(f"{', '.join(population_only)} appl{'ies' if len(population_only) == 1 else 'y'} to "
                          "'synth population' only")
     check_outputs(output_files(args.output), inputs=_inputs(args.subject, args.protocol), force=args.force)
+    from synthetic import LinearSubject, load_subject
+
     subject = load_subject(args.subject) if args.subject else LinearSubject.from_arm(np.radians([45.0, 90.0]))
     schedule = read_schedule(args.protocol) if args.protocol else ramp_and_hold(seed=args.seed)
     recording = subject.simulate(schedule, seed=args.seed)
@@ -200,6 +200,8 @@ def _cmd_fit(args) -> int:
         obj["calibration"] = str(args.calibration)
     joint = None
     if args.joint_space:
+        from ident import joint_stiffness, posture_from_metadata  # the muscle split: cvxpy
+
         found = posture_from_metadata(recording.metadata)
         if found is None:
             raise UsageError(f"{recording.source}: --joint-space needs link_lengths_m and posture.q_deg in the metadata")
@@ -239,6 +241,8 @@ def _cmd_report(args) -> int:
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
     reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
     parse_units(args.units)  # checked once here, not once per recording
+    from protocols.formats.tf import parse_pose_frame  # scipy.spatial: only a batch checks it up front
+
     parse_pose_frame(args.pose_frame)
     if args.schedule:
         reader["schedule"] = args.schedule

@@ -14,7 +14,7 @@ from typing import Any
 
 from .argtypes import ALPHA, UsageError, band, number, path
 
-__all__ = ["METHODS", "STATIC_VARIANTS", "DYNAMIC_VARIANTS", "REFLEX_NONLINEARITIES", "FitRequest", "add_fit_options", "check_fit_options", "fit_request", "run_request"]
+__all__ = ["METHODS", "STATIC_VARIANTS", "DYNAMIC_VARIANTS", "REFLEX_NONLINEARITIES", "FitRequest", "add_fit_options", "check_fit_options", "fit_request", "run_request", "run_fit"]
 
 METHODS = ("static", "dynamic", "frf", "irf", "cascade", "timevarying")
 #: ident's VARIANTS, DYNAMIC_VARIANTS and REFLEX_NONLINEARITIES, written out so that building the parser
@@ -137,11 +137,23 @@ def fit_request(args, reader_record: dict[str, Any] | None = None) -> FitRequest
     return FitRequest(m, kwargs, args.calibration, args.handle_mass, options)
 
 
+def run_fit(recording, method: str = "static", **options: Any):
+    """Fit `recording` with the named method ('static', 'dynamic', 'frf', 'irf', 'cascade', 'timevarying'/'kalman',
+    'ensemble'); only that estimator's family is imported (`ident`'s names load lazily)."""
+    import ident
+
+    if method == "timevarying":  # tv_method: "kalman" (default) or "ensemble"
+        method = options.pop("tv_method", "kalman")
+    name = {"frf": "fit_frf", "irf": "fit_irf", "cascade": "fit_cascade", "static": "fit_static",
+            "dynamic": "fit_dynamic", "kalman": "fit_kalman", "ensemble": "fit_ensemble"}.get(method)
+    if name is None:
+        raise ValueError(f"unknown method {method!r}")
+    return getattr(ident, name)(recording, **options)
+
+
 def run_request(request: FitRequest, recording, read_other=None):
     """The fit `request` asks for, of `recording`; `read_other(path)` reads the calibration recording."""
     from ident import remove_handle_mass, subtract_calibration
-
-    from .pages import run_fit
 
     fit = run_fit(recording, request.method, **request.kwargs)
     if request.calibration:

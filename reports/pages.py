@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ident.text import units_of
-from ident import (fit_cascade, fit_dynamic, fit_ensemble, fit_frf, fit_irf, fit_kalman, fit_static,
-                   posture_from_metadata)
+from ident import posture_from_metadata
 
 from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
@@ -18,30 +16,7 @@ from .plots_space import plot_joint_stiffness, plot_stiffness_ellipsoid
 from .plots_impedance import plot_frf, plot_irf
 from .plots_limb import plot_cascade, plot_postures, plot_residuals, plot_stiffness_timecourse
 
-__all__ = ["run_fit", "fit_figures", "write_fit_report"]
-
-
-def run_fit(recording, method: str = "static", **options: Any):
-    """Fit `recording` with the named method ('static', 'dynamic', 'frf', 'irf', 'cascade', 'timevarying'/'kalman',
-    'ensemble')."""
-    if method == "frf":
-        return fit_frf(recording, **options)
-    if method == "irf":
-        return fit_irf(recording, **options)
-    if method == "cascade":
-        return fit_cascade(recording, **options)
-    if method == "static":
-        return fit_static(recording, **options)
-    if method == "dynamic":
-        return fit_dynamic(recording, **options)
-    if method == "timevarying":  # tv_method: "kalman" (default) or "ensemble"
-        tv = options.pop("tv_method", "kalman")
-        return fit_kalman(recording, **options) if tv == "kalman" else fit_ensemble(recording, **options)
-    if method == "kalman":
-        return fit_kalman(recording, **options)
-    if method == "ensemble":
-        return fit_ensemble(recording, **options)
-    raise ValueError(f"unknown method {method!r}")
+__all__ = ["fit_figures", "write_fit_report"]
 
 
 def _k_interval(fit, alpha: float):

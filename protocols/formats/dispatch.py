@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -13,22 +15,37 @@ import numpy as np
 from ..errors import RecordingError, SpringlikeError, plain, shown
 from ..quality import warn_on_damage
 from ..recording import Recording
-from .c3d import write_c3d
-from .csvfile import read_csv, write_csv
-from .kinarm import read_c3d, read_kinarm_zip
-from .matlab import read_mat, write_mat
-from .mcap_read import read_mcap
-from .mcap_write import write_mcap
-from .parquetfile import read_parquet, write_parquet
-from .rosbag import read_bag
-from .tf import parse_pose_frame
 from .units import parse_units
 
 __all__ = ["read_recording", "write_recording", "output_files", "checked_format", "READERS", "WRITERS", "LFS_POINTER"]
 
-READERS = {".csv": read_csv, ".parquet": read_parquet, ".mcap": read_mcap, ".db3": read_bag, ".bag": read_bag,
-           "rosbag2 folder": read_bag, ".c3d": read_c3d, ".zip": read_kinarm_zip, ".mat": read_mat}
-WRITERS = {".csv": write_csv, ".parquet": write_parquet, ".mcap": write_mcap, ".c3d": write_c3d, ".mat": write_mat}
+class _Formats(Mapping):
+    """Suffix -> reader (or writer) function, each module imported when its format is first used: a CSV
+    fit loads neither ezc3d nor mcap nor scipy.spatial."""
+
+    def __init__(self, table: dict[str, tuple[str, str]]) -> None:
+        self._table, self._loaded = table, {}
+
+    def __getitem__(self, key: str):
+        if key not in self._loaded:
+            module, name = self._table[key]
+            self._loaded[key] = getattr(importlib.import_module(module, __package__), name)
+        return self._loaded[key]
+
+    def __iter__(self):
+        return iter(self._table)
+
+    def __len__(self) -> int:
+        return len(self._table)
+
+
+READERS = _Formats({".csv": (".csvfile", "read_csv"), ".parquet": (".parquetfile", "read_parquet"),
+                    ".mcap": (".mcap_read", "read_mcap"), ".db3": (".rosbag", "read_bag"), ".bag": (".rosbag", "read_bag"),
+                    "rosbag2 folder": (".rosbag", "read_bag"), ".c3d": (".kinarm", "read_c3d"),
+                    ".zip": (".kinarm", "read_kinarm_zip"), ".mat": (".matlab", "read_mat")})
+WRITERS = _Formats({".csv": (".csvfile", "write_csv"), ".parquet": (".parquetfile", "write_parquet"),
+                    ".mcap": (".mcap_write", "write_mcap"), ".c3d": (".c3d", "write_c3d"),
+                    ".mat": (".matlab", "write_mat")})
 #: The first bytes of a Git LFS pointer file, which stands in for a file not yet pulled.
 LFS_POINTER = b"version https://git-lfs"
 
@@ -111,6 +128,8 @@ def read_recording(path: str | os.PathLike, **options: Any) -> Recording:
     if isinstance(given.get("units"), str):
         given["units"] = parse_units(given["units"])
     if "pose_frame" in given:
+        from .tf import parse_pose_frame
+
         given["pose_frame"] = parse_pose_frame(given["pose_frame"])
     accepted = inspect.signature(reader).parameters
     extra = sorted(k for k in given if k not in accepted)

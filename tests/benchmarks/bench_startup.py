@@ -33,7 +33,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp) / "rec.csv"
         code = ("from protocols import ramp_and_hold, write_recording; from synthetic import LinearSubject; "
-                f"write_recording(LinearSubject().simulate(ramp_and_hold(repetitions=5, seed=1), seed=2), {str(rec)!r})")
+                f"write_recording(LinearSubject(K=[[300.0, 20.0], [50.0, 200.0]]).simulate(ramp_and_hold(repetitions=5, seed=1), seed=2), {str(rec)!r})")
         subprocess.run([py, "-c", code], check=True)
         base = _time([py, "-c", "import numpy, scipy.linalg"], args.repeats)
         rows = [("import numpy, scipy.linalg (baseline)", base),
