@@ -32,7 +32,7 @@ command, K and B
 are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
 (the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
 errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
-(`ident.hac.hac_auto`), as in the dynamic fit; bounds on h are +/- t quantiles at its df. The moments are
+(`ident.hac.hac_auto`; the dynamic fit's is conditional on its regressors instead); bounds on h are +/- t quantiles at its df. The moments are
 linear in the IRF, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
 3 x 3 in space) is its contrasts' (`ident.frequency.kbm.curl_cov_of`). `vaf`: the variance of the
 (filtered) force accounted for by the IRF, %.
