@@ -90,7 +90,7 @@ def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int
                       "and were left out; the TLS standard errors rest on the rest", DataWarning, stacklevel=3)
     if len(boots) < 2:
         return k, np.full((dof * dof, dof * dof), np.nan), dropped
-    return k, np.cov(np.array(boots).T), dropped
+    return k, np.atleast_2d(np.cov(np.array(boots).T)), dropped  # 1x1 for a joint (np.cov gives a scalar)
 
 
 def fit_huber(d: NDArray, f: NDArray, *, iterations: int = 50, tol: float = 1e-10):

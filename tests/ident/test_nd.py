@@ -206,3 +206,44 @@ def test_protocol_commands_in_one_and_three_coordinates(tmp_path):
     s = pd.read_csv(tmp_path / "s.csv", comment="#")
     p = pd.read_csv(tmp_path / "p.csv", comment="#")
     assert "x_cmd" in s.columns and "y_cmd" not in s.columns and "x_cmd" in p.columns and "y_cmd" not in p.columns
+
+
+# --- variants, calibration and handle mass in one and three coordinates ------------------------------------
+
+@pytest.mark.parametrize("variant", ["symmetric", "pd", "tls", "huber"])
+def test_static_variants_recover_a_spring_like_k_in_space_and_a_joint(variant):
+    ks = (K3 + K3.T) / 2  # spring-like, so every variant's target is the truth
+    for K, sched, noise in ((ks, ramp_and_hold(dof=3, directions="diagonals", repetitions=3, seed=1), Noise(0.1, 2e-6)),
+                            (np.array(K1), ramp_and_hold(dof=1, amplitude=0.05, repetitions=6, seed=1),
+                             Noise(0.05, 1e-6))):
+        coords = "joint" if K.shape == (1, 1) else "endpoint"
+        rec = LinearSubject(K=K, coordinates=coords, noise=noise).simulate(sched, seed=7)
+        fit = fit_static(rec, variant=variant)
+        assert fit.K.shape == K.shape
+        assert np.all(np.abs(fit.K - K) < 0.03 * np.abs(K).max()), (variant, fit.K)
+
+
+@pytest.mark.parametrize("variant", ["constrained", "robust"])
+def test_dynamic_variants_in_a_joint_and_in_space(variant, joint_stochastic):
+    """Neither variant takes the command as instrument, so the space record has 2 um of encoder noise (at 20 um
+    the fit rightly warns of the bias it corrects)."""
+    space = LinearSubject(K=K3, B=B3, M=M3, noise=Noise(0.2, 2e-6)).simulate(
+        stochastic(rms=0.003, bandwidth=8.0, duration=30.0, dof=3, seed=4), seed=14)
+    for rec, K in ((joint_stochastic, np.array([[150.0]])), (space, K3)):
+        fit = fit_dynamic(rec, variant=variant)
+        target = (K + K.T) / 2 if variant == "constrained" else K  # constrained: Ks >= 0 and the fit of Ks
+        err = fit.K - K if variant == "robust" else (fit.K + fit.K.T) / 2 - target
+        assert np.all(np.abs(err) < 0.03 * np.abs(K).max()), (variant, fit.K)
+
+
+def test_handle_mass_and_calibration_in_a_joint(joint_stochastic):
+    from ident import remove_handle_mass, subtract_calibration
+
+    fit = fit_dynamic(joint_stochastic)
+    lighter = remove_handle_mass(fit, 0.005)
+    assert lighter.M[0, 0] == pytest.approx(fit.M[0, 0] - 0.005) and np.array_equal(lighter.K, fit.K)
+    empty = LinearSubject(K=[[1e-3]], B=[[1e-3]], M=[[0.004]], coordinates="joint", noise=Noise(0.05, 1e-5)).simulate(
+        stochastic(rms=0.03, bandwidth=8.0, duration=30.0, dof=1, seed=8), seed=18)
+    net = subtract_calibration(fit, fit_dynamic(empty))
+    assert net.M[0, 0] == pytest.approx(0.02 - 0.004, abs=4 * net.M_se[0, 0])
+    assert net.K_se[0, 0] > fit.K_se[0, 0]  # the calibration's uncertainty is added
