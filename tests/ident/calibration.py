@@ -27,7 +27,11 @@ CONDITIONS = {
     "correlation 0.9": (0.1, 0.1, 0.9, 0.0),
     "cv 0.03": (0.1, 0.1, 0.0, 0.03),
     "cv 0.1": (0.1, 0.1, 0.0, 0.1),
+    "t3 epoch offsets": (0.1, 0.1, 0.0, 0.0),
 }
+#: condition -> SD (N) of a per-epoch force offset over each hold, t-distributed with 3 df (scaled to that SD):
+#: heavy-tailed epoch errors, which the working model (Gaussian) does not describe (issue 30, item 6)
+EPOCH_OFFSETS = {"t3 epoch offsets": 0.1}
 #: epochs -> repetitions of 8 directions
 EPOCHS = {8: 1, 16: 2, 40: 5}
 
@@ -43,6 +47,11 @@ def recording(condition: str, n_epochs: int, seed: int, *, sched=None) -> Record
     rng = np.random.default_rng(10_000_019 + seed)
     z = rng.standard_normal(rec.force.shape)
     noise = np.column_stack([sx * z[:, 0], sy * (corr * z[:, 0] + np.sqrt(1 - corr**2) * z[:, 1])])
+    if condition in EPOCH_OFFSETS:  # t3 has variance 3: scaled to the SD asked
+        hold = rec.phase == "hold"
+        for e in np.unique(rec.epoch[rec.epoch >= 0]):
+            where = hold & (rec.epoch == e)
+            noise[where] += EPOCH_OFFSETS[condition] * rng.standard_t(3, 2) / np.sqrt(3.0)
     return Recording(t=rec.t, position=rec.position, force=rec.force + noise, commanded=rec.commanded,
                      epoch=rec.epoch, phase=rec.phase, metadata=rec.metadata)
 

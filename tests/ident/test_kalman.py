@@ -9,8 +9,6 @@ from ident.timedomain.kalman import _noise_cov, _smooth
 
 from .kalman_cases import recording, run
 
-# one worker computes the module's seeded outcomes (36 Kalman fits) for all the tests that read them
-pytestmark = pytest.mark.xdist_group("kalman_outcomes")
 
 
 def _model(seed=0, m=40, n=4):
@@ -65,10 +63,15 @@ def test_band_variance_is_the_smoother_variance_given_the_path():
 
 
 @pytest.fixture(scope="module")
-def outcomes():
-    return {case: [run(case, seed) for seed in range(12)] for case in ("ramp", "coloured", "anisotropic")}
+def outcomes(request):
+    """The seeded outcomes of one case (12 Kalman fits), computed once per case: each case's test is its own
+    xdist group, so the three cases run on both workers."""
+    case = request.param
+    return {case: [run(case, seed) for seed in range(12)]}
 
 
+@pytest.mark.parametrize("outcomes", ["ramp"], indirect=True, ids=["ramp"])
+@pytest.mark.xdist_group("kalman_ramp")
 def test_ramp_bands_cover_95_percent(outcomes):
     """K rising 200 -> 600 N/m over 10 s: the drifting entries' bands cover 0.95 (12 records, instants
     1 s from the ends). The Bayesian posterior variance covers 1.00; bands x0.5 about 0.67."""
@@ -82,6 +85,8 @@ def test_ramp_bands_cover_95_percent(outcomes):
     assert all(o.fit.process_noise_groups["K_diagonal"] > 0.01 for o in outcomes["ramp"])
 
 
+@pytest.mark.parametrize("outcomes", ["coloured"], indirect=True, ids=["coloured"])
+@pytest.mark.xdist_group("kalman_coloured")
 def test_constant_stiffness_under_coloured_noise_stays_constant_and_covered(outcomes):
     """Constant K, 5 Hz coloured force noise: Kxx(t) does not wander (range under 5 % of Kxx in at
     least 11 of 12 records; white-noise filtering wandered over 22 %), and the standardised errors
@@ -95,6 +100,8 @@ def test_constant_stiffness_under_coloured_noise_stays_constant_and_covered(outc
     assert all(o.fit.whitening_order >= 1 for o in outs)
 
 
+@pytest.mark.parametrize("outcomes", ["anisotropic"], indirect=True, ids=["anisotropic"])
+@pytest.mark.xdist_group("kalman_anisotropic")
 def test_anisotropic_noise_is_calibrated_on_each_row(outcomes):
     """0.4 N on x and 0.05 N on y: the 2x2 R keeps each row's errors at RMS 1 (one pooled scalar R
     made row y's about 0.2 and row x's 1.4)."""

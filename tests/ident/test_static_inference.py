@@ -12,9 +12,6 @@ from protocols import DataWarning, Recording, ramp_and_hold
 from synthetic import LinearSubject, Noise
 from tests.ident import calibration as cal
 
-# the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
-pytestmark = pytest.mark.xdist_group("static_inference")
-
 KS = np.array([[320.0, -45.0], [-45.0, 210.0]])
 FAST = ramp_and_hold(directions=8, repetitions=3, seed=0)
 
@@ -25,12 +22,14 @@ def null_8():
     return cal.run("isotropic", 8, 1500)
 
 
+@pytest.mark.xdist_group("null_8")  # the 1500 fits are computed once, on one worker, for both tests that read them
 def test_robust_curl_test_size_at_8_epochs(null_8):
     """Size 0.05 +/- 0.017 (3 binomial SD at 1500 fits). The Bell-McCaffrey df here is about 4-14; with
     df = 2n - 4 = 12 the size is about 0.077 and with a normal reference 0.10, outside the band."""
     assert 0.033 <= null_8.size <= 0.067, null_8.size
 
 
+@pytest.mark.xdist_group("null_8")
 def test_robust_intervals_cover_95_percent_at_8_epochs(null_8):
     cover = null_8.cover.mean(axis=0)
     assert np.all((0.935 <= cover) & (cover <= 0.965)), cover
