@@ -12,7 +12,20 @@ from matplotlib.patches import Circle, FancyArrowPatch
 
 from ident.stiffness import Stiffness
 
-__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes"]
+__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes", "centred_square"]
+
+
+def centred_square(ax: Axes, lim: float, *, compact: bool = False) -> None:
+    """Equal axes over [-lim, lim] with faint zero lines (the frame of an ellipse's plane); `compact` (a
+    batch report's thumbnail) drops the ticks."""
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_aspect("equal")
+    ax.axhline(0, color="0.8", lw=0.5)
+    ax.axvline(0, color="0.8", lw=0.5)
+    if compact:
+        ax.set_xticks([])
+        ax.set_yticks([])
 
 
 def new_axes(ax: Axes | None = None, *, figsize=(5.0, 5.0), projection: str | None = None) -> tuple[Figure, Axes]:
@@ -54,14 +67,8 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
         ax.add_patch(FancyArrowPatch(start, end, connectionstyle=f"arc3,rad={0.25 * sense}",
                                      arrowstyle="-|>", mutation_scale=14, color="C3"))
     lim = 1.15 * max(float(np.abs(pts).max()), abs(ka), 1e-12)
-    ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.set_aspect("equal")
-    ax.axhline(0, color="0.8", lw=0.5)
-    ax.axvline(0, color="0.8", lw=0.5)
+    centred_square(ax, lim, compact=compact)
     if compact:
-        ax.set_xticks([])
-        ax.set_yticks([])
         return fig
     ax.set_xlabel("x (N/m)")
     ax.set_ylabel("y (N/m)")

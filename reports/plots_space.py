@@ -18,6 +18,8 @@ from matplotlib.figure import Figure
 
 from ident.stiffness import Stiffness
 
+from .plots import centred_square
+
 __all__ = ["plot_joint_stiffness", "plot_stiffness_ellipsoid", "plot_stiffness_any"]
 
 _PLANES = ((0, 1), (0, 2), (1, 2))
@@ -80,14 +82,8 @@ def plot_stiffness_ellipsoid(stiffness: Stiffness, fig: Figure | None = None, *,
             ax.annotate("", xy=(c[0], c[1]), xytext=(0.0, 0.0),
                         arrowprops={"arrowstyle": "-|>", "color": "C3", "lw": 1.5})
             ax.plot([], [], color="C3", lw=1.5, label=f"curl vector (|curl| = {np.linalg.norm(curl):.3g} {unit})")
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
-        ax.set_aspect("equal")
-        ax.axhline(0, color="0.8", lw=0.5)
-        ax.axvline(0, color="0.8", lw=0.5)
+        centred_square(ax, lim, compact=compact)
         if compact:
-            ax.set_xticks([])
-            ax.set_yticks([])
             continue
         ax.set_xlabel(f"{names[plane[0]]} ({unit})")
         ax.set_ylabel(f"{names[plane[1]]} ({unit})")
