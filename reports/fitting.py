@@ -23,12 +23,14 @@ STATIC_VARIANTS = ("unconstrained", "symmetric", "pd", "tls", "huber")
 DYNAMIC_VARIANTS = ("unconstrained", "constrained", "robust")
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
 REFLEX_DYNAMICS = ("auto", "static", "lowpass")
+REFLEX_TERMS = ("auto", "position", "velocity", "both")
 #: The options of each method (argparse dest names) that reach its fit, in the fit's JSON "options".
 _METHOD_OPTIONS = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
                    "dynamic": ("variant", "cutoff", "delay", "instrument"),
                    "frf": ("band", "segment", "instrument", "spectrum"),
                    "irf": ("max_lag", "instrument"),
-                   "cascade": ("reflex_nonlinearity", "reflex_delay", "reflex_dynamics", "cutoff", "instrument"),
+                   "cascade": ("reflex_nonlinearity", "reflex_delay", "reflex_dynamics", "reflex_terms", "cutoff",
+                               "instrument"),
                    "timevarying": ("tv_method", "cutoff", "process_noise")}
 
 
@@ -67,6 +69,10 @@ def add_fit_options(p: argparse.ArgumentParser) -> None:
                    help="cascade: the reflex as a delayed gain (static: K_r and B_r), or through a second-order "
                         "low-pass whose corner and damping are fitted (lowpass; Kearney's parallel cascade); "
                         "default auto: lowpass for one joint with --reflex-nonlinearity rectify, else static")
+    p.add_argument("--reflex-terms", choices=REFLEX_TERMS, default=None,
+                   help="cascade: the static reflex's terms, its delayed displacement (position: K_r), its delayed "
+                        "velocity (velocity: B_r) or both; default auto: chosen by the data (the single term of the "
+                        "larger likelihood, the other added when its Wald test rejects at 0.01)")
     p.add_argument("--tv-method", choices=["kalman", "ensemble"], default=None,
                    help="timevarying: Kalman filter + RTS smoother, or ensemble regression across the epochs")
     p.add_argument("--process-noise", type=number(1e-4, 3),
@@ -90,8 +96,10 @@ def check_fit_options(args) -> None:
         raise UsageError(f"--tv-method applies to --method timevarying only, not {args.method}")
     args.tv_method = args.tv_method or "kalman"
     if (args.reflex_nonlinearity is not None or args.reflex_delay is not None
-            or getattr(args, "reflex_dynamics", None) is not None) and args.method != "cascade":
-        raise UsageError("--reflex-nonlinearity, --reflex-dynamics and --reflex-delay apply to --method cascade only")
+            or getattr(args, "reflex_dynamics", None) is not None
+            or getattr(args, "reflex_terms", None) is not None) and args.method != "cascade":
+        raise UsageError("--reflex-nonlinearity, --reflex-dynamics, --reflex-terms and --reflex-delay apply to "
+                         "--method cascade only")
     if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
         raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
     if args.calibration and args.method == "timevarying":
@@ -127,7 +135,8 @@ def fit_request(args, reader_record: dict[str, Any] | None = None) -> FitRequest
         kwargs = dict(max_lag=args.max_lag, instrument=args.instrument)
     elif m == "cascade":
         kwargs = dict(nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay, cutoff=args.cutoff,
-                      instrument=args.instrument, reflex_dynamics=args.reflex_dynamics or "auto")
+                      instrument=args.instrument, reflex_dynamics=args.reflex_dynamics or "auto",
+                      reflex_terms=args.reflex_terms or "auto")
     elif args.tv_method == "kalman":
         kwargs = dict(tv_method="kalman", process_noise=args.process_noise, cutoff=args.cutoff)
     else:

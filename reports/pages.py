@@ -14,7 +14,7 @@ from .html import render_fit_page
 from .plots import plot_pincushion, plot_potential, plot_stiffness_ellipse
 from .plots_space import plot_joint_stiffness, plot_stiffness_ellipsoid
 from .plots_impedance import plot_frf, plot_irf
-from .plots_limb import plot_cascade, plot_postures, plot_residuals, plot_stiffness_timecourse
+from .plots_limb import plot_cascade, plot_delay_profile, plot_postures, plot_residuals, plot_stiffness_timecourse
 
 __all__ = ["fit_figures", "write_fit_report"]
 
@@ -76,6 +76,9 @@ def fit_figures(fit, *, alpha: float = 0.05) -> list[tuple[str, Figure]]:
     if fit.method == "cascade":
         figs.insert(0, ("The two pathways: stiffness ellipses and curls, and force impulse responses (filtered at the "
                         f"fit's {fit.cutoff:g} Hz cutoff)", plot_cascade(fit, alpha=alpha)))
+        if not fit.delay_given:
+            figs.insert(1, ("The reflex delay's profile likelihood: the delays within 2 log-likelihood units of the "
+                            "maximum are plausible; the shaded interval is the delay's", plot_delay_profile(fit)))
     return figs
 
 

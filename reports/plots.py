@@ -74,7 +74,11 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     ax.set_ylabel("y (N/m)")
     e = stiffness.ellipse
     ax.set_title(title or "Endpoint stiffness")
-    caption = f"size {e.size:.3g} (N/m)$^2$, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f}$^\\circ$"
+    if stiffness.definite:
+        caption = f"size {e.size:.3g} (N/m)$^2$, shape {e.shape:.3g}, orientation {e.orientation_deg:.1f}$^\\circ$"
+    else:  # no ellipse: its "size" and "shape" would be negative
+        l1, l2 = stiffness.eigenvalues
+        caption = f"Ks indefinite (eigenvalues {l1:.3g}, {l2:.3g} N/m): no stiffness ellipse"
     caption += f"\ncurl = {stiffness.curl:.3g} N/m"
     if curl_ci is not None:
         caption += f", 95% CI [{curl_ci[0]:.3g}, {curl_ci[1]:.3g}]"

@@ -15,7 +15,8 @@ from synthetic.chain import PlanarChain
 
 from .plots import new_axes, plot_stiffness_ellipse
 
-__all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals", "plot_cascade"]
+__all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals", "plot_cascade",
+           "plot_delay_profile"]
 
 
 def _ellipse_points(matrix: np.ndarray, n: int = 121) -> np.ndarray:
@@ -189,4 +190,28 @@ def plot_cascade(fit, *, alpha: float = 0.05) -> Figure:
             ax.set_xlabel("lag (ms)")
             if i == 0 and j == 0:
                 ax.legend(handles=ax.get_lines()[:1] + ax2.get_lines(), fontsize=7, loc="upper right")
+    return fig
+
+
+def plot_delay_profile(fit, ax: Axes | None = None) -> Figure:
+    """The cascade's reflex-delay profile: the log-likelihood (relative to its maximum) against the delay, the
+    fitted delay, its interval (shaded) and the band of delays within `PROFILE_LL_UNITS` of the maximum,
+    which the fit calls plausible (several runs of them, or one at an end of the range: not determined)."""
+    from ident.timedomain.cascade import PROFILE_LL_UNITS
+
+    fig, ax = new_axes(ax)
+    delays, ll = (np.asarray(a, dtype=float) for a in fit.profile)
+    finite = np.isfinite(ll)
+    rel = ll - np.max(ll[finite])
+    ax.plot(1e3 * delays[finite], rel[finite], color="C0", lw=1.2, marker=".", ms=3)
+    ax.axhline(-PROFILE_LL_UNITS, color="0.5", ls="--", lw=0.8, label=f"{PROFILE_LL_UNITS:g} units below the maximum")
+    ax.axvspan(1e3 * fit.delay_ci[0], 1e3 * fit.delay_ci[1], color="C1", alpha=0.2, label="delay interval")
+    ax.axvline(1e3 * fit.delay, color="C1", lw=1.2, label=f"fitted {1e3 * fit.delay:.1f} ms")
+    floor = max(float(np.min(rel[finite])), -40.0 * PROFILE_LL_UNITS)
+    ax.set_ylim(floor - 1.0, 0.1 * abs(floor) + 1.0)
+    ax.set_xlabel("reflex delay (ms)")
+    ax.set_ylabel("log-likelihood - maximum")
+    state = "determined" if fit.delay_determined else "NOT determined"
+    ax.set_title(f"Reflex delay profile ({state})")
+    ax.legend(loc="lower right", fontsize=8)
     return fig

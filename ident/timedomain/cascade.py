@@ -22,6 +22,16 @@ nonlinearity:
 - ``poly3``: v, v^2 and v^3 of each endpoint velocity component; B_r is the
   linear term.
 
+Which reflex terms: K_r d(t - tau) + B_r g(d'(t - tau)) with both fitted is nearly collinear with the
+intrinsic K, B and M (a variance-inflation factor of about 6 on K_i), so fitting a term the reflex does not
+have costs the split most of its precision: on a position-only reflex (60 s at 15 Hz) adding B_r moved K_i
+from 403 to 341 N/m. By default (``reflex_terms='auto'``, `select_terms`) the data choose: the single term
+of the larger profile likelihood, the other added when its HAC Wald test at that term's delay rejects at
+`SELECTION_ALPHA` (0.01), both kept when the single terms' likelihoods are within `PROFILE_LL_UNITS`.
+Over 100 records of 60 s per truth (tests/benchmarks/bench_reflex_terms.py) the true terms were kept in
+0.99 (position only), see the README for velocity only and both; the 95 % intervals of K_i and K_r with
+the selection made covered 0.943-0.958.
+
 Filtering, derivatives, trimming and thinning are the dynamic fit's
 (`ident.kinematics.filtered_kinematics`); the delayed regressors are taken from
 the same filtered series `lag` samples earlier (four-point Lagrange
@@ -52,6 +62,7 @@ than one epoch) outright: a static hold mixes the two pathways.
 from __future__ import annotations
 
 import warnings
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -70,13 +81,19 @@ from ..inference import curl_test, fit_json, format_p
 from ..stiffness import CURL_CONTRASTS, Stiffness
 from ..text import entry_names, units_of, vector_text
 
-__all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "REFLEX_DYNAMICS", "LOWPASS_CORNERS_HZ",
+__all__ = ["CascadeFit", "fit_cascade", "REFLEX_NONLINEARITIES", "REFLEX_DYNAMICS", "REFLEX_TERMS",
+           "SELECTION_ALPHA", "select_terms", "block_wald", "LOWPASS_CORNERS_HZ",
            "LOWPASS_DAMPINGS", "DELAY_RANGE_S", "MIN_REFLEX_INNOVATION",
            "FOLLOW_TOLERANCE", "curl_source", "SPLIT_RELATIVE_SE_MAX", "PROFILE_LL_UNITS"]
 
 REFLEX_NONLINEARITIES = ("linear", "rectify", "poly3")
 #: The reflex pathway's dynamics (see `fit_cascade`).
 REFLEX_DYNAMICS = ("auto", "static", "lowpass")
+#: The reflex's terms: its delayed displacement (K_r), its delayed velocity through g (B_r), both, or chosen by
+#: the data (`fit_cascade`'s `reflex_terms`).
+REFLEX_TERMS = ("auto", "position", "velocity", "both")
+#: Level of the test that adds the second reflex term under ``reflex_terms='auto'``: its false-addition rate.
+SELECTION_ALPHA = 0.01
 #: The low-pass reflex's profile grid: corners (Hz) and dampings, refined between them.
 LOWPASS_CORNERS_HZ = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0)
 LOWPASS_DAMPINGS = (0.4, 0.7, 1.0, 1.5)
@@ -142,6 +159,9 @@ class CascadeFit:
     split_se_ratio: float = float("nan")  # K_i's SE over the intrinsic-only design's (the largest over entries)
     split_relative_se: float = float("nan")  # K_i's largest SE over ||K||_F / d (SPLIT_RELATIVE_SE_MAX)
     delay_determined: bool = True  # False: the profile is flat, has several maxima or peaks at a range's end
+    terms: tuple[str, ...] = ("position", "velocity")  # the reflex terms fitted
+    selection: tuple[dict[str, Any], ...] = ()  # reflex_terms='auto': each decision, its statistic and p
+    profile_loglik: float = float("nan")  # the profile log-likelihood at the fitted delay (and low-pass shape)
 
     method = "cascade"
 
@@ -239,6 +259,8 @@ class CascadeFit:
         if kind == "reflex":
             out["nonlinearity"] = self.nonlinearity
             out["dynamics"] = self.reflex_dynamics
+            out["terms"] = list(self.terms)
+            out["selection"] = [dict(s_) for s_ in self.selection]
             if self.reflex_lowpass is not None:
                 out["lowpass"] = dict(self.reflex_lowpass)
         return out
@@ -275,7 +297,7 @@ class CascadeFit:
         lines = [f"springlike cascade fit ({self.nonlinearity} reflex): {self.source}",
                  f"{self.n_samples} samples at a {self.cutoff:g} Hz cutoff; reflex delay {ms:.0f} ms "
                  f"({'given' if self.delay_given else f'profile likelihood, 95 % CI {lo:.0f}-{hi:.0f} ms'}); "
-                 f"{self.cov_type}", ""]
+                 f"{self.cov_type}", _terms_text(r["terms"], r["selection"]), ""]
         names = entry_names(self.dof)
         for name, K, se in (("intrinsic", np.array(i["K"]), np.array(i["K_se"])),
                             ("reflex", np.array(r["K"]), np.array(r["K_se"])), ("total", self.K, self.K_se)):
@@ -308,6 +330,18 @@ class CascadeFit:
         lines.append("heteronymous feedback: " + ("YES" if d["heteronymous_feedback"] else "no")
                      + f" (alpha {alpha:g}, ||Ka||/||Ks|| >= {min_ratio:g})")
         return "\n".join(lines)
+
+
+def _terms_text(terms: list[str], selection: list[dict[str, Any]]) -> str:
+    """The summary's line on the reflex terms, from the JSON's reflex.terms and reflex.selection."""
+    named = {"position": "position (K_r)", "velocity": "velocity (B_r)"}
+    kept = " and ".join(named[t_] for t_ in terms)
+    if not selection:
+        return f"reflex terms: {kept} (given)"
+    ll, test, final = selection
+    return (f"reflex terms: {kept}, chosen by the data: {final['why']} (log-likelihood position - velocity "
+            f"{ll['value']:+.1f}; {test['decision']}: {test['statistic']} = {test['value']:.2f}, "
+            f"{format_p(test['p'])}, alpha {test['alpha']:g})")
 
 
 def _pathway_columns(d: int) -> dict[str, tuple[str, ...]]:
@@ -343,7 +377,7 @@ def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: 
 
 def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: float | None = None,
                 cutoff: float = 30.0, instrument: str = "auto", alpha: float = 0.05,
-                reflex_dynamics: str = "auto") -> CascadeFit:
+                reflex_dynamics: str = "auto", reflex_terms: str = "auto") -> CascadeFit:
     """Separate the intrinsic and reflex pathways of a stochastic-perturbation recording (module docstring).
 
     Parameters
@@ -364,6 +398,12 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         'static': the reflex is K_r d(t - tau) + B_r g(d'(t - tau)); 'lowpass': g(d'(t - tau)) through a
         second-order low-pass of unit gain whose corner and damping are profiled with the delay (module
         docstring); 'auto' (default): 'lowpass' for one joint with the rectified reflex, else 'static'.
+    reflex_terms : {'auto', 'position', 'velocity', 'both'}
+        The static reflex's terms: K_r d(t - tau) ('position'), B_r g(d'(t - tau)) ('velocity'), or both.
+        'auto' (default) lets the data choose (`select_terms`): the single term of the larger profile
+        likelihood, and the other added when its HAC Wald test in the two-term fit rejects at
+        `SELECTION_ALPHA`; both are kept when the single terms' likelihoods are within `PROFILE_LL_UNITS`
+        and the test does not reject. The low-pass reflex is a velocity pathway: 'velocity' only.
 
     Raises
     ------
@@ -387,13 +427,26 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                           "stiffnesses add up indistinguishably; use a stochastic perturbation (bandwidth >= 10 Hz)")
     if instrument == "command" and recording.commanded is None:
         raise DesignError(f"{source}: --instrument command needs the commanded position (x_cmd, ..., or --schedule)")
-    check_excitation(recording)
-    t, x, f = recording.t, recording.position, recording.force
-    n = t.size
+    if reflex_terms not in REFLEX_TERMS:
+        raise DesignError(f"invalid value for the 'reflex_terms' parameter: expected one of "
+                          f"{', '.join(REFLEX_TERMS)}, but got {reflex_terms!r}")
     d = recording.dof
     if reflex_dynamics == "auto":
         reflex_dynamics = "lowpass" if d == 1 and nonlinearity == "rectify" else "static"
     lowpass = reflex_dynamics == "lowpass"
+    if lowpass and reflex_terms in ("position", "both"):
+        raise DesignError(f"{source}: the low-pass reflex is a velocity pathway (no delayed-displacement term); "
+                          "use --reflex-terms velocity or auto, or --reflex-dynamics static")
+    if lowpass:
+        reflex_terms = "velocity"
+    elif reflex_terms == "auto":
+        return select_terms(lambda terms, delay_=delay: fit_cascade(
+            recording, nonlinearity=nonlinearity, delay=delay_, cutoff=cutoff, instrument=instrument, alpha=alpha,
+            reflex_dynamics=reflex_dynamics, reflex_terms=terms))
+    keep_pos, keep_vel = reflex_terms in ("position", "both"), reflex_terms in ("velocity", "both")
+    check_excitation(recording)
+    t, x, f = recording.t, recording.position, recording.force
+    n = t.size
     rate = (n - 1) / float(t[-1] - t[0])
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
@@ -454,7 +507,8 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         xf_, _, _, rv_ = (xf, v, a, rv_in) if src is None else src
         if lowpass:
             return _shift(reflex_series(rv_, phi[1], phi[2], src is None), idx, phi[0])
-        return np.column_stack([_shift(xf_, idx, phi[0]), _shift(rv_, idx, phi[0])])
+        return np.column_stack(([_shift(xf_, idx, phi[0])] if keep_pos else [])
+                               + ([_shift(rv_, idx, phi[0])] if keep_vel else []))
 
     def design(phi, src=None) -> NDArray:
         """The whole design: the intrinsic columns (1, d, v, a), then the reflex's."""
@@ -495,12 +549,19 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         sign, logdet = np.linalg.slogdet(sse / idx.size)
         return float(-0.5 * idx.size * logdet) if sign > 0 else -np.inf
 
+    Xi_s = design(first)[:, :n_int] / scale[:n_int]
+    Xi_gram = np.linalg.cholesky(Xi_s.T @ Xi_s)
+
     def innovation(phi) -> float:
-        """The share of the reflex regressors' variance that the intrinsic columns leave unexplained."""
-        X_ = design(phi)
-        Xi, Xr = X_[:, :n_int], X_[:, n_int : n_int + d]
-        fit_r, *_ = np.linalg.lstsq(Xi, Xr, rcond=None)
-        return float(np.min(np.var(Xr - Xi @ fit_r, axis=0) / np.var(Xr, axis=0)))
+        """The share of the first reflex regressors' variance (the delayed displacement; the low-passed velocity
+        for the low-pass reflex) that the intrinsic columns leave unexplained; the same whichever terms are
+        fitted: it is the protocol's power to separate the pathways (normal equations on the scaled, fixed
+        intrinsic columns)."""
+        Xr = _shift(reflex_series(rv_in, phi[1], phi[2], True), idx, phi[0]) if lowpass else _shift(xf, idx, phi[0])
+        Xr = Xr - Xr.mean(axis=0)
+        proj = np.linalg.solve(Xi_gram, Xi_s.T @ Xr)  # the explained part's coordinates, ||.||^2 = explained SS
+        total = np.sum(Xr * Xr, axis=0)
+        return float(np.min((total - np.sum(proj * proj, axis=0)) / total))
 
     shapes = [(c, z_) for c in LOWPASS_CORNERS_HZ for z_ in LOWPASS_DAMPINGS] if lowpass else [()]
     grid = np.array([[loglik((float(L),) + s_) for L in lags] for s_ in shapes]).T  # (lags, shapes): a shape's
@@ -530,7 +591,8 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     lag = phi[0]
     X = design(phi)
     named = _pathway_columns(d)
-    columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + (() if lowpass else named["K_r"]) + rv_names
+    columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + (named["K_r"] if keep_pos else ()) \
+        + (rv_names if keep_vel else ())
     share = innovation(phi)
     if share < MIN_REFLEX_INNOVATION:  # a given delay the protocol cannot resolve
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
@@ -612,7 +674,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
             "intrinsic_only": vaf(y, X[:, :n_int] @ alone)}
     split_corr, split_ratio = _split_diagnostics(Xs, cov, n_int, d)
     k_i_se = np.sqrt(np.clip(np.diag(cov), 0.0, None)).reshape(d, -1)[:, 1 : 1 + d]
-    k_total = theta[1 : 1 + d].T + (0.0 if lowpass else theta[n_int : n_int + d].T)
+    k_total = theta[1 : 1 + d].T + (theta[n_int : n_int + d].T if keep_pos else 0.0)
     split_rel = float(k_i_se.max() / max(np.linalg.norm(k_total) / d, 1e-300))
     if split_rel > SPLIT_RELATIVE_SE_MAX:
         warnings.warn(f"{source}: the intrinsic and reflex pathways are poorly separated: K_i's largest standard "
@@ -624,16 +686,25 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     determined = True
     if delay is None:
         half = crit * np.sqrt(delay_var)
-        delay_ci = (float((lag - half) / rate), float((lag + half) / rate))
+        delay_ci = (float(max(lag - half, 0.0) / rate), float((lag + half) / rate))  # a delay is not negative
         ok = np.where(separable, logliks, -np.inf)
         near = np.flatnonzero(ok >= ok.max() - PROFILE_LL_UNITS)
         several = near.size > 1 and np.any(np.diff(near) > 1)
         at_edge = near[0] == 0 or near[-1] == lags.size - 1
-        if several or at_edge:
+        # the plausible delays run into delays the perturbation cannot separate (too slow for them): the true
+        # delay may lie among those, which the profile cannot see (at 6 Hz the fit stopped at 46-48 ms, the
+        # shortest separable delay, for a 30 ms reflex)
+        below = not at_edge and not separable[near[0] - 1]
+        above = not at_edge and not separable[near[-1] + 1]
+        if several or at_edge or below or above:
             determined = False
-            delay_ci = (min(delay_ci[0], float(lags[near[0]]) / rate), max(delay_ci[1], float(lags[near[-1]]) / rate))
+            delay_ci = (min(delay_ci[0], float(lags[0 if below else near[0]]) / rate),
+                        max(delay_ci[1], float(lags[-1 if above else near[-1]]) / rate))
             why = ("several maxima" if several else
-                   f"its maximum at the {'lower' if near[0] == 0 else 'upper'} end of the delays searched")
+                   f"its maximum at the {'lower' if near[0] == 0 else 'upper'} end of the delays searched" if at_edge
+                   else f"its maximum at the {'shortest' if below else 'longest'} delay the perturbation can "
+                        f"separate from the intrinsic pathway ({'shorter' if below else 'longer'} ones are too slow "
+                        "for it: a wider bandwidth separates them)")
             warnings.warn(f"{source}: the reflex delay is not determined: its profile likelihood has {why} within "
                           f"{PROFILE_LL_UNITS:g} log-likelihood units ({1e3 * lags[near[0]] / rate:.0f}-"
                           f"{1e3 * lags[near[-1]] / rate:.0f} ms of {1e3 * lags[0] / rate:.0f}-"
@@ -660,9 +731,83 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                       reflex_to_endpoint=conv, rate=float(rate), metadata=dict(recording.metadata),
                       reflex_dynamics=reflex_dynamics, reflex_lowpass=shape, split_correlation=split_corr,
                       split_se_ratio=split_ratio, split_relative_se=split_rel,
-                      delay_determined=determined)
+                      delay_determined=determined,
+                      terms=tuple(t_ for t_, k_ in (("position", keep_pos), ("velocity", keep_vel)) if k_),
+                      profile_loglik=float(loglik(phi)))
     warn_if_force_sign_inverted(fit.matrix("M"), fit.matrix_se("M"), fit.matrix("K_i"), recording.metadata, source)
     return fit
+
+
+def block_wald(fit: CascadeFit, names: tuple[str, ...]) -> dict[str, Any]:
+    """The HAC Wald test that the coefficients of the columns `names` are zero in every force row of `fit`:
+    F = W / q against F(q, df), W = c^T V^-1 c with the fit's covariance (the delay's uncertainty included)."""
+    p = len(fit.columns)
+    rows = [r * p + fit.columns.index(n_) for r in range(fit.dof) for n_ in names]
+    c = fit.params.T.reshape(-1)[rows]
+    w = float(c @ np.linalg.pinv(fit.cov[np.ix_(rows, rows)]) @ c)
+    q = len(rows)
+    return {"F": w / q, "df": [q, float(fit.df)], "p": float(stats.f.sf(w / q, q, fit.df))}
+
+
+def select_terms(fit_with, alpha: float = SELECTION_ALPHA) -> CascadeFit:
+    """Choose the static reflex's terms: `fit_with(terms[, delay])` fits 'position', 'velocity' or 'both'
+    (at the given delay, s, else at the fit's own).
+
+    1. Position or velocity: the single-term fit of the larger profile log-likelihood (each at its own
+       profiled delay; they have as many coefficients).
+    2. The other term is added when its HAC Wald test rejects at `alpha` in the two-term fit at the chosen
+       single term's delay (a test given the delay: under the single-term truth that delay is consistent;
+       with the delay free as well, the two terms and the delay trade against one another and the test
+       rejected 30 % of 40 short records of a position-only reflex at 0.01, against 2 of 40 at the delay).
+       When it does not reject and the single terms' likelihoods are within `PROFILE_LL_UNITS`, the data
+       cannot tell the two apart and both are kept (their SEs then carry the ambiguity).
+
+    Each fit's warnings are held back and those of the fit returned are issued. The decisions, their
+    statistics and p-values are in the result's ``selection`` (the JSON's ``reflex.selection``).
+    """
+    said = {}
+
+    def quiet(key, *args):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            fit = fit_with(*args)
+        said[key] = caught
+        return fit
+
+    fits = {k: quiet(k, k) for k in ("position", "velocity")}
+    ll = {k: fits[k].profile_loglik for k in ("position", "velocity")}
+    single = "position" if ll["position"] >= ll["velocity"] else "velocity"
+    other = "velocity" if single == "position" else "position"
+    at = fits[single].delay
+    tested = quiet("test", "both", at)
+    names = _pathway_columns(tested.dof)["K_r"] if other == "position" else tuple(
+        c for c in tested.columns if c.startswith("rv"))
+    test = block_wald(tested, names)
+    gap = abs(ll["position"] - ll["velocity"])
+    added = test["p"] < alpha
+    lost = not fits[single].delay_determined  # the single term's fit could not fix its delay: nor the terms
+    chosen = "both" if added or lost or gap < PROFILE_LL_UNITS else single
+    if chosen == "both":
+        fits["both"] = tested if fits[single].delay_given else quiet("both", "both")
+        said["both"] = said["test"] if fits[single].delay_given else said["both"]
+    why = (f"{other} added (p < {alpha:g})" if added else
+           f"both kept: the {single} fit's delay is not determined, so neither are the terms" if lost else
+           f"both kept: the single terms' likelihoods are within {PROFILE_LL_UNITS:g} units" if chosen == "both"
+           else f"{single} alone")
+    selection = ({"decision": "position or velocity", "statistic": "profile log-likelihood, position - velocity",
+                  "value": ll["position"] - ll["velocity"], "chosen": single},
+                 {"decision": f"add {other}", "statistic": f"HAC Wald F({test['df'][0]}, {test['df'][1]:.0f}) "
+                  f"at the {single} fit's delay {1e3 * at:.1f} ms", "value": test["F"], "p": test["p"],
+                  "alpha": alpha, "added": bool(added)},
+                 {"decision": "terms", "chosen": chosen, "why": why})
+    for w in said[chosen]:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if lost and not any("not determined" in str(w.message) for w in said[chosen]):
+        warnings.warn(f"{fits[single].source}: the reflex's terms are not determined: the {single}-only fit's "
+                      f"delay is not ({1e3 * at:.0f} ms), so both terms are kept; give --reflex-terms and "
+                      "--reflex-delay if they are known, or use a wider perturbation bandwidth",
+                      DataWarning, stacklevel=3)
+    return dataclasses.replace(fits[chosen], selection=selection)
 
 
 def _split_diagnostics(Xs: NDArray, cov: NDArray, n_int: int, d: int) -> tuple[float, float]:

@@ -165,6 +165,12 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
         raise DesignError("estimate_delay needs the nominal reflex (K_reflex or B_reflex): how well the fit finds "
                           "the delay depends on it")
     rng = np.random.default_rng(seed)
+    # With the delay given, the SEs are those of the nominal reflex's terms (both when there is none), which the
+    # fit's reflex_terms='auto' keeps on long broadband records (tests/benchmarks/bench_reflex_terms.py); with
+    # the delay estimated each draw is fitted as the experiment will be, the terms chosen by the data too: on
+    # short records of a weak reflex the choice is uncertain, and a fit that keeps both terms loses power
+    terms = "auto" if estimate_delay else {(True, False): "position", (False, True): "velocity"}.get(
+        (bool(np.any(Kr)), bool(np.any(Br))), "both")
     kr, ki, curl, dfs, estimates = [], [], [], [], []
     protocol = {"kind": kind, "rms_m": rms, "bandwidth_hz": bandwidth, "duration_s": duration, "delay_s": delay}
     for k in range(int(draws if draws is not None else 200 if estimate_delay else 4)):
@@ -172,7 +178,7 @@ def predict_cascade(K: ArrayLike, noise: NoiseModel = NoiseModel(), *, B: ArrayL
             with warnings.catch_warnings():  # a simulated draw's weak split or flat delay profile is what is
                 warnings.simplefilter("ignore", DataWarning)  # being predicted, not news about the user's data
                 fit = fit_cascade(_record(K, B, M, Kr, Br, delay, noise, rms, bandwidth, duration, kind, rng,
-                                          seed + k), delay=None if estimate_delay else delay)
+                                          seed + k), delay=None if estimate_delay else delay, reflex_terms=terms)
         except DesignError:  # too slow to separate the pathways
             nan = np.full((2, 2), np.nan)
             return CascadeDesign(nan, nan, float("nan"), float("nan"), False, protocol)

@@ -36,7 +36,7 @@ def jacobian(q: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([-l1 * s1 - l2 * s12, -l2 * s12], -1), np.stack([l1 * c1 + l2 * c12, l2 * c12], -1)], -2)
 
 
-def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030, Kr=KR, Br=BR,
+def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030, Kr=KR, Br=BR, Ki=KI,
                       force_rms: float = 0.2, position_rms: float = 20e-6, rms: float = 0.003, bandwidth: float = 15.0,
                       rectify: bool = False, noise_bandwidth: float | None = None, parts: bool = False):
     """`noise_bandwidth` (Hz) low-passes the force noise (default white). With `rectify`, the reflex's velocity pathway is C max(qdot(t - tau), 0) on the joint velocities of a
@@ -54,7 +54,7 @@ def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030
     else:
         vel = delayed(v, lag) @ np.asarray(Br).T
     rng = np.random.default_rng(1000 + seed)
-    f_intrinsic = -(d @ KI.T + v @ BI.T + a @ M.T)
+    f_intrinsic = -(d @ np.asarray(Ki).T + v @ BI.T + a @ M.T)
     f_reflex = -(delayed(d, lag) @ np.asarray(Kr).T + vel)
     f = f_intrinsic + f_reflex
     noise = rng.normal(0.0, 1.0, d.shape)
@@ -64,7 +64,7 @@ def cascade_recording(seed: int, *, duration: float = 30.0, delay: float = 0.030
         noise = signal.sosfiltfilt(signal.butter(2, noise_bandwidth, fs=s.rate, output="sos"), noise, axis=0)
         noise /= noise.std(axis=0)
     f = f + force_rms * noise
-    meta = {"truth": {"K_intrinsic": KI.tolist(), "K_reflex": np.asarray(Kr).tolist(), "reflex_delay_s": delay},
+    meta = {"truth": {"K_intrinsic": np.asarray(Ki).tolist(), "K_reflex": np.asarray(Kr).tolist(), "reflex_delay_s": delay},
             "link_lengths_m": list(LINKS)}
     rec = Recording(t=s.t, position=HAND + d + rng.normal(0.0, position_rms, d.shape), force=f,
                     commanded=HAND + d, joint_angles=q, phase=s.phase, metadata=meta)

@@ -89,7 +89,7 @@ def test_no_reflex_gives_a_reflex_stiffness_within_2_se_of_zero():
     z = []
     for seed in range(6):
         fit = fit_cascade(cascade_recording(seed, duration=20.0, Kr=np.zeros((2, 2)), Br=np.zeros((2, 2))),
-                          delay=0.030)
+                          delay=0.030, reflex_terms="both")
         z.append((fit.matrix("K_r") / fit.matrix_se("K_r")).ravel())
         assert fit.to_dict()["curl_source"] == "none"
     z = np.array(z)
@@ -183,9 +183,12 @@ def test_cli_cascade_json(tmp_path, capsys):
 
 @pytest.mark.filterwarnings("ignore:.*poorly separated:protocols.errors.DataWarning")  # honest here: a weak split
 @pytest.mark.filterwarnings("ignore:.*delay is not determined:protocols.errors.DataWarning")  # and a weak reflex
+@pytest.mark.filterwarnings("ignore:.*terms are not determined:protocols.errors.DataWarning")
 def test_design_predicts_the_reflex_curl_se():
-    """`predict_cascade`'s reflex curl SE against the spread of 40 fits of the same protocol (delay given, as
-    the design assumes): within 25 %. Ignoring the encoder noise predicts 7.0 against about 11 N/m."""
+    """`predict_cascade`'s reflex curl SE against the spread of 40 fits of the same protocol (delay given and the
+    reflex's true terms, as the design assumes): within 25 %. Measured 2.94 against 2.61 N/m; a design that
+    fitted both terms predicts about 11. (Ignoring the encoder noise predicts 2.11, which this bound does not
+    catch with a position reflex alone; with both terms it gave 7.0 against 11.)"""
     from ident.design import NoiseModel
     from ident.timedomain.cascade_design import predict_cascade
     from tests.ident.cascade_cases import BI, M
@@ -193,13 +196,15 @@ def test_design_predicts_the_reflex_curl_se():
     kr = np.array([[40.0, -20.0], [20.0, 60.0]])
     des = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030)
     recs = [cascade_recording(seed, duration=10.0, Kr=kr, Br=np.zeros((2, 2))) for seed in range(80)]
-    curls = [fit_cascade(rec, delay=0.030).curl_of("reflex")["curl"] for rec in recs[:40]]
+    # the design's fits keep the nominal reflex's terms (position only here), as the fit's auto selection does
+    curls = [fit_cascade(rec, delay=0.030, reflex_terms="position").curl_of("reflex")["curl"] for rec in recs[:40]]
     assert abs(des.curl_se / np.std(curls, ddof=1) - 1) < 0.25, (des.curl_se, np.std(curls, ddof=1))
-    # With the delay estimated (the fit's default) this weak reflex is found less often than the delay-given
-    # design says (0.92 here; 0.535 over 200 fits in bench_cascade_power.py). The estimate_delay design, the
-    # rejection rate of 80 simulated fits of its own generator, predicts the rate of 80 fits of this one within
-    # 0.2, 2.6 times the SD of the difference of two such rates (0.08); measured 0.51 against 0.65 here, 0.545
-    # against 0.535 in the benchmark at 200 and 200. The delay-given design is 0.27 off.
+    # With the delay and the terms estimated (the fit's default) this weak reflex is found less often than the
+    # delay-given design says (1.0): on these short records the data often cannot tell a position reflex from a
+    # velocity one, and the fit keeps both terms (46 of the 80 here), with larger SEs. The estimate_delay
+    # design, the rejection rate of 80 simulated fits of its own generator fitted the same way, predicts the
+    # rate of 80 fits of this one within 0.2, 2.6 times the SD of the difference of two such rates (0.08);
+    # measured 0.75 against 0.70. The delay-given design is 0.30 off.
     rate = np.mean([fit_cascade(rec).curl_of("reflex")["curl_p"] < 0.05 for rec in recs])
     est = predict_cascade(KI, NoiseModel(force_rms=0.2), B=BI, M=M, K_reflex=kr, duration=10.0, delay=0.030,
                           estimate_delay=True, draws=80, seed=10_000)

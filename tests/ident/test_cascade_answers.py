@@ -77,3 +77,36 @@ def test_the_summary_states_what_the_json_says(seed, duration, bandwidth):
     assert sum(p in text for p in phrase.values()) == 1
     if d["curl_source"] == "none":
         assert not d["heteronymous_feedback"]
+
+
+def test_the_report_draws_the_delay_profile():
+    """Item 3: the profile is drawn (relative to its maximum), with the fitted delay and its interval."""
+    from reports.pages import fit_figures
+    from reports.plots_limb import plot_delay_profile
+
+    fit, _ = _fit(cascade_recording(1, duration=6.0, bandwidth=4.0))
+    ax = plot_delay_profile(fit).axes[0]
+    delays, ll = fit.profile
+    x, y = ax.lines[0].get_xydata().T
+    np.testing.assert_allclose(x, 1e3 * delays[np.isfinite(ll)])
+    np.testing.assert_allclose(y, (ll - ll[np.isfinite(ll)].max())[np.isfinite(ll)])
+    assert "NOT determined" in ax.get_title()
+    captions = [c for c, _ in fit_figures(fit)]
+    assert any("delay's profile likelihood" in c for c in captions)
+    given, _ = _fit(cascade_recording(1, duration=10.0), delay=0.030)
+    assert not any("delay's profile likelihood" in c for c, _ in fit_figures(given))
+
+
+def test_a_delay_at_the_edge_of_the_separable_delays_is_not_determined():
+    """At 6 Hz a 30 ms delay is not separable (the intrinsic columns explain 99.8 % of the displacement 30 ms
+    earlier): the profile stops at the shortest separable delay, 46-48 ms, where a position-only fit put K_i
+    60 % off with |z| up to 16 and said nothing. The delay is not determined there, its interval reaches down
+    to the range's end, and the automatic choice of terms, which rests on that delay, keeps both and says so."""
+    rec = cascade_recording(3, duration=10.0, bandwidth=6.0)
+    fit, said = _fit(rec, reflex_terms="position")
+    assert not fit.delay_determined and fit.delay > 0.040
+    assert any("shortest delay the perturbation can separate" in m for m in said), said
+    assert fit.delay_ci[0] == pytest.approx(0.010, abs=1e-3)
+    auto, said = _fit(rec)
+    assert auto.terms == ("position", "velocity") and "not determined" in auto.selection[2]["why"]
+    assert any("not determined" in m for m in said), said

@@ -28,3 +28,12 @@ def test_symmetric_stiffness_has_no_circle_and_uses_given_axes():
     fig = plot_stiffness_ellipse(Stiffness(np.diag([400.0, 100.0])), ax=ax)
     assert fig is fig0
     assert not [p for p in ax.patches if isinstance(p, Circle)]
+
+
+def test_an_indefinite_ks_is_said_so_not_given_a_negative_size():
+    """Issue 27, item 5: a reflex pathway's K may be indefinite; its caption names the eigenvalues."""
+    fig = plot_stiffness_ellipse(Stiffness([[120.0, 30.0], [30.0, -40.0]]))
+    text = " ".join(t.get_text() for t in fig.axes[0].texts)
+    assert "indefinite (eigenvalues 125, -45.4 N/m)" in text and "size" not in text
+    definite = " ".join(t.get_text() for t in plot_stiffness_ellipse(Stiffness(np.diag([4.0, 1.0]))).axes[0].texts)
+    assert "size 12.6" in definite and "indefinite" not in definite

@@ -75,6 +75,7 @@ def test_the_parser_knows_the_estimators_variants():
     assert fitting.STATIC_VARIANTS == VARIANTS
     assert fitting.DYNAMIC_VARIANTS == DYNAMIC_VARIANTS
     assert fitting.REFLEX_NONLINEARITIES == REFLEX_NONLINEARITIES
-    from ident.timedomain.cascade import REFLEX_DYNAMICS
+    from ident.timedomain.cascade import REFLEX_DYNAMICS, REFLEX_TERMS
 
     assert fitting.REFLEX_DYNAMICS == REFLEX_DYNAMICS
+    assert fitting.REFLEX_TERMS == REFLEX_TERMS
