@@ -126,7 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also print R = J^T K J and its muscle/reflex split (link lengths and posture from the metadata)")
     p.add_argument("--json", dest="json_out", type=_path, help="write the result object to this file")
     p.add_argument("--format", choices=["text", "json"], default="text")
-    p.add_argument("--force", action="store_true", help="overwrite the --json file")
+    p.add_argument("--force", action="store_true", help="overwrite the --json (and --nwb) file")
+    p.add_argument("--nwb", type=_path, metavar="OUT.nwb",
+                   help="also write the recording and this fit as an NWB file (the fit in processing/stiffness)")
     p.add_argument("--report", type=_path, metavar="DIR", help="also write DIR/report.html with the figures and the summary")
     p.add_argument("--strict", action="store_true", help="treat every warning as an error (exit 2)")
     _reader_options(p)
@@ -148,6 +150,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="what a recording file holds, and the fit command that reads it")
     p.add_argument("files", nargs="+", type=_path, metavar="FILE")
     p.add_argument("--format", choices=["text", "json"], default="text")
+    _reader_options(p)
+
+    p = sub.add_parser("export", help="share: NWB files (recording, epochs, fit), one DIR/<stem>.nwb per recording",
+                       description="Write each recording as DIR/<stem>.nwb (position, force, command and joint angles "
+                                   "as TimeSeries, the epochs as the trials table, the metadata); with --method, its "
+                                   "fit as well (processing/stiffness).")
+    p.add_argument("recordings", nargs="+", type=_path)
+    p.add_argument("--nwb", type=_path, metavar="DIR", required=True, help="output folder of the .nwb files")
+    add_fit_options(p)
+    p.set_defaults(method=None)  # the recording only, unless --method asks for its fit as well
+    p.add_argument("--force", action="store_true", help="overwrite existing .nwb files")
     _reader_options(p)
 
     p = sub.add_parser("design", help="predicted precision of a protocol and its power to detect curl")

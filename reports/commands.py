@@ -184,20 +184,31 @@ def _reader_record(args) -> dict:
     return out
 
 
-def _cmd_fit(args) -> int:
-    check_fit_options(args)
-    # every output is checked before any work, so a refused command leaves nothing behind
-    check_outputs([args.json_out, Path(args.report) / "report.html" if args.report else None],
-                  inputs=_inputs(args.recording, args.calibration, args.schedule), force=args.force)
-    request = fit_request(args, _reader_record(args))
-    recording = _read(args)
-    fit = run_request(request, recording, lambda other: _read(args, other))
+def fit_object(args, request, fit) -> dict:
+    """The object `fit --json` writes (and `--nwb` and `export --method` store): the fit, its options, and the
+    handle mass and calibration it removed."""
     obj = fit.to_dict(alpha=args.alpha, min_ratio=args.min_ratio)
     obj["options"] = request.options
     if args.handle_mass is not None:
         obj["handle_mass_kg"] = args.handle_mass
     if args.calibration:
         obj["calibration"] = str(args.calibration)
+    return obj
+
+
+def _cmd_fit(args) -> int:
+    check_fit_options(args)
+    if args.nwb:
+        from .export_cli import check_nwb_suffix
+
+        check_nwb_suffix(args.nwb)
+    # every output is checked before any work, so a refused command leaves nothing behind
+    check_outputs([args.json_out, args.nwb, Path(args.report) / "report.html" if args.report else None],
+                  inputs=_inputs(args.recording, args.calibration, args.schedule), force=args.force)
+    request = fit_request(args, _reader_record(args))
+    recording = _read(args)
+    fit = run_request(request, recording, lambda other: _read(args, other))
+    obj = fit_object(args, request, fit)
     joint = None
     if args.joint_space:
         from ident import joint_stiffness, posture_from_metadata  # the muscle split: cvxpy
@@ -210,6 +221,8 @@ def _cmd_fit(args) -> int:
     text = json.dumps(to_jsonable(obj), indent=2)
     if args.json_out:
         write_text(args.json_out, text + "\n", force=args.force)
+    if args.nwb:
+        write_recording(recording, args.nwb, force=args.force, fit=json.loads(text))
     if args.report:
         from .pages import write_fit_report
 
@@ -269,6 +282,13 @@ def _cmd_info(args) -> int:
     return run_info(args, reader)
 
 
+def _cmd_export(args) -> int:
+    from .export_cli import run_export
+
+    return run_export(args, read=lambda path: _read(args, path), fit_object=fit_object,
+                      reader_record=_reader_record(args), inputs=_inputs)
+
+
 def _cmd_design(args) -> int:
     from .design_cli import run_design
 
@@ -276,4 +296,4 @@ def _cmd_design(args) -> int:
 
 
 COMMANDS = {"demo": _cmd_demo, "protocol": _cmd_protocol, "synth": _cmd_synth, "fit": _cmd_fit,
-             "report": _cmd_report, "info": _cmd_info, "design": _cmd_design}
+             "report": _cmd_report, "info": _cmd_info, "design": _cmd_design, "export": _cmd_export}

@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-HEAVY = ("pandas", "cvxpy", "matplotlib", "dask", "scipy.stats", "pyarrow", "ezc3d", "h5py", "statsmodels")
+HEAVY = ("pandas", "cvxpy", "matplotlib", "dask", "scipy.stats", "pyarrow", "ezc3d", "h5py", "statsmodels", "pynwb",
+         "hdmf")
 
 _PROBE = """
 import contextlib, io, json, sys
@@ -20,12 +21,25 @@ print(json.dumps({"code": code, "loaded": [m for m in %r if m in sys.modules]}))
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["fit", "--help"], ["report", "--help"], ["design", "--help"],
-                                  ["fit"], ["fit", "x.csv", "--method", "nonsense"]])
+                                  ["fit"], ["fit", "x.csv", "--method", "nonsense"], ["export", "--help"]])
 def test_parsing_loads_no_heavy_library(argv):
     out = subprocess.run([sys.executable, "-c", _PROBE, *argv], capture_output=True, text=True, check=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["code"] in (0, 2)
     assert result["loaded"] == [], result
+
+
+def test_a_csv_fit_loads_no_nwb_library(tmp_path):
+    """Issue 29, item 4: pynwb (and hdmf) load when a .nwb file is read or written, not for a CSV fit."""
+    from protocols import ramp_and_hold, write_csv
+    from synthetic import LinearSubject
+
+    rec = write_csv(LinearSubject(K=[[300, 0], [0, 200]]).simulate(ramp_and_hold(directions=4, repetitions=1),
+                                                                    seed=1), tmp_path / "r.csv")
+    probe = _PROBE.replace(repr(HEAVY), repr(("pynwb", "hdmf")))
+    out = subprocess.run([sys.executable, "-c", probe, "fit", str(rec)], capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result == {"code": 0, "loaded": []}, result
 
 
 def test_the_importable_names_are_the_packages_public_names():

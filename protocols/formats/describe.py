@@ -57,7 +57,7 @@ def describe(path: str | os.PathLike, **reader: Any) -> FileInfo:
     path = Path(path)
     suffix = checked_format(path)
     kind = {".csv": _csv, ".parquet": _parquet, ".mcap": _mcap, ".db3": _bag, ".bag": _bag, "rosbag2 folder": _bag,
-            ".c3d": _c3d, ".zip": _zip, ".mat": _mat}[suffix]
+            ".c3d": _c3d, ".zip": _zip, ".mat": _mat, ".nwb": _nwb}[suffix]
     info = kind(path)
     _perturbation(info, path, reader)
     return info
@@ -288,6 +288,22 @@ def _zip(path: Path) -> FileInfo:
                     info.notes.append(f"durations are the first trial's ({Path(trials[0]).name})")
     except zipfile.BadZipFile as exc:
         raise RecordingError(f"{shown(path)}: not a readable zip file ({exc})") from None
+    return info
+
+
+def _nwb(path: Path) -> FileInfo:
+    from .nwb import nwb_summary
+
+    found = nwb_summary(path)
+    info = FileInfo(str(path), "NWB (HDF5)", "pynwb", duration_s=found["duration_s"], channels=found["channels"])
+    if found["rate_hz"]:
+        info.rates_hz["samples"] = found["rate_hz"]
+    info.units = {c["name"].rpartition("/")[2]: c["unit"] for c in found["channels"]
+                  if c["name"] in ("acquisition/position", "acquisition/force")}
+    info.notes.append(f"session start {found['session_start_time']}, {found['trials']} trial(s)"
+                      + (", a springlike fit (processing/stiffness)" if found["fit"] else ""))
+    if not found["springlike"]:
+        info.notes.append("not written by springlike (no processing/springlike): springlike cannot fit it")
     return info
 
 

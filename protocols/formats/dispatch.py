@@ -42,10 +42,11 @@ class _Formats(Mapping):
 READERS = _Formats({".csv": (".csvfile", "read_csv"), ".parquet": (".parquetfile", "read_parquet"),
                     ".mcap": (".mcap_read", "read_mcap"), ".db3": (".rosbag", "read_bag"), ".bag": (".rosbag", "read_bag"),
                     "rosbag2 folder": (".rosbag", "read_bag"), ".c3d": (".kinarm", "read_c3d"),
-                    ".zip": (".kinarm", "read_kinarm_zip"), ".mat": (".matlab", "read_mat")})
+                    ".zip": (".kinarm", "read_kinarm_zip"), ".mat": (".matlab", "read_mat"),
+                    ".nwb": (".nwb", "read_nwb")})
 WRITERS = _Formats({".csv": (".csvfile", "write_csv"), ".parquet": (".parquetfile", "write_parquet"),
                     ".mcap": (".mcap_write", "write_mcap"), ".c3d": (".c3d", "write_c3d"),
-                    ".mat": (".matlab", "write_mat")})
+                    ".mat": (".matlab", "write_mat"), ".nwb": (".nwb", "write_nwb")})
 #: The first bytes of a Git LFS pointer file, which stands in for a file not yet pulled.
 LFS_POINTER = b"version https://git-lfs"
 

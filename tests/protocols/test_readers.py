@@ -10,7 +10,8 @@ from synthetic import LinearSubject
 pytestmark = pytest.mark.xdist_group("readers")
 
 FORMATS = [("csv", {}), ("parquet", {}), ("mcap", {"profile": "ros2"}), ("mcap", {"profile": "json"}),
-           ("mcap", {"profile": "ros2", "compression": "lz4"}), ("mcap", {"profile": "ros2", "compression": "none"})]
+           ("mcap", {"profile": "ros2", "compression": "lz4"}), ("mcap", {"profile": "ros2", "compression": "none"}),
+           ("nwb", {})]
 
 
 @pytest.fixture(scope="module")
