@@ -81,3 +81,8 @@ _EXPORTS = {
 }
 __all__ = list(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
+
+# `stochastic` is also the name of its module: the first import of the submodule (``from protocols.stochastic
+# import ...`` anywhere) sets the package's attribute to the module, and the lazy lookup is never asked again,
+# so `from protocols import stochastic` returned the module. Bound now instead (the module needs numpy only).
+from .stochastic import STOCHASTIC_KINDS, multisine, stochastic  # noqa: E402, F401

@@ -61,3 +61,13 @@ def test_the_parsers_written_out_choices_are_the_librarys():
 
     assert (argtypes.PROFILES, argtypes.STOCHASTIC_KINDS, argtypes.TIME_SOURCES) == (PROFILES, STOCHASTIC_KINDS,
                                                                                      TIME_SOURCES)
+
+
+def test_a_name_shared_with_its_module_stays_the_function():
+    """`protocols.stochastic` is a function and a module: importing the module first must not shadow it."""
+    import subprocess
+    import sys
+
+    code = ("import protocols.stochastic, protocols.schedule; from protocols import multisine, stochastic; "
+            "assert callable(stochastic) and callable(multisine), stochastic")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
