@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
-           "instrument_band", "INSTRUMENT_BAND_SHARE", "MAX_NOISE_SHARE"]
+           "instrument_band", "INSTRUMENT_BAND_SHARE", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE"]
 
 
 #: Largest share of a regressor's filtered variance that encoder noise may make up before the
@@ -21,6 +21,9 @@ MAX_NOISE_SHARE = 0.5
 
 #: Share of the command's acceleration power below the instrumented fit's filter corner (`instrument_band`).
 INSTRUMENT_BAND_SHARE = 0.99
+#: The hand "follows the command" when their filtered RMS difference is at most this share of the displacement
+#: (then the command's regressors stand for the hand's: the cascade's delay profile, the force-lag test).
+FOLLOW_TOLERANCE = 0.05
 
 
 def instrument_band(command: NDArray[np.float64], rate: float) -> float:
