@@ -27,10 +27,10 @@ REFLEX_TERMS = ("auto", "position", "velocity", "both")
 #: The options of each method (argparse dest names) that reach its fit, in the fit's JSON "options".
 _METHOD_OPTIONS = {"static": ("variant", "cov", "baseline_window", "hold_fraction"),
                    "dynamic": ("variant", "cutoff", "delay", "instrument"),
-                   "frf": ("band", "segment", "instrument", "spectrum"),
-                   "irf": ("max_lag", "instrument"),
+                   "frf": ("band", "segment", "instrument", "spectrum", "delay"),
+                   "irf": ("max_lag", "instrument", "delay"),
                    "cascade": ("reflex_nonlinearity", "reflex_delay", "reflex_dynamics", "reflex_terms", "cutoff",
-                               "instrument"),
+                               "instrument", "delay"),
                    "timevarying": ("tv_method", "cutoff", "process_noise")}
 
 
@@ -41,7 +41,10 @@ def add_fit_options(p: argparse.ArgumentParser) -> None:
                    help=f"static: {', '.join(STATIC_VARIANTS)}; dynamic: {', '.join(DYNAMIC_VARIANTS)}")
     p.add_argument("--cutoff", type=number(0.1, 500, unit="Hz"), default=30.0,
                    help="dynamic/timevarying: low-pass on position and force, Hz")
-    p.add_argument("--delay", type=number(-1, 1, unit="s"), default=0.0, help="dynamic: force lags position by this much, s")
+    p.add_argument("--delay", type=number(-1, 1, unit="s"), default=0.0,
+                   help="dynamic, frf, irf, cascade: the force lags the position by this much (an F/T sensor's "
+                        "filter), s; negative: it leads (default 0; a lag left in the data is warned of with its "
+                        "estimate)")
     p.add_argument("--cov", choices=["robust", "classical"], default="robust",
                    help="static: the CR2 sandwich over epochs with its exact reference distribution (default), or "
                         "Sigma (x) (D^T D)^-1 with Satterthwaite df")
@@ -100,6 +103,8 @@ def check_fit_options(args) -> None:
             or getattr(args, "reflex_terms", None) is not None) and args.method != "cascade":
         raise UsageError("--reflex-nonlinearity, --reflex-dynamics, --reflex-terms and --reflex-delay apply to "
                          "--method cascade only")
+    if args.delay and args.method in ("static", "timevarying"):
+        raise UsageError(f"--delay applies to the dynamic, frf, irf and cascade methods, not {args.method}")
     if args.method == "cascade" and (args.calibration or args.handle_mass is not None):
         raise UsageError("--calibration and --handle-mass do not apply to --method cascade yet")
     if args.calibration and args.method == "timevarying":
@@ -130,13 +135,14 @@ def fit_request(args, reader_record: dict[str, Any] | None = None) -> FitRequest
     elif m == "dynamic":
         kwargs = dict(variant=args.variant, cutoff=args.cutoff, delay=args.delay, instrument=args.instrument)
     elif m == "frf":
-        kwargs = dict(band=tuple(args.band), segment=args.segment, instrument=args.instrument, spectrum=args.spectrum)
+        kwargs = dict(band=tuple(args.band), segment=args.segment, instrument=args.instrument, spectrum=args.spectrum,
+                      force_lag=args.delay)
     elif m == "irf":
-        kwargs = dict(max_lag=args.max_lag, instrument=args.instrument)
+        kwargs = dict(max_lag=args.max_lag, instrument=args.instrument, force_lag=args.delay)
     elif m == "cascade":
         kwargs = dict(nonlinearity=args.reflex_nonlinearity or "linear", delay=args.reflex_delay, cutoff=args.cutoff,
                       instrument=args.instrument, reflex_dynamics=args.reflex_dynamics or "auto",
-                      reflex_terms=args.reflex_terms or "auto")
+                      reflex_terms=args.reflex_terms or "auto", force_lag=args.delay)
     elif args.tv_method == "kalman":
         kwargs = dict(tv_method="kalman", process_noise=args.process_noise, cutoff=args.cutoff)
     else:
@@ -157,6 +163,11 @@ def run_fit(recording, method: str = "static", **options: Any):
             "dynamic": "fit_dynamic", "kalman": "fit_kalman", "ensemble": "fit_ensemble"}.get(method)
     if name is None:
         raise ValueError(f"unknown method {method!r}")
+    lag = options.pop("force_lag", 0.0)
+    if lag:  # frf, irf, cascade: the force moved back by the lag before the fit (the dynamic fit takes its own)
+        from ident.lag import shift_force
+
+        recording = shift_force(recording, lag)
     return getattr(ident, name)(recording, **options)
 
 

@@ -73,6 +73,7 @@ from protocols.errors import DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
+from ..lag import warn_if_force_lags
 from ..kinematics import filtered_kinematics
 from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
@@ -372,8 +373,10 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
 
 
 def _checked(fit: FrfFit, recording: Recording) -> FrfFit:
-    """`fit`, after the warning of an inverted force sign (`ident.checks.warn_if_force_sign_inverted`)."""
+    """`fit`, after the warnings of an inverted force sign (`ident.checks.warn_if_force_sign_inverted`) and of a
+    force that lags the position (`ident.lag`: a phase slope in Z that K, B, M cannot follow)."""
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, fit.source)
+    warn_if_force_lags(recording, method="frf")
     return fit
 
 

@@ -51,6 +51,7 @@ from protocols.errors import DesignError, RecordingError
 from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
+from ..lag import warn_if_force_lags
 from ..kinematics import instrument_band
 from ..hac import conditional_hac, hac_auto
 from ..text import units_of
@@ -265,4 +266,5 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
                  M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
                  n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, src)
+    warn_if_force_lags(recording, method="irf")
     return fit

@@ -54,6 +54,7 @@ from scipy import optimize, stats
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
+from ..lag import warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..hac import _bartlett_moving, conditional_hac
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
@@ -297,7 +298,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         as instrument, at most the command's band (`instrument_band`); the JSON's `cutoff_hz`
         is the corner used.
     delay : float
-        Force lags position by this much, s (default 0); rounded to samples.
+        Force lags position by this much, s (default 0; negative: it leads); rounded to samples. A lag left in
+        the data is warned of with its estimate (`ident.lag`).
     hac_lags : int, optional
         Fixed Newey-West lags on the scores instead of the automatic covariance (module docstring).
     phases : tuple of str, optional
@@ -339,11 +341,14 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     cmd = recording.commanded
     rate = (t.size - 1) / float(t[-1] - t[0])
     lag = int(round(delay * rate))
-    if lag < 0 or lag >= t.size // 2:
-        raise DesignError(f"invalid value for the 'delay' parameter: expected 0 <= delay < half the recording, but got {delay!r}")
-    if lag:
+    if abs(lag) >= t.size // 2:
+        raise DesignError(f"invalid value for the 'delay' parameter: expected |delay| < half the recording, but got {delay!r}")
+    if lag > 0:  # the force at t + lag answers the position at t
         t, x, f = t[:-lag], x[:-lag], f[lag:]
         cmd = None if cmd is None else cmd[:-lag]
+    elif lag < 0:  # the force leads (a position sensor that lags)
+        t, x, f = t[:lag], x[-lag:], f[:lag]
+        cmd = None if cmd is None else cmd[-lag:]
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
     if use_iv:
@@ -352,7 +357,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     keep = np.zeros(t.size, dtype=bool)
     keep[trim : t.size - trim] = True
     if phases is not None and recording.phase is not None:
-        ph = recording.phase[: t.size]
+        ph = recording.phase[: t.size] if lag >= 0 else recording.phase[-lag:]
         keep &= np.isin(ph, phases)
     step = max(1, int(rate // (5.0 * cutoff)))
     idx = np.flatnonzero(keep)[::step]
@@ -470,6 +475,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                       instrument="command" if use_iv else "none",
                       encoder_noise_m=None if noise_sd is None else tuple(float(v) for v in noise_sd))
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, recording.source)
+    warn_if_force_lags(recording, cutoff=cutoff, method="dynamic", delay=lag / rate)
     return fit
 
 

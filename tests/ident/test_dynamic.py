@@ -3,7 +3,7 @@ import pytest
 from scipy import signal
 
 from ident import fit_dynamic
-from protocols import DesignError, Recording, RecordingError, multisine, ramp_and_hold
+from protocols import DataWarning, DesignError, Recording, RecordingError, multisine, ramp_and_hold
 from synthetic import LinearSubject, Noise
 
 # the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
@@ -97,9 +97,12 @@ def test_delay_is_recovered_only_when_given():
     rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.0, 0.0)).simulate(sched, seed=0)
     lag = 5
     delayed = Recording(t=rec.t[:-lag], position=rec.position[:-lag], force=rec.force[lag:])
-    assert _rel(fit_dynamic(delayed, delay=0.0).K, K) > 0.01
-    aligned = fit_dynamic(Recording(t=rec.t[:-lag], position=rec.position[:-lag], force=rec.force[lag:]),
-                          delay=0.0)
+    # misaligned by 5 samples (here the force leads): the fit is off, and says by how much (ident.lag)
+    with pytest.warns(DataWarning, match=r"the force leads the position by 5\.0 ms .*--delay -0\.0050"):
+        assert _rel(fit_dynamic(delayed, delay=0.0).K, K) > 0.01
+    with pytest.warns(DataWarning, match="leads the position"):
+        aligned = fit_dynamic(Recording(t=rec.t[:-lag], position=rec.position[:-lag], force=rec.force[lag:]),
+                              delay=0.0)
     # shifting the force back by the delay restores the fit
     back = fit_dynamic(Recording(t=rec.t, position=rec.position, force=np.vstack([np.zeros((lag, 2)), rec.force[:-lag]])),
                        delay=lag / 1000.0)
