@@ -12,6 +12,7 @@ _EXPORTS = {
     "DemoResult": ".demo",
     "DEMO_POSTURE_DEG": ".demo",
     "plot_stiffness_ellipse": ".plots",
+    "group_statistics": ".groups",
 }
 __all__ = list(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -7,8 +7,9 @@ so a batch never hides what `fit` would have said; with `strict` a warning
 makes the row an error row. Rows are appended to
 ``DIR/progress.jsonl`` as each recording finishes, so an interrupted batch
 resumes (``resume=True``) without refitting what is done; ``results.csv``,
-``results.parquet`` and ``report.html`` are then written atomically from all
-rows. The flag rule's `alpha` and `min_ratio` are options; with `holm` the
+``results.parquet``, ``groups.csv`` (the group statistics per condition and
+subject, `reports.groups`) and ``report.html`` are then written atomically from
+all rows. The flag rule's `alpha` and `min_ratio` are options; with `holm` the
 curl p-values are Holm-corrected across the batch before flagging.
 """
 
@@ -37,7 +38,7 @@ def _entries(name: str) -> list[str]:
 
 #: The table's columns. A fit of any number of coordinates has a row: a joint's K is Kxx (dof 1, no curl),
 #: the plane's fills the x-y entries, space's the z ones and the curl vector curl_x, curl_y, curl_z too.
-COLUMNS = (["file", "subject", "posture", "method", "options", "dof", "coordinates", "n_epochs"] + _entries("K")
+COLUMNS = (["file", "subject", "condition", "posture", "method", "options", "dof", "coordinates", "n_epochs"] + _entries("K")
            + ["l1", "l2", "l3", "size", "shape", "orientation_deg", "ka", "curl", "curl_se", "curl_x", "curl_y", "curl_z",
               "curl_p", "curl_p_holm", "antisym_ratio", "flag"] + _entries("B") + _entries("M")
            + ["mean_coherence", "warnings", "error", "springlike_version"])
@@ -60,6 +61,22 @@ def holm(p: Sequence[float | None]) -> list[float | None]:
     for rank, j in enumerate(order):
         out[idx[j]] = float(adj[rank])
     return out
+
+
+def _labels(meta: dict) -> dict[str, str]:
+    """The metadata's scalar entries as text: the keys a batch's conditions may be grouped by (``--group-by``)."""
+    return {str(k): str(v) for k, v in meta.items() if isinstance(v, (str, int, float, bool)) and str(v) != ""}
+
+
+def _condition(row: dict, group_by: str) -> str | None:
+    """The row's condition: its recording's metadata `group_by`, else (a key such as posture) that column."""
+    labels = row.get("labels")
+    if labels is None:  # a row of an older batch: the condition it has
+        return row.get("condition")
+    if group_by in labels:
+        return labels[group_by]
+    value = row.get(group_by) if group_by in COLUMNS and group_by != "condition" else None
+    return None if value is None else str(value)
 
 
 def _posture_text(meta: dict) -> str | None:
@@ -135,6 +152,8 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             rec = _read(path, reader)
+            labels = _labels(rec.metadata)  # before the fit: a recording whose fit fails still has its group
+            row.update(subject=rec.metadata.get("subject"), condition=labels.get("condition"), labels=labels)
             fit = run_request(request, rec, lambda other: _read(other, reader))
             d = fit.to_dict(alpha=alpha, min_ratio=min_ratio)
         kept = _kept(caught, str(path))
@@ -316,8 +335,12 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
               options: dict | None = None, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, use_holm: bool = False, alpha: float = 0.05,
               min_ratio: float = 0.05, progress: bool | None = None, reader: dict | None = None,
-              strict: bool = False, request=None) -> BatchResult:
-    """Fit every recording and write DIR/results.csv, DIR/results.parquet and DIR/report.html.
+              strict: bool = False, request=None, group_by: str = "condition") -> BatchResult:
+    """Fit every recording and write DIR/results.csv, DIR/results.parquet, DIR/groups.csv and DIR/report.html.
+
+    Each row's ``condition`` is its recording's metadata `group_by` (``--group-by``; default
+    ``condition``); ``groups.csv`` and the page's group statistics are per condition and subject
+    (`reports.groups`).
 
     `reader` holds the reader options every recording is read with (see `fit_one`); `request` (a
     `fitting.FitRequest`) is the fit, else `method` and its keyword `options`; with `strict` a recording
@@ -335,7 +358,7 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
     method = request.method
     out = Path(out)
     log = out / "progress.jsonl"
-    finals = [out / "results.csv", out / "results.parquet", out / "report.html"]
+    finals = [out / "results.csv", out / "results.parquet", out / "groups.csv", out / "report.html"]
     paths = [str(p) for p in paths]
     if log.exists() and not (resume or force):
         raise SpringlikeError(f"{shown(out)}: holds an earlier batch; pass --resume to continue it or --force to start over")
@@ -373,27 +396,31 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
     adjusted = holm([r.get("curl_p") for r in rows])
     for r, p_adj in zip(rows, adjusted):
         r["curl_p_holm"] = p_adj
+        r["condition"] = _condition(r, group_by)
         if use_holm and not r.get("error"):
             ratio = r.get("antisym_ratio")
             r["flag"] = bool(p_adj is not None and p_adj < alpha and ratio is not None and ratio >= min_ratio)
-    _write_outputs(rows, out, method=method, alpha=alpha, min_ratio=min_ratio, use_holm=use_holm)
+    _write_outputs(rows, out, method=method, alpha=alpha, min_ratio=min_ratio, use_holm=use_holm, group_by=group_by)
     return BatchResult(rows, out)
 
 
-def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm) -> None:
+def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group_by="condition") -> None:
     from matplotlib.figure import Figure
 
     from protocols import atomic_path, write_text
 
+    from .groups import group_statistics, write_groups
     from .html import render_batch_page
 
     table = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in rows], columns=COLUMNS)
-    for col in ("subject", "posture", "options", "warnings", "error", "file", "method"):
+    for col in ("subject", "condition", "posture", "options", "warnings", "error", "file", "method"):
         table[col] = table[col].astype("string")
     with atomic_path(out / "results.csv", force=True) as tmp:
         table.to_csv(tmp, index=False)
     with atomic_path(out / "results.parquet", force=True) as tmp:
         table.to_parquet(tmp, index=False)
+    groups = group_statistics(table, group_by=group_by)
+    write_groups(groups, out / "groups.csv", force=True)
     ok = [r for r in rows if not r.get("error")]
     figures = []
     if ok:
@@ -413,5 +440,5 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm) -> No
         ax.legend(fontsize=8)
         figures.append(("Curl effect size against its significance; dashed: alpha, dotted: min_ratio", fig))
     html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
-                             figures=figures)
+                             figures=figures, groups=groups)
     write_text(out / "report.html", html, force=True)

@@ -135,13 +135,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="fit many recordings: one table and one HTML page")
     p.add_argument("recordings", nargs="+", type=_path)
-    p.add_argument("--out", type=_path, required=True, help="output folder (results.csv, results.parquet, report.html)")
+    p.add_argument("--out", type=_path, required=True, help="output folder (results.csv, results.parquet, groups.csv, report.html)")
     add_fit_options(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=_number(1, 256, integer=True), help="local worker processes (default: the number of cores)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask distributed scheduler (the dask extra)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted batch in the same folder")
     p.add_argument("--holm", action="store_true", help="Holm-correct the curl p-values across the batch")
+    p.add_argument("--group-by", metavar="KEY", default="condition",
+                   help="the metadata key whose values are the conditions of the group statistics (groups.csv; "
+                        "default condition)")
     p.add_argument("--strict", action="store_true",
                    help="a recording whose fit warns becomes an error row (and the command exits 2)")
     p.add_argument("--force", action="store_true", help="start over in a folder that holds an earlier batch")

@@ -250,6 +250,8 @@ def _cmd_report(args) -> int:
     check_fit_options(args)
     if args.resume and args.force:
         raise UsageError("give --resume (continue the batch in --out) or --force (start it over), not both")
+    if not args.group_by.strip():
+        raise UsageError("--group-by: expected a metadata key such as condition, got an empty one")
     if args.scheduler is not None and not _looks_like_address(args.scheduler):
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
     reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
@@ -262,10 +264,11 @@ def _cmd_report(args) -> int:
     request = fit_request(args, _reader_record(args))
     result = run_batch(args.recordings, args.out, request=request, workers=args.workers,
                        scheduler=args.scheduler, resume=args.resume, force=args.force, use_holm=args.holm,
-                       alpha=args.alpha, min_ratio=args.min_ratio, reader=reader, strict=args.strict)
+                       alpha=args.alpha, min_ratio=args.min_ratio, reader=reader, strict=args.strict,
+                       group_by=args.group_by)
     n = len(result.rows)
     print(f"{args.out}: {n - result.n_failed} of {n} recordings fitted, {result.n_flagged} flagged, "
-          f"{result.n_failed} failed; results.csv, results.parquet, report.html")
+          f"{result.n_failed} failed; results.csv, results.parquet, groups.csv, report.html")
     for r in result.rows:
         if r.get("error"):
             print(one_line(f"springlike: error: {shown(r['file'])}: {r['error']}"), file=sys.stderr)

@@ -25,6 +25,8 @@ td.text { text-align: left; }
 tr.flagged { background: #fff1e6; }
 tr.failed { background: #fde8e8; }
 tr.warned { background: #fffbe0; }
+#groups tr[data-level="condition"] { font-weight: bold; }
+div.scroll { overflow-x: auto; max-width: 100%; }
 span.badge { display: inline-block; background: #b35c00; color: #fff; border-radius: 0.6em; padding: 0 0.5em;
              font-size: 0.8em; font-weight: bold; margin-right: 0.4em; }
 figure { display: inline-block; margin: 0.5em; }
@@ -84,6 +86,17 @@ and ||Ka||/||Ks|| &ge; {{ min_ratio }}); {{ n_failed }} failed{% if n_warned %};
 <tbody>
 {% for row in rows %}<tr class="{{ row.css }}">{% for cell in row.cells %}<td class="{{ cell.css }}" data-v="{{ cell.sort }}">{% if cell.badge %}<span class="badge">{{ cell.badge }}</span>{% endif %}{{ cell.text }}</td>{% endfor %}<td>{% if row.thumb %}<img class="thumb" src="{{ row.thumb }}" alt="ellipse">{% endif %}</td></tr>
 {% endfor %}</tbody></table>
+{% if groups %}<h2 id="group-statistics">Group statistics</h2>
+<p>Per {{ groups.group_by }} and per subject within it (<code>groups.csv</code>): the number of fitted recordings
+(failed ones are excluded and counted: {{ groups.n_failed }}), each quantity's mean and 95 % CI (Student's t, n - 1 df;
+none for n &lt; 2), and the curl's test across subjects: a one-sample t on the per-subject mean curls (Hotelling's
+T<sup>2</sup> for the 3-D curl vector), MixedLM (curl ~ 1, groups = subject) where a subject has repeated recordings;
+p Holm-adjusted across {{ groups.group_by }}s.</p>
+<div class="scroll"><table id="groups">
+<thead><tr>{% for col in groups.columns %}<th>{{ col }}</th>{% endfor %}</tr></thead>
+<tbody>
+{% for row in groups.rows %}<tr data-level="{{ row.level }}">{% for cell in row.cells %}<td class="{{ cell.css }}">{{ cell.text }}</td>{% endfor %}</tr>
+{% endfor %}</tbody></table></div>{% endif %}
 </body></html>
 """)
 
@@ -112,8 +125,43 @@ def _fmt(v) -> tuple[str, str]:
     return str(v), str(v)
 
 
+def _group_table(groups) -> dict:
+    """The group statistics (`reports.groups.group_statistics`' frame) as the page's table: a quantity's mean
+    and CI in one cell."""
+    import math
+
+    def num(v, fmt="{:.4g}") -> str:
+        return "" if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+
+    def text(v) -> str:
+        return "" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)
+
+    records = groups.astype(object).where(groups.notna(), None).to_dict("records")
+    quantities = [c[:-len("_mean")] for c in groups.columns if c.endswith("_mean")]
+    columns = ["level", "condition", "subject", "n", "n_failed", "n_subjects", *quantities,
+               "curl test", "curl p", "curl p (Holm)", "notes"]
+    rows = []
+    for r in records:
+        cells = [{"text": text(r["level"]), "css": "text"},
+                 {"text": text(r["condition"]) or "(none)", "css": "text"},
+                 {"text": text(r["subject"]), "css": "text"}]
+        cells += [{"text": num(r[c], "{}"), "css": ""} for c in ("n", "n_failed", "n_subjects")]
+        for q in quantities:
+            m, lo, hi = r[f"{q}_mean"], r[f"{q}_ci_low"], r[f"{q}_ci_high"]
+            ci = f" [{num(lo)}, {num(hi)}]" if lo is not None and hi is not None else ""
+            cells.append({"text": num(m) + ci, "css": ""})
+        cells += [{"text": text(r["curl_test"]), "css": "text"}, {"text": num(r["curl_p"]), "css": ""},
+                  {"text": num(r["curl_p_holm"]), "css": ""}, {"text": text(r["notes"]), "css": "text"}]
+        rows.append({"cells": cells, "level": text(r["level"])})
+    group_by = text(records[0]["group_by"]) if records else "condition"
+    return {"columns": columns, "rows": rows, "group_by": group_by,
+            "n_failed": int(sum(r["n_failed"] or 0 for r in records if r["level"] == "condition"))}
+
+
 def render_batch_page(rows: list[dict], columns: list[str], *, method: str, alpha: float, min_ratio: float,
-                      holm: bool, figures: list[tuple[str, Figure]]) -> str:
+                      holm: bool, figures: list[tuple[str, Figure]], groups=None) -> str:
+    """The batch page: the summary, the figures, the results table and (with `groups`, the frame of
+    `reports.groups.group_statistics`) the group statistics."""
     body = []
     for r in rows:
         cells = []
@@ -132,4 +180,5 @@ def render_batch_page(rows: list[dict], columns: list[str], *, method: str, alph
                          n_flagged=sum(1 for r in rows if r.get("flag")), method=method, alpha=alpha,
                          min_ratio=min_ratio, holm=holm, figures=[{"uri": figure_data_uri(f), "caption": c}
                                                                    for c, f in figures],
+                         groups=_group_table(groups) if groups is not None and len(groups) else None,
                          style=_STYLE, check=_CHECK, sort=_SORT)
