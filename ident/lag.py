@@ -34,13 +34,16 @@ from protocols.errors import DataWarning
 from protocols.recording import Recording
 
 __all__ = ["ForceLag", "force_lag", "warn_if_force_lags", "shift_force", "FORCE_LAG_RANGE_S", "LAG_ALPHA",
-           "LAG_MIN_S"]
+           "LAG_MIN_S", "MAX_SPAN_S"]
 
 #: The lags searched, s (force behind position is positive).
 FORCE_LAG_RANGE_S = (-0.010, 0.020)
 #: Level of the test of no lag, and the smallest estimate worth a warning, s.
 LAG_ALPHA = 0.001
 LAG_MIN_S = 0.001
+#: The test looks at the middle this many seconds of a longer record (the lag's SE is 2-300 us in 10 s, far
+#: under `LAG_MIN_S`; 300 s records cost 1.5 s a fit otherwise).
+MAX_SPAN_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -84,20 +87,29 @@ def force_lag(recording: Recording, *, cutoff: float = 30.0) -> ForceLag:
     t, x, f = recording.t, recording.position, recording.force
     n, d = x.shape
     rate = (n - 1) / float(t[-1] - t[0])
+    span = int(MAX_SPAN_S * rate)
+    if n > span:  # the middle MAX_SPAN_S: enough for the test, and each fit of a long record stays cheap
+        lo = (n - span) // 2
+        t, x, f = t[lo : lo + span], x[lo : lo + span], f[lo : lo + span]
+        commanded = None if recording.commanded is None else recording.commanded[lo : lo + span]
+        n = span
+    else:
+        commanded = recording.commanded
     cutoff = min(cutoff, 0.4 * rate)
     lags = np.arange(int(np.ceil(FORCE_LAG_RANGE_S[0] * rate)), int(np.floor(FORCE_LAG_RANGE_S[1] * rate)) + 1)
     trim = max(2, int(np.ceil(3.0 / cutoff * rate))) + int(np.abs(lags).max()) + 3
     step = max(1, int(rate // (5.0 * cutoff)))
     idx = np.arange(trim, n - trim)[::step]
+    xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff)
     on_command = False
-    if recording.commanded is not None:  # the command's regressors only where the hand follows it: behind a
+    if commanded is not None:  # the command's regressors only where the hand follows it: behind a
         # compliant servo the hand lags the command, which would read as a lag of the force
-        zf = filtered_kinematics(t, recording.commanded, None, cutoff=cutoff)[0][idx]
-        xm = filtered_kinematics(t, x, None, cutoff=cutoff)[0][idx]
-        xm, zf = xm - xm.mean(axis=0), zf - zf.mean(axis=0)
-        on_command = bool(np.sqrt(np.mean((xm - zf) ** 2)) <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xm**2)))
-    xf, v, a, y = filtered_kinematics(t, recording.commanded if on_command else x, f, cutoff=cutoff)
-    jerk = np.gradient(a, 1.0 / rate, axis=0)
+        zf, zv, za, _ = filtered_kinematics(t, commanded, None, cutoff=cutoff)
+        xm, zm = xf[idx] - xf[idx].mean(axis=0), zf[idx] - zf[idx].mean(axis=0)
+        on_command = bool(np.sqrt(np.mean((xm - zm) ** 2)) <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xm**2)))
+        if on_command:
+            xf, v, a = zf, zv, za
+    jerk = (a[idx + 1] - a[idx - 1]) * (rate / 2.0)  # at the regression's samples
     X = np.column_stack([np.ones(idx.size), xf[idx] - xf[idx].mean(axis=0), v[idx], a[idx]])
     scale = np.sqrt(np.mean(X**2, axis=0))
     scale[scale == 0] = 1.0
@@ -120,7 +132,7 @@ def force_lag(recording: Recording, *, cutoff: float = 30.0) -> ForceLag:
     y0 = y[idx]
     theta = np.linalg.solve(gram, X.T @ y0)
     u = y0 - X @ theta
-    Xdot = np.column_stack([np.zeros(idx.size), v[idx], a[idx], jerk[idx]]) / scale / rate  # per sample
+    Xdot = np.column_stack([np.zeros(idx.size), v[idx], a[idx], jerk]) / scale / rate  # per sample
     g = -(Xdot @ theta)  # (n, d): d force / d tau
     p = X.shape[1]
     q = d * p + 1
