@@ -121,7 +121,6 @@ def _loglik(z, H, q_var, R, x0, p0):
     Q[:, np.arange(n), np.arange(n)] = q_var
     ll = np.zeros(b)
     Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, d)
-    eye = np.eye(n)
     plane = z.shape[1] == 2
     for k in range(z.shape[0]):
         P += Q
@@ -143,8 +142,11 @@ def _loglik(z, H, q_var, R, x0, p0):
         x += G @ e
         # Joseph form: P = (I - G H) P (I - G H)' + G R G', which stays positive definite when one
         # update shrinks P by orders of magnitude (the short form lost it at the optimum in our tests)
-        A = eye - G @ H[k]
-        P = A @ P @ np.transpose(A, (0, 2, 1)) + G @ R @ np.transpose(G, (0, 2, 1))
+        # A P A' with A = I - G H, without forming A: (A P) = P - G (H P), (A P) A' = (A P) - ((A P) H') G'
+        # (the same product, O(n^2 d) instead of O(n^3): 3.5 times fewer flops in the plane)
+        AP = P - G @ (H[k] @ P)
+        Gt = np.transpose(G, (0, 2, 1))
+        P = AP - (AP @ Ht[k]) @ Gt + G @ R @ Gt
     return ll - 0.5 * z.shape[1] * z.shape[0] * np.log(2 * np.pi)
 
 
