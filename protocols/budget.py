@@ -1,6 +1,6 @@
 """Size budgets: what a command is about to make, worked out before it allocates or writes anything.
 
-Each limit is documented here and in the README; a request above it is one
+Each limit is documented here and in the docs (docs/index.md); a request above it is one
 line naming the option to change, not a MemoryError, a full disk or an
 hours-long run discovered at the end.
 

@@ -29,7 +29,7 @@ from 403 to 341 N/m. By default (``reflex_terms='auto'``, `select_terms`) the da
 of the larger profile likelihood, the other added when its HAC Wald test at that term's delay rejects at
 `SELECTION_ALPHA` (0.01), both kept when the single terms' likelihoods are within `PROFILE_LL_UNITS`.
 Over 100 records of 60 s per truth (tests/benchmarks/bench_reflex_terms.py) the true terms were kept in
-0.99 (position only), see the README for velocity only and both; the 95 % intervals of K_i and K_r with
+0.99 (position only), see docs/validation.md for velocity only and both; the 95 % intervals of K_i and K_r with
 the selection made covered 0.943-0.958.
 
 Filtering, derivatives, trimming and thinning are the dynamic fit's

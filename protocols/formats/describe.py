@@ -350,8 +350,13 @@ def _mat(path: Path) -> FileInfo:
         info.format += ", KINARM exam_load layout"
     elif mapping:
         info.fit_options["columns"] = ",".join(f"{k}={v}" for k, v in mapping.items())
-        info.notes.append("an nldat's channels carry no units: give them with --units (e.g. position=rad,force=N*m "
-                          "for a joint); REKLAB's ankle torque is the torque on the foot (--force-sign -1)")
+        torque = any(str(v).split(":")[-1].lower().startswith("tq") for v in mapping.values())
+        if torque:  # REKLAB's joint records: an angle and a torque channel
+            info.fit_options["units"] = "position=rad,force=N*m"
+        info.notes.append("an nldat's channels carry no units: give them with --units (position=rad,force=N*m for a "
+                          "joint's angle and torque, proposed below when the channels are named tq...); REKLAB's "
+                          "ankle torque, on the foot plate, has springlike's sign (measured: the inertia comes out "
+                          "positive; with --force-sign -1 it is 42 SE below zero)")
     elif "t" not in tree:
         plain = [c["name"] for c in info.channels if c.get("class", "").startswith("float") and len(c.get("shape", [])) == 2]
         if plain:

@@ -1,4 +1,5 @@
-"""Issue 30, item 5: what the README and the docstrings say about each method's covariance is what the code
+"""Issue 30, item 5: what the docs (docs/methods.md, the estimators' bullets that were the README's) and the
+docstrings say about each method's covariance is what the code
 reports in its `cov_type` (or the summary's covariance line). A review found the dynamic fit documented as a
 VAR-prewhitened Andrews HAC with df 1.5 T/b while the code used the HAC conditional on the regressors."""
 
@@ -12,11 +13,11 @@ from ident import fit_dynamic, fit_irf
 from protocols import Recording, stochastic
 from synthetic import LinearSubject, Noise
 
-README = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+README = (Path(__file__).resolve().parents[2] / "docs" / "methods.md").read_text()  # the methods page
 
 
 def _bullet(name: str) -> str:
-    """The README's Estimators bullet of one method ('- **dynamic** ...' up to the next bullet)."""
+    """The methods page's Estimators bullet of one method ('- **dynamic** ...' up to the next bullet)."""
     m = re.search(rf"^- \*\*{name}\*\*.*?(?=^- \*\*)", README, flags=re.S | re.M)
     assert m, name
     return " ".join(m.group(0).split())

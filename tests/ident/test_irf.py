@@ -58,7 +58,7 @@ def test_the_command_removes_the_encoder_noise_bias():
 
 @pytest.fixture(scope="module")
 def iv_fits():
-    """30 instrumented fits of 60 s records, 0.2 N and 20 um (the README's default)."""
+    """30 instrumented fits of 60 s records, 0.2 N and 20 um (the docs' default)."""
     return [fit_irf(_rec(seed, Noise(0.2, 20e-6)), instrument="command") for seed in range(30)]
 
 
@@ -75,7 +75,7 @@ def test_instrumented_irf_bounds_cover_its_expectation(iv_fits):
 
 
 def test_instrumented_standard_errors_are_calibrated(iv_fits):
-    """0.2 N and 20 um (the README's default), 30 records of 60 s: the instrumented IRF's standardised
+    """0.2 N and 20 um (the docs' default), 30 records of 60 s: the instrumented IRF's standardised
     errors of K, B and M have RMS 0.85-1.15 and means within 0.5 (measured 0.92-1.04; the least-squares
     IRF's prewhitened HAC gave 0.83-0.94 with K's diagonal 0.36-0.5 SE low; an iid covariance or a
     prewhitened HAC of the scores in place of the conditional one fail this)."""

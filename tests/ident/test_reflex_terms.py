@@ -9,7 +9,7 @@ reflex, the delay estimated, ten seeds for each truth:
 - both: K_r with a curl of -80 N/m and that B_r.
 
 tests/benchmarks/bench_reflex_terms.py measures the same over 100 records of 60 s per truth (rates and
-coverage in the README).
+coverage in docs/validation.md).
 """
 
 import json

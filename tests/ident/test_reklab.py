@@ -46,3 +46,13 @@ def test_the_other_force_sign_is_named():
         fit = fit_dynamic(rec)
     assert fit.K[0, 0] < 0 and fit.M[0, 0] < -5 * fit.M_se[0, 0]
     assert np.isfinite(fit.K).all()
+
+
+def test_info_proposes_the_command_that_reads_the_ankle_right():
+    """`info` names the joint's units in the fit command it proposes, and says the torque's sign is springlike's
+    (measured: with --force-sign -1 the inertia is 42 SE below zero)."""
+    from protocols.formats.describe import describe
+
+    info = describe(PATH)
+    assert "--units 'position=rad,force=N*m'" in info.fit_command
+    assert any("has springlike's sign" in n for n in info.notes) and not any("(--force-sign -1)" in n for n in info.notes)

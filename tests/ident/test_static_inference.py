@@ -65,7 +65,7 @@ def test_robust_se_under_trial_to_trial_variability_is_the_true_sd(condition, n_
     assert out.curl.std(ddof=1) / des.curl_se == pytest.approx(1.0, abs=0.1)
     assert np.sqrt(np.mean(out.curl_se**2)) / des.curl_se == pytest.approx(1.0, abs=tol)
     assert des.reported_se / des.curl_se == pytest.approx(1.0, abs=1e-6)
-    # the test keeps its level, two-sided at 3 binomial SD (the >= 2000-fit rows are the README's table)
+    # the test keeps its level, two-sided at 3 binomial SD (the >= 2000-fit rows are docs/validation.md's table)
     assert abs(out.size - 0.05) <= 3 * np.sqrt(0.05 * 0.95 / 400), out.size
 
 
