@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, stats
+from scipy import special
 
 from .robust import _adjustments, _per_epoch, _sym_power, _weighted
 
@@ -104,7 +104,7 @@ def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
     root = np.sqrt(np.clip(disc, 0.0, None))
     if lead == 0.0:  # linear in w
         with np.errstate(divide="ignore", invalid="ignore"):
-            p = stats.norm.cdf(np.where(half != 0, const / (2.0 * np.abs(half)), np.where(const > 0, np.inf, -np.inf)))
+            p = special.ndtr(np.where(half != 0, const / (2.0 * np.abs(half)), np.where(const > 0, np.inf, -np.inf)))
         return p
     # the roots, from the stable formula: r1 r2 = const / lead
     big = -(half + np.copysign(root, half))
@@ -112,7 +112,7 @@ def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
         r1 = np.where(big != 0, big / lead, 0.0)
         r2 = np.where(big != 0, const / big, 0.0)
     lo, hi = np.minimum(r1, r2), np.maximum(r1, r2)
-    between = stats.norm.cdf(hi) - stats.norm.cdf(lo)
+    between = special.ndtr(hi) - special.ndtr(lo)
     if lead > 0:
         return np.where(disc > 0, 1.0 - between, 1.0)
     return np.where(disc > 0, between, 0.0)
@@ -166,21 +166,25 @@ class ExactReference:
         # secant in (log q, log sf), nearly linear for t-like tails, from the normal quantile; brentq if it strays
         target = np.log(alpha)
         f = lambda x: np.log(max(self.sf(j, np.exp(x)), 1e-300)) - target  # noqa: E731
-        start = 1.2 * float(stats.norm.isf(alpha / 2.0))
+        start = 1.2 * float(-special.ndtri(alpha / 2.0))  # the normal's upper alpha/2 point
         if self._start_df is not None and np.isfinite(self._start_df[j]) and self._start_df[j] > 0:
-            start = float(stats.t.isf(alpha / 2.0, self._start_df[j]))
+            start = float(-special.stdtrit(self._start_df[j], alpha / 2.0))
         x0 = np.log(start)
         try:
+            from scipy import optimize  # loaded when an interval is inverted
+
             sol = optimize.root_scalar(f, x0=x0, x1=x0 - 0.05, method="secant", xtol=1e-6, maxiter=30)
             if sol.converged and np.isfinite(sol.root):
                 return float(np.exp(sol.root))
         except (ValueError, OverflowError, FloatingPointError):
             pass
-        lo, hi = 0.0, float(stats.norm.isf(alpha / 2.0))
+        lo, hi = 0.0, float(-special.ndtri(alpha / 2.0))
         while self.sf(j, hi) > alpha:
             lo, hi = hi, 2.0 * hi
             if hi > 1e6:
                 return float("inf")
+        from scipy import optimize
+
         return float(optimize.brentq(lambda q: self.sf(j, q) - alpha, lo, hi, xtol=1e-10, rtol=1e-12))
 
     @classmethod

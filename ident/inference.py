@@ -15,12 +15,35 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
+from scipy import special
 
 from protocols.version import SPRINGLIKE_VERSION
 
 __all__ = ["satterthwaite_df", "satterthwaite_sum_df", "t_test", "power", "heteronymous_flag", "format_p", "fit_json",
-           "curl_covariance", "curl_test", "joint_curl_test"]
+           "curl_covariance", "curl_test", "joint_curl_test", "t_sf", "t_ppf", "f_sf", "chi2_sf"]
+
+
+# The reference distributions' tails from scipy.special, the functions scipy.stats evaluates them with (equal
+# to the last bit, df = inf included): a fit's p-values then cost no import of scipy.stats (0.54 s of a
+# command's 1.4 s start-up).
+def t_sf(x, df):
+    """Student's t survival function, P(T_df > x)."""
+    return special.stdtr(df, -np.asarray(x, dtype=float))
+
+
+def t_ppf(q, df):
+    """Student's t quantile."""
+    return special.stdtrit(df, q)
+
+
+def f_sf(x, dfn, dfd):
+    """F(dfn, dfd) survival function."""
+    return special.fdtrc(dfn, dfd, x)
+
+
+def chi2_sf(x, k):
+    """Chi-square(k) survival function."""
+    return special.chdtrc(k, x)
 
 
 def satterthwaite_df(sigma: NDArray[np.float64], q: NDArray[np.float64], nu: float) -> float:
@@ -43,8 +66,8 @@ def t_test(estimate: float, se: float, df: float, *, alpha: float = 0.05) -> tup
     if not se > 0:
         return (float("nan"), (float("nan"), float("nan")))
     t = estimate / se
-    p = float(2.0 * stats.t.sf(abs(t), df))
-    half = float(stats.t.ppf(1.0 - alpha / 2.0, df)) * se
+    p = float(2.0 * t_sf(abs(t), df))
+    half = float(t_ppf(1.0 - alpha / 2.0, df)) * se
     return p, (estimate - half, estimate + half)
 
 
@@ -74,7 +97,7 @@ def joint_curl_test(curl, curl_cov, df: float) -> float:
     if not np.isfinite(w):
         return float("nan")
     q = len(np.ravel(curl))
-    return float(stats.chi2.sf(w, q) if not np.isfinite(df) else stats.f.sf(w / q, q, df))
+    return float(chi2_sf(w, q) if not np.isfinite(df) else f_sf(w / q, q, df))
 
 
 def curl_test(curl, curl_cov, df: float, alpha: float = 0.05):
@@ -85,7 +108,7 @@ def curl_test(curl, curl_cov, df: float, alpha: float = 0.05):
     if np.ndim(curl) == 0:
         return t_test(float(curl), float(np.sqrt(max(curl_cov[0, 0], 0.0))), df, alpha=alpha)
     se = np.sqrt(np.clip(np.diag(curl_cov), 0.0, None))
-    crit = float(stats.t.ppf(1.0 - alpha / 2.0, df))
+    crit = float(t_ppf(1.0 - alpha / 2.0, df))
     curl = np.asarray(curl, dtype=float)
     return joint_curl_test(curl, curl_cov, df), np.column_stack([curl - crit * se, curl + crit * se])
 
@@ -149,7 +172,9 @@ def power(curl: float, se: float, df: float, alpha: float = 0.05, *, reported_se
     expectation) or has other df than the test uses (`variance_df`), the
     statistic is t'_nu(curl / se) / sqrt(reported_se^2 / se^2) (design step 6).
     """
-    crit = stats.t.ppf(1 - alpha / 2, df)
+    from scipy import stats  # the noncentral t: design only
+
+    crit = t_ppf(1 - alpha / 2, df)
     nu = df if variance_df is None else variance_df
     if reported_se is not None and se > 0:
         crit = crit * reported_se / se

@@ -30,13 +30,14 @@ def test_parsing_loads_no_heavy_library(argv):
 
 
 def test_a_csv_fit_loads_no_nwb_library(tmp_path):
-    """Issue 29, item 4: pynwb (and hdmf) load when a .nwb file is read or written, not for a CSV fit."""
+    """Issue 29, item 4: pynwb (and hdmf) load when a .nwb file is read or written, not for a CSV fit; nor
+    does scipy.stats (issue 28: 0.54 s of the fit's start-up; the p-values come from scipy.special)."""
     from protocols import ramp_and_hold, write_csv
     from synthetic import LinearSubject
 
     rec = write_csv(LinearSubject(K=[[300, 0], [0, 200]]).simulate(ramp_and_hold(directions=4, repetitions=1),
                                                                     seed=1), tmp_path / "r.csv")
-    probe = _PROBE.replace(repr(HEAVY), repr(("pynwb", "hdmf")))
+    probe = _PROBE.replace(repr(HEAVY), repr(("pynwb", "hdmf", "scipy.stats", "cvxpy", "matplotlib")))
     out = subprocess.run([sys.executable, "-c", probe, "fit", str(rec)], capture_output=True, text=True, check=True)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result == {"code": 0, "loaded": []}, result

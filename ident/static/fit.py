@@ -49,7 +49,7 @@ from protocols.errors import ConditioningWarning, DataWarning, DesignError, Reco
 from protocols.recording import Recording
 
 from ..checks import check_excitation
-from ..inference import satterthwaite_df, t_test
+from ..inference import f_sf, satterthwaite_df, t_ppf, t_test
 from ..exact import ExactReference
 from ..robust import bm_df, cr2_cov, leverages, working_model
 from ..stiffness import CURL_CONTRASTS, Stiffness
@@ -279,14 +279,12 @@ class StaticFit:
         entry's degrees of freedom (`K_df`: Bell-McCaffrey for the robust covariance,
         n - d for the classical one).
         """
-        from scipy import stats
-
         d = self.dof
         if self.reference is not None:
             crit = np.array([self.reference.critical(j, alpha) for j in range(d * d)]).reshape(d, d)
         else:
             df = self.K_df if self.K_df is not None else np.full((d, d), float(self.df_resid))
-            crit = stats.t.ppf(1 - alpha / 2, df)
+            crit = t_ppf(1 - alpha / 2, df)
         half = crit * self.K_se
         return np.stack([self.params - half, self.params + half], axis=-1)
 
@@ -317,8 +315,6 @@ class StaticFit:
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
 
     def _curl_test_3d(self, alpha: float):
-        from scipy import stats
-
         from ..wald import wald_statistic
 
         if self.variant == "symmetric":
@@ -328,11 +324,11 @@ class StaticFit:
         if self.wald is not None:
             p = self.wald.sf(w_obs)
         else:
-            p = float(stats.f.sf(w_obs / 3.0, 3, max(self.df_resid, 1)))
+            p = float(f_sf(w_obs / 3.0, 3, max(self.df_resid, 1)))
         if self.reference is not None:
             crit = np.array([self.reference.critical(9 + j, alpha) for j in range(3)])
         else:
-            crit = stats.t.ppf(1 - alpha / 2, np.asarray(self.curl_df, dtype=float))
+            crit = t_ppf(1 - alpha / 2, np.asarray(self.curl_df, dtype=float))
         return p, np.column_stack([curl - crit * se, curl + crit * se])
 
     def curl_f_test(self) -> tuple[float | None, float | None]:
@@ -345,8 +341,6 @@ class StaticFit:
         """
         if self.variant not in ("unconstrained",) or self.dof != 2:
             return None, None
-        from scipy import stats
-
         d, f = self.means.displacement, self.means.force
         sinv = np.linalg.inv(self.sigma)
         k_sym, _ = _symmetric_gls(d, f, self.sigma)
@@ -356,7 +350,7 @@ class StaticFit:
         c = np.linalg.inv(d.T @ d)
         cx, cy = _C_CURL[:2], _C_CURL[2:]
         q = np.array([[cx @ c @ cx, cx @ c @ cy], [cy @ c @ cx, cy @ c @ cy]])
-        return stat, float(stats.f.sf(stat, 1, satterthwaite_df(self.sigma, q, self.n_epochs - 2)))
+        return stat, float(f_sf(stat, 1, satterthwaite_df(self.sigma, q, self.n_epochs - 2)))
 
     def curl_bootstrap_ci(self, alpha: float = 0.05, *, n_boot: int = 2000, seed: int = 0):
         """Percentile CI of the curl from `n_boot` epoch resamples (seeded) of the least-squares fit: (lo, hi)
