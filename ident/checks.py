@@ -36,8 +36,20 @@ MIN_PLANAR_RATIO = 1e-3
 SIGN_SE = 5.0
 
 
+#: A longer channel's noise floor is taken from this many evenly spaced blocks of `FLOOR_BLOCK` consecutive
+#: samples (the median of 120,000 first differences is within about 0.5 % of the whole record's; on 10 min at
+#: 1 kHz the whole-record medians were 80 of the dynamic fit's 295 ms).
+FLOOR_BLOCKS, FLOOR_BLOCK = 12, 10_000
+
+
 def _floor(z: np.ndarray) -> np.ndarray:
-    return 1.4826 * np.median(np.abs(np.diff(z, axis=0)), axis=0) / np.sqrt(2.0)
+    n = z.shape[0]
+    if n > 2 * FLOOR_BLOCKS * FLOOR_BLOCK:
+        starts = np.linspace(0, n - FLOOR_BLOCK, FLOOR_BLOCKS).astype(int)
+        diffs = np.concatenate([np.diff(z[s : s + FLOOR_BLOCK], axis=0) for s in starts])
+    else:
+        diffs = np.diff(z, axis=0)
+    return 1.4826 * np.median(np.abs(diffs), axis=0) / np.sqrt(2.0)
 
 
 def check_excitation(recording: Recording) -> None:

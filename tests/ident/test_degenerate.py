@@ -51,3 +51,18 @@ def test_command_line_gives_one_line_and_exit_2(tmp_path, capsys):
         assert main(["fit", str(path), "--method", method]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "zero.csv" in err[0] and "force is constant" in err[0], err
+
+
+def test_the_noise_floor_of_a_long_record_is_the_whole_records():
+    """Over 2 x 12 blocks of 10,000 samples the floor comes from 12 evenly spaced blocks (issue 28): within 1 %
+    of the whole record's median on 400,000 samples of a slow signal plus white noise."""
+    from ident.checks import _floor
+
+    rng = np.random.default_rng(4)
+    t = np.arange(400_000) / 1000.0
+    z = np.column_stack([0.003 * np.sin(2 * np.pi * 0.7 * t), 0.002 * np.cos(2 * np.pi * 1.3 * t)])
+    z = z + rng.normal(0.0, [2e-5, 5e-5], z.shape)
+    whole = 1.4826 * np.median(np.abs(np.diff(z, axis=0)), axis=0) / np.sqrt(2.0)
+    np.testing.assert_allclose(_floor(z), whole, rtol=0.01)
+    short = z[:200_000]  # under the threshold: the whole record, exactly
+    np.testing.assert_array_equal(_floor(short), 1.4826 * np.median(np.abs(np.diff(short, axis=0)), axis=0) / np.sqrt(2.0))
