@@ -60,13 +60,17 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     if ka != 0.0:
         r = abs(ka)
         ax.add_patch(Circle((0, 0), r, fill=False, color="C3", lw=1.5, label=f"Ka: |ka| = {r:.3g} N/m"))
-        # F = -Ka dx at dx = (1, 0) is (0, ka): counter-clockwise when ka > 0
-        sense = 1.0 if ka > 0 else -1.0
-        start = np.array([r, 0.0])
-        end = r * np.array([np.cos(sense * 0.6), np.sin(sense * 0.6)])
-        ax.add_patch(FancyArrowPatch(start, end, connectionstyle=f"arc3,rad={0.25 * sense}",
-                                     arrowstyle="-|>", mutation_scale=14, color="C3"))
     lim = 1.15 * max(float(np.abs(pts).max()), abs(ka), 1e-12)
+    if ka != 0.0:
+        # F = -Ka dx at dx = (1, 0) is (0, ka): counter-clockwise when ka > 0. The sense is drawn as a thick arc
+        # with a large head on a circle of at least a third of the frame (a small |ka| would hide it)
+        sense = 1.0 if ka > 0 else -1.0
+        rho = max(r, lim / 3.0)
+        arc = np.linspace(0.25, 1.35, 40) * sense
+        ax.plot(rho * np.cos(arc), rho * np.sin(arc), color="C3", lw=2.5, solid_capstyle="butt")
+        ax.add_patch(FancyArrowPatch(rho * np.array([np.cos(arc[-2]), np.sin(arc[-2])]),
+                                     rho * np.array([np.cos(arc[-1]), np.sin(arc[-1])]),
+                                     arrowstyle="-|>", mutation_scale=22, color="C3", lw=0))
     centred_square(ax, lim, compact=compact)
     if compact:
         return fig
@@ -82,8 +86,9 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     caption += f"\ncurl = {stiffness.curl:.3g} N/m"
     if curl_ci is not None:
         caption += f", 95% CI [{curl_ci[0]:.3g}, {curl_ci[1]:.3g}]"
-    ax.text(0.02, 0.02, caption, transform=ax.transAxes, fontsize=8, va="bottom",
-            bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0})
+    # the caption goes below the x label, outside the data (constrained layout makes room for it)
+    ax.annotate(caption, xy=(0.5, 0.0), xycoords=ax.xaxis.label, xytext=(0, -4), textcoords="offset points",
+                ha="center", va="top", fontsize=8, annotation_clip=False)
     ax.legend(loc="upper right", fontsize=8)
     return fig
 
@@ -118,6 +123,8 @@ def plot_pincushion(K, ax: Axes | None = None, *, part: str = "K", n: int = 16, 
     ax.set_aspect("equal")
     ax.set_xlim(-2.2, 2.2)
     ax.set_ylim(-2.2, 2.2)
+    ax.set_xlabel("x (unit displacement; force scaled)")
+    ax.set_ylabel("y (unit displacement; force scaled)")
     ax.set_title(title or f"Pincushion diagram of {part}")
     ax.legend(loc="lower right", fontsize=8)
     return fig
@@ -127,23 +134,31 @@ def plot_potential(K, ax: Axes | None = None, *, extent: float = 1.0, surface: b
                    title: str | None = None) -> Figure:
     """Potential E = 1/2 dx^T Ks dx (eq. 18, Fig. 2C) as contours (or a 3-D surface) with isopotential ellipses.
 
-    The isopotential ellipses have semi-axes proportional to 1/sqrt(l) along Ks's eigenvectors.
+    The isopotential ellipses have semi-axes proportional to 1/sqrt(l) along Ks's eigenvectors. `extent` is in
+    m; the axes are drawn in mm.
     """
+    from matplotlib.ticker import MaxNLocator
+
     s = K if isinstance(K, Stiffness) else Stiffness(K)
     fig, ax = new_axes(ax, projection="3d" if surface else None)
     g = np.linspace(-extent, extent, 81)
     xx, yy = np.meshgrid(g, g)
     pts = np.stack([xx, yy], axis=-1)
     energy = s.potential(pts)
+    xx, yy = 1e3 * xx, 1e3 * yy  # the axes in mm
     if surface:
         ax.plot_surface(xx, yy, energy, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
         ax.contour(xx, yy, energy, levels=8, colors="k", linewidths=0.6, offset=0.0)
         ax.set_zlabel("E (J)")
+        ax.set_box_aspect(None, zoom=0.8)  # room for the z label inside the figure
+        ax.zaxis.set_major_locator(MaxNLocator(4))
     else:
         cs = ax.contour(xx, yy, energy, levels=10, cmap="viridis")
         ax.clabel(cs, fontsize=7, fmt="%.2g")
         ax.set_aspect("equal")
-    ax.set_xlabel("dx (m)")
-    ax.set_ylabel("dy (m)")
-    ax.set_title(title or "Potential of the spring-like part (isopotential ellipses)")
+    ax.xaxis.set_major_locator(MaxNLocator(4 if surface else 5))
+    ax.yaxis.set_major_locator(MaxNLocator(4 if surface else 5))
+    ax.set_xlabel("dx (mm)")
+    ax.set_ylabel("dy (mm)")
+    ax.set_title(title or "Potential of Ks\n(isopotential ellipses)", fontsize=11)
     return fig

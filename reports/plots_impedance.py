@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from ident.text import units_of
 from protocols.recording import AXES
@@ -45,6 +46,15 @@ def model_impedance(fit, f_hz: np.ndarray) -> np.ndarray:
     w = 2 * np.pi * np.asarray(f_hz, dtype=float)[:, None, None]
     K, B, M = (np.atleast_2d(np.asarray(getattr(fit, name), dtype=float)) for name in ("K", "B", "M"))
     return K + 1j * w * B - w**2 * M
+
+
+def _unwrapped_deg(z: np.ndarray) -> np.ndarray:
+    """The phase of z along frequency, unwrapped, in degrees; shifted by a whole turn so that it starts in
+    (-180, 180]."""
+    ph = np.unwrap(np.angle(z))
+    if ph.size:
+        ph = ph - 2 * np.pi * np.round(ph[0] / (2 * np.pi))
+    return np.degrees(ph)
 
 
 def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
@@ -85,13 +95,15 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
             else:
                 mag.set_title(f"Z{_AXES[i]}{_AXES[j]}: F{_AXES[i]} against d{_AXES[j]}", fontsize=9)
             mag.set_ylabel(f"|Z| ({u['K']})")
+            mag.tick_params(labelbottom=False)  # the phase below shares and labels the frequency axis
             phase = fig.add_subplot(grid[2 * i + 1, j], sharex=mag)
-            phase.semilogx(f, np.angle(Z[:, i, j], deg=True), color="C0", lw=1)
-            phase.semilogx(f, np.angle(model[:, i, j], deg=True), color="C3", lw=1.2, ls="--")
+            # unwrapped along frequency (an off-diagonal element's phase would jump at +/-180 deg), in deg
+            phase.semilogx(f, _unwrapped_deg(Z[:, i, j]), color="C0", lw=1)
+            phase.semilogx(f, _unwrapped_deg(model[:, i, j]), color="C3", lw=1.2, ls="--")
             phase.axvspan(*band, color="0.9", zorder=-1)
-            phase.set_ylim(-180, 180)
-            phase.set_yticks([-180, -90, 0, 90, 180])
+            phase.yaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 4.5, 9, 10]))
             phase.set_ylabel("phase (deg)")
+            phase.set_xlabel("frequency (Hz)")
             if i == 0 and j == 0:
                 mag.legend(fontsize=7, loc="best")
     coh = fig.add_subplot(grid[2 * d, :])
@@ -100,7 +112,7 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
     coh.axvspan(*band, color="0.9", zorder=-1, label=f"fitting band {band[0]:g}-{band[1]:g} Hz")
     coh.set_ylim(0, 1.02)
     coh.set_xlabel("frequency (Hz)")
-    coh.set_ylabel("coherence" if d == 1 else "multiple coherence")
+    coh.set_ylabel("coherence (0-1)" if d == 1 else "multiple coherence (0-1)")
     coh.legend(fontsize=7, loc="lower left")
     return fig
 

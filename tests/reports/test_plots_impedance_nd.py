@@ -77,7 +77,8 @@ def test_frf_figure_is_a_d_by_d_grid_in_the_coordinates_units(frf_fits, tmp_path
             np.testing.assert_allclose(estimate.get_ydata(), np.abs(fit.impedance[keep, i, j]))
             z = fit.K[i, j] + 1j * w * fit.B[i, j] - w**2 * fit.M[i, j]
             np.testing.assert_allclose(model.get_ydata(), np.abs(z), rtol=1e-12)
-            np.testing.assert_allclose(phase.lines[0].get_ydata(), np.angle(fit.impedance[keep, i, j], deg=True))
+            wrapped = np.angle(fit.impedance[keep, i, j], deg=True)  # the figure unwraps it (issue 29, item 5)
+            np.testing.assert_allclose((phase.lines[0].get_ydata() - wrapped + 180) % 360 - 180, 0, atol=1e-9)
             assert _band(mag).max() == pytest.approx(fit.bands()[1][keep, i, j].max())
     if d == 1:
         assert "N m/rad" in fig.axes[0].get_title() and "torque" in fig.axes[0].get_title()
