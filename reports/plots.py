@@ -59,7 +59,8 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     ka = stiffness.ka
     if ka != 0.0:
         r = abs(ka)
-        ax.add_patch(Circle((0, 0), r, fill=False, color="C3", lw=1.5, label=f"Ka: |ka| = {r:.3g} N/m"))
+        ax.add_patch(Circle((0, 0), r, fill=False, color="C3", lw=1.5,
+                            label=f"Ka: radius |ka| = {r:.3g} N/m (arc: sense only)"))
     lim = 1.15 * max(float(np.abs(pts).max()), abs(ka), 1e-12)
     if ka != 0.0:
         # F = -Ka dx at dx = (1, 0) is (0, ka): counter-clockwise when ka > 0. The sense is drawn as a thick arc
