@@ -439,6 +439,12 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
         ax.set_title("Curl across the batch")
         ax.legend(fontsize=8)
         figures.append(("Curl effect size against its significance; dashed: alpha, dotted: min_ratio", fig))
+        from .plots import plot_ellipses_by_posture
+
+        overlay = plot_ellipses_by_posture(ok)
+        if overlay is not None:
+            figures.append(("Stiffness ellipses (the image of the unit circle under Ks) of every recording, one panel "
+                            "per posture on common axes, coloured by condition", overlay))
     html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
                              figures=figures, groups=groups)
     write_text(out / "report.html", html, force=True)

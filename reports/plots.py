@@ -12,7 +12,7 @@ from matplotlib.patches import Circle, FancyArrowPatch
 
 from ident.stiffness import Stiffness
 
-__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes", "centred_square"]
+__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes", "centred_square", "plot_ellipses_by_posture"]
 
 
 def centred_square(ax: Axes, lim: float, *, compact: bool = False) -> None:
@@ -162,4 +162,46 @@ def plot_potential(K, ax: Axes | None = None, *, extent: float = 1.0, surface: b
     ax.set_xlabel("dx (mm)")
     ax.set_ylabel("dy (mm)")
     ax.set_title(title or "Potential of Ks\n(isopotential ellipses)", fontsize=11)
+    return fig
+
+
+def plot_ellipses_by_posture(rows: list[dict], *, max_panels: int = 6) -> Figure | None:
+    """The stiffness ellipses of a batch's plane recordings (the image of the unit circle under each Ks, from the
+    rows' Kxx..Kyy), one panel per posture on common axes, coloured by condition; None without such rows.
+    Beyond `max_panels` postures the rest are left out (the panel titles say how many)."""
+    import math
+
+    plane = [r for r in rows if not r.get("error") and r.get("dof") == 2
+             and all(r.get(c) is not None and np.isfinite(float(r[c])) for c in ("Kxx", "Kxy", "Kyx", "Kyy"))]
+    if not plane:
+        return None
+    by_posture: dict[str, list[dict]] = {}
+    for r in plane:
+        by_posture.setdefault(str(r.get("posture") or "posture not given"), []).append(r)
+    postures = list(by_posture)[:max_panels]
+    conditions = sorted({str(r.get("condition") or "") for r in plane})
+    colour = {c: f"C{k % 10}" for k, c in enumerate(conditions)}
+    theta = np.linspace(0.0, 2.0 * np.pi, 181)
+    unit = np.column_stack([np.cos(theta), np.sin(theta)])
+    curves = {id(r): unit @ (lambda K: (K + K.T) / 2.0)(np.array([[float(r["Kxx"]), float(r["Kxy"])],
+                                                                  [float(r["Kyx"]), float(r["Kyy"])]])).T
+              for r in plane}
+    lim = 1.15 * max(float(np.abs(c).max()) for c in curves.values())
+    cols = min(3, len(postures))
+    nrows = math.ceil(len(postures) / cols)
+    fig = Figure(figsize=(3.8 * cols, 3.8 * nrows + 0.9), layout="constrained")
+    for k, posture in enumerate(postures):
+        ax = fig.add_subplot(nrows, cols, k + 1)
+        for r in by_posture[posture]:
+            c = curves[id(r)]
+            ax.plot(c[:, 0], c[:, 1], color=colour[str(r.get("condition") or "")], lw=1.0, alpha=0.8)
+        centred_square(ax, lim)
+        ax.set_xlabel("x (N/m)")
+        ax.set_ylabel("y (N/m)")
+        ax.set_title(f"{posture}: {len(by_posture[posture])} recording(s)", fontsize=9)
+    if len(conditions) > 1 or conditions != [""]:
+        from matplotlib.lines import Line2D
+
+        fig.legend([Line2D([], [], color=colour[c]) for c in conditions], [c or "(no condition)" for c in conditions],
+                   loc="outside lower center", ncols=min(len(conditions), 4), fontsize=8, title="condition")
     return fig
