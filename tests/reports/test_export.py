@@ -11,14 +11,7 @@ from protocols import ramp_and_hold, read_recording, write_csv
 from protocols.formats.nwb import read_nwb_fit
 from reports import main
 from synthetic import LinearSubject
-
-
-def _one_line_error(capsys, match):
-    err = capsys.readouterr().err
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    assert match in lines[0], lines[0]
+from tests.reports.test_cli import _one_line_error
 
 
 @pytest.fixture
