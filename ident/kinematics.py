@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
-           "instrument_band", "INSTRUMENT_BAND_SHARE", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE"]
+           "instrument_band", "INSTRUMENT_BAND_SHARE", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE", "follows_command"]
 
 
 #: Largest share of a regressor's filtered variance that encoder noise may make up before the
@@ -24,6 +24,12 @@ INSTRUMENT_BAND_SHARE = 0.99
 #: The hand "follows the command" when their filtered RMS difference is at most this share of the displacement
 #: (then the command's regressors stand for the hand's: the cascade's delay profile, the force-lag test).
 FOLLOW_TOLERANCE = 0.05
+
+
+def follows_command(hand: NDArray[np.float64], command: NDArray[np.float64]) -> bool:
+    """Whether the hand follows the command: the RMS of their difference at most `FOLLOW_TOLERANCE` of the hand's
+    RMS. Both (m, d), filtered alike, at the fit's samples and centred."""
+    return bool(np.sqrt(np.mean((hand - command) ** 2)) <= FOLLOW_TOLERANCE * np.sqrt(np.mean(hand**2)))
 
 
 def instrument_band(command: NDArray[np.float64], rate: float) -> float:

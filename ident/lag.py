@@ -82,7 +82,7 @@ def force_lag(recording: Recording, *, cutoff: float = 30.0) -> ForceLag:
     from scipy import stats
 
     from .hac import conditional_hac
-    from .kinematics import FOLLOW_TOLERANCE, filtered_kinematics
+    from .kinematics import filtered_kinematics, follows_command
 
     t, x, f = recording.t, recording.position, recording.force
     n, d = x.shape
@@ -105,8 +105,7 @@ def force_lag(recording: Recording, *, cutoff: float = 30.0) -> ForceLag:
     if commanded is not None:  # the command's regressors only where the hand follows it: behind a
         # compliant servo the hand lags the command, which would read as a lag of the force
         zf, zv, za, _ = filtered_kinematics(t, commanded, None, cutoff=cutoff)
-        xm, zm = xf[idx] - xf[idx].mean(axis=0), zf[idx] - zf[idx].mean(axis=0)
-        on_command = bool(np.sqrt(np.mean((xm - zm) ** 2)) <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xm**2)))
+        on_command = follows_command(xf[idx] - xf[idx].mean(axis=0), zf[idx] - zf[idx].mean(axis=0))
         if on_command:
             xf, v, a = zf, zv, za
     jerk = (a[idx + 1] - a[idx - 1]) * (rate / 2.0)  # at the regression's samples

@@ -72,7 +72,7 @@ from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from .dynamic import MIN_SAMPLES
-from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics
+from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics, follows_command
 from ..hac import HacResult, _bartlett_moving, conditional_hac
 from .cascade_fit import (PROFILE_LL_UNITS, SELECTION_ALPHA, CascadeFit, _pathway_columns, block_wald, curl_source,
                           select_terms)
@@ -275,10 +275,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     # that least-squares fit is the model itself. Behind a compliant servo the hand does not (the 30 kN/m robot
     # of the synthetic arm leaves 30 % of the displacement between them at 1 mm and 15 Hz), and the command's
     # delays would absorb the servo's own lag: the profile is then on the measured regressors.
-    follows = False
-    if z is not None:
-        gap = np.sqrt(np.mean((xf[idx] - z[0][idx]) ** 2))
-        follows = bool(gap <= FOLLOW_TOLERANCE * np.sqrt(np.mean(xf[idx] ** 2)))
+    follows = z is not None and follows_command(xf[idx], z[0][idx])  # both centred above
     profile_src = z if follows else None
     first = (float(lags[0]),) + ((LOWPASS_CORNERS_HZ[2], LOWPASS_DAMPINGS[1]) if lowpass else ())
     X0 = design(first)
