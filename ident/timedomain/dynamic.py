@@ -54,7 +54,7 @@ from scipy import optimize, stats
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
-from ..lag import warn_if_force_lags
+from ..lag import shift_force, warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..hac import _bartlett_moving, conditional_hac
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
@@ -337,18 +337,13 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         raise DesignError(f"{recording.source}: the command instrument applies to the unconstrained variant only")
     use_iv = variant == "unconstrained" and recording.commanded is not None and instrument != "none"
     check_excitation(recording)
-    t, x, f = recording.t, recording.position, recording.force
-    cmd = recording.commanded
+    t = recording.t
     rate = (t.size - 1) / float(t[-1] - t[0])
     lag = int(round(delay * rate))
     if abs(lag) >= t.size // 2:
         raise DesignError(f"invalid value for the 'delay' parameter: expected |delay| < half the recording, but got {delay!r}")
-    if lag > 0:  # the force at t + lag answers the position at t
-        t, x, f = t[:-lag], x[:-lag], f[lag:]
-        cmd = None if cmd is None else cmd[:-lag]
-    elif lag < 0:  # the force leads (a position sensor that lags)
-        t, x, f = t[:lag], x[-lag:], f[:lag]
-        cmd = None if cmd is None else cmd[-lag:]
+    shifted = shift_force(recording, delay)  # the force at t + lag answers the position at t (negative: it leads)
+    t, x, f, cmd = shifted.t, shifted.position, shifted.force, shifted.commanded
     if not 0 < cutoff < rate / 2:
         raise DesignError(f"invalid value for the 'cutoff' parameter: expected in (0, {rate / 2:g}) Hz, but got {cutoff!r}")
     if use_iv:
@@ -357,8 +352,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     keep = np.zeros(t.size, dtype=bool)
     keep[trim : t.size - trim] = True
     if phases is not None and recording.phase is not None:
-        ph = recording.phase[: t.size] if lag >= 0 else recording.phase[-lag:]
-        keep &= np.isin(ph, phases)
+        keep &= np.isin(shifted.phase, phases)
     step = max(1, int(rate // (5.0 * cutoff)))
     idx = np.flatnonzero(keep)[::step]
     if idx.size < MIN_SAMPLES:
