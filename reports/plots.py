@@ -175,26 +175,24 @@ def plot_ellipses_by_posture(rows: list[dict], *, max_panels: int = 6) -> Figure
              and all(r.get(c) is not None and np.isfinite(float(r[c])) for c in ("Kxx", "Kxy", "Kyx", "Kyy"))]
     if not plane:
         return None
-    by_posture: dict[str, list[dict]] = {}
-    for r in plane:
-        by_posture.setdefault(str(r.get("posture") or "posture not given"), []).append(r)
-    postures = list(by_posture)[:max_panels]
-    conditions = sorted({str(r.get("condition") or "") for r in plane})
-    colour = {c: f"C{k % 10}" for k, c in enumerate(conditions)}
     theta = np.linspace(0.0, 2.0 * np.pi, 181)
     unit = np.column_stack([np.cos(theta), np.sin(theta)])
-    curves = {id(r): unit @ (lambda K: (K + K.T) / 2.0)(np.array([[float(r["Kxx"]), float(r["Kxy"])],
-                                                                  [float(r["Kyx"]), float(r["Kyy"])]])).T
-              for r in plane}
-    lim = 1.15 * max(float(np.abs(c).max()) for c in curves.values())
+    by_posture: dict[str, list[tuple[str, np.ndarray]]] = {}  # posture -> [(condition, the image of the circle)]
+    for r in plane:
+        ks = Stiffness([[float(r["Kxx"]), float(r["Kxy"])], [float(r["Kyx"]), float(r["Kyy"])]]).Ks
+        by_posture.setdefault(str(r.get("posture") or "posture not given"), []).append(
+            (str(r.get("condition") or ""), unit @ ks.T))
+    postures = list(by_posture)[:max_panels]
+    conditions = sorted({c for curves in by_posture.values() for c, _ in curves})
+    colour = {c: f"C{k % 10}" for k, c in enumerate(conditions)}
+    lim = 1.15 * max(float(np.abs(curve).max()) for curves in by_posture.values() for _, curve in curves)
     cols = min(3, len(postures))
     nrows = math.ceil(len(postures) / cols)
     fig = Figure(figsize=(3.8 * cols, 3.8 * nrows + 0.9), layout="constrained")
     for k, posture in enumerate(postures):
         ax = fig.add_subplot(nrows, cols, k + 1)
-        for r in by_posture[posture]:
-            c = curves[id(r)]
-            ax.plot(c[:, 0], c[:, 1], color=colour[str(r.get("condition") or "")], lw=1.0, alpha=0.8)
+        for condition, curve in by_posture[posture]:
+            ax.plot(curve[:, 0], curve[:, 1], color=colour[condition], lw=1.0, alpha=0.8)
         centred_square(ax, lim)
         ax.set_xlabel("x (N/m)")
         ax.set_ylabel("y (N/m)")

@@ -313,9 +313,10 @@ def select_terms(fit_with, alpha: float = SELECTION_ALPHA) -> CascadeFit:
     added = test["p"] < alpha
     lost = not fits[single].delay_determined  # the single term's fit could not fix its delay: nor the terms
     chosen = "both" if added or lost or gap < PROFILE_LL_UNITS else single
-    if chosen == "both":
-        fits["both"] = tested if fits[single].delay_given else quiet("both", "both")
-        said["both"] = said["test"] if fits[single].delay_given else said["both"]
+    if chosen == "both" and fits[single].delay_given:  # the tested fit is the two-term fit at that delay
+        fits["both"], said["both"] = tested, said["test"]
+    elif chosen == "both":  # with the delay profiled again
+        fits["both"] = quiet("both", "both")
     why = (f"{other} added (p < {alpha:g})" if added else
            f"both kept: the {single} fit's delay is not determined, so neither are the terms" if lost else
            f"both kept: the single terms' likelihoods are within {PROFILE_LL_UNITS:g} units" if chosen == "both"
