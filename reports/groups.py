@@ -12,7 +12,8 @@ and ``subject`` its subject) and returns ``groups.csv``'s rows:
 - per condition, the test of the curl across subjects: each subject's mean curl, then a one-sample t
   (scipy.stats.ttest_1samp, n_subjects - 1 df; in space Hotelling's T^2 on the curl vector, F(3, n - 3));
   when some subject has repeated recordings in the condition, also statsmodels' MixedLM
-  (curl ~ 1, groups = subject; REML) and its intercept's p (in the plane only). ``curl_p`` is the MixedLM's
+  (curl ~ 1, groups = subject; REML) and its intercept's p (in the plane only), its z referred to Student's
+  t on n_subjects - 1 df (statsmodels' normal reference is anti-conservative on a handful of subjects). ``curl_p`` is the MixedLM's
   p when it was fitted and converged, else the t's; ``curl_p_holm`` is it Holm-adjusted across conditions
   (statsmodels' multipletests). What a test could not do, and every warning MixedLM raised (its
   convergence on a handful of subjects), is in the row's ``notes``, not silenced.
@@ -150,7 +151,9 @@ def _curl_test(curl: np.ndarray, curl3: np.ndarray, units: np.ndarray) -> dict:
 
 
 def _mixedlm_p(curl: np.ndarray, units: np.ndarray) -> tuple[float, list[str]]:
-    """MixedLM (curl ~ 1, random intercept per subject, REML): its intercept's p and what it warned about."""
+    """MixedLM (curl ~ 1, random intercept per subject, REML): its intercept's p (its z on t(n_subjects - 1))
+    and what it warned about."""
+    from scipy import stats
     from statsmodels.regression.mixed_linear_model import MixedLM
 
     notes: list[str] = []
@@ -158,7 +161,11 @@ def _mixedlm_p(curl: np.ndarray, units: np.ndarray) -> tuple[float, list[str]]:
         warnings.simplefilter("always")
         try:
             fit = MixedLM(curl, np.ones((len(curl), 1)), groups=units).fit(reml=True)
-            p = float(np.asarray(fit.pvalues)[0])
+            # the intercept's z on Student's t with n_subjects - 1 df, not statsmodels' normal p: over 200
+            # null studies of 5 subjects x 3 recordings the normal p rejected 0.11 at 0.05, this one 0.045
+            # (tests/reports/test_groups.py); in a balanced design with the subjects' variance above zero it is exact
+            df = len(set(units.tolist())) - 1
+            p = float(2.0 * stats.t.sf(abs(float(np.asarray(fit.tvalues)[0])), df))
             if not getattr(fit, "converged", True):
                 notes.append("MixedLM did not converge")
         except (np.linalg.LinAlgError, ValueError) as exc:

@@ -108,7 +108,9 @@ def test_the_curl_tests_equal_scipy_and_statsmodels_by_hand(study):
         mixed = smf.mixedlm("curl ~ 1", mine, groups=mine["subject"]).fit(reml=True)
         assert mixed.converged
         assert g["curl_test"] == "mixedlm"
-        assert g["curl_mixedlm_p"] == pytest.approx(mixed.pvalues["Intercept"], rel=1e-6)
+        # its z on Student's t with n_subjects - 1 df (statsmodels' own p is the normal one)
+        p_t = 2 * stats.t.sf(abs(mixed.tvalues["Intercept"]), mine["subject"].nunique() - 1)
+        assert g["curl_mixedlm_p"] == pytest.approx(p_t, rel=1e-6) and g["curl_mixedlm_p"] > mixed.pvalues["Intercept"]
         assert g["curl_p"] == g["curl_mixedlm_p"]
     p = cond_rows.loc[["A", COND_B], "curl_p"].to_numpy()
     assert cond_rows.loc[["A", COND_B], "curl_p_holm"].to_numpy() == pytest.approx(
@@ -248,3 +250,35 @@ def test_statsmodels_loads_only_when_groups_are_computed():
     probe = "import sys, reports.groups, reports.batch; print('statsmodels' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_mixedlm_size_over_null_studies():
+    """200 seeded null studies with repeated recordings (curl truly 0; 5 subjects x 3 recordings; a subject's
+    own curl N(0, 3^2) plus each recording's N(0, 3^2) N/m), as 200 conditions of one table: the condition's
+    curl_p (the MixedLM's where it converged, else the t's) rejects at 0.05 about 5 % of the time. The bound
+    fails the plausible wrong formulas on the same studies: statsmodels' own normal p of the intercept's z
+    (measured 0.11; this p: 0.045) and a t over the recordings as if they were independent."""
+    from statsmodels.regression.mixed_linear_model import MixedLM  # noqa: F401 (loaded before the timing)
+
+    rng = np.random.default_rng(20261215)
+    n_studies, n_subjects, n_rep = 200, 5, 3
+    curls = (np.repeat(rng.normal(0.0, 3.0, n_studies * n_subjects), n_rep)
+             + rng.normal(0.0, 3.0, n_studies * n_subjects * n_rep))
+    subjects = [f"S{s}" for _ in range(n_studies) for s in range(n_subjects) for _ in range(n_rep)]
+    conditions = [f"study{i:03d}" for i in range(n_studies) for _ in range(n_subjects * n_rep)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        g = group_statistics(_table(curls, subjects, conditions))
+    rows = g[g["level"] == "condition"]
+    assert len(rows) == n_studies and np.isfinite(rows["curl_p"].to_numpy(dtype=float)).all()
+    mixed = rows["curl_test"].to_numpy() == "mixedlm"
+    assert mixed.mean() > 0.8  # the mixed model, not the t fallback, is what is measured
+    rate = float((rows["curl_p"].to_numpy(dtype=float) < 0.05).mean())
+    assert 0.025 <= rate <= 0.08, rate
+    # the same intercepts' z on the normal distribution (statsmodels' pvalues): anti-conservative
+    p_mixed = rows.loc[mixed, "curl_mixedlm_p"].to_numpy(dtype=float)
+    z = stats.t.isf(p_mixed / 2, n_subjects - 1)
+    normal_rate = float((2 * stats.norm.sf(z) < 0.05).mean())
+    naive = [stats.ttest_1samp(c, 0.0).pvalue for c in curls.reshape(n_studies, -1)]
+    naive_rate = float((np.array(naive) < 0.05).mean())
+    assert normal_rate > 0.08 and naive_rate > 0.08, (normal_rate, naive_rate)
