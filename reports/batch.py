@@ -405,8 +405,6 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
 
 
 def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group_by="condition") -> None:
-    from matplotlib.figure import Figure
-
     from protocols import atomic_path, write_text
 
     from .groups import group_statistics, write_groups
@@ -424,22 +422,10 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
     ok = [r for r in rows if not r.get("error")]
     figures = []
     if ok:
-        fig = Figure(figsize=(5.0, 4.0), layout="constrained")
-        ax = fig.add_subplot()
-        ratio = np.array([r["antisym_ratio"] for r in ok], dtype=float)
-        p = np.array([r.get("curl_p_holm" if use_holm else "curl_p") or np.nan for r in ok], dtype=float)
-        flagged = np.array([bool(r["flag"]) for r in ok])
-        y = -np.log10(np.clip(p, 1e-300, 1.0))
-        ax.scatter(ratio[~flagged], y[~flagged], color="C0", label="not flagged")
-        ax.scatter(ratio[flagged], y[flagged], color="C3", label="flagged")
-        ax.axhline(-np.log10(alpha), color="0.5", ls="--", lw=0.8)
-        ax.axvline(min_ratio, color="0.5", ls=":", lw=0.8)
-        ax.set_xlabel("||Ka|| / ||Ks||")
-        ax.set_ylabel("-log10 curl p" + (" (Holm)" if use_holm else ""))
-        ax.set_title("Curl across the batch")
-        ax.legend(fontsize=8)
+        from .plots import plot_curl_significance, plot_ellipses_by_posture
+
+        fig = plot_curl_significance(ok, alpha=alpha, min_ratio=min_ratio, holm=use_holm)
         figures.append(("Curl effect size against its significance; dashed: alpha, dotted: min_ratio", fig))
-        from .plots import plot_ellipses_by_posture
 
         overlay = plot_ellipses_by_posture(ok)
         if overlay is not None:

@@ -313,11 +313,13 @@ def run_design(args) -> int:
     if args.plot:
         from matplotlib.figure import Figure
 
+        from .plots import colour
+
         fig = Figure(figsize=(6.0, 4.0), layout="constrained")
         ax = fig.add_subplot()
         ratios = np.linspace(0.0, max(3 * args.curl_ratio, 0.01), 60)
         by_name = {r["protocol"]: r for r in rows}
-        for name, sched in schedules.items():
+        for k, (name, sched) in enumerate(schedules.items()):
             row = by_name[name]
             if row.get("estimate") == "dynamic" and d == 2:
                 curl = lambda x: np.sqrt(2.0) * x * np.linalg.norm((K + K.T) / 2)  # noqa: E731
@@ -328,7 +330,7 @@ def run_design(args) -> int:
             else:  # the static row's own (exact) power, as in the table
                 des = predict_static(sched, K, noise)
                 curve = [des.power(x, args.alpha) for x in ratios]
-            ax.plot(ratios, curve, label=name)
+            ax.plot(ratios, curve, color=colour(k), label=name)
         ax.axhline(args.power, color="0.5", ls="--", lw=0.8)
         ax.axvline(args.curl_ratio, color="0.5", ls=":", lw=0.8)
         ax.set_xlabel("antisym_ratio ||Ka|| / ||Ks||")

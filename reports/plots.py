@@ -12,7 +12,21 @@ from matplotlib.patches import Circle, FancyArrowPatch
 
 from ident.stiffness import Stiffness
 
-__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes", "centred_square", "plot_ellipses_by_posture"]
+__all__ = ["plot_stiffness_ellipse", "plot_pincushion", "plot_potential", "new_axes", "centred_square",
+           "plot_ellipses_by_posture", "plot_curl_significance", "PALETTE", "colour", "COLORMAP"]
+
+#: The one palette of every figure (Okabe & Ito 2008, "Color universal design"): eight colours that readers
+#: with any of the common colour-vision deficiencies tell apart, in the order they are used: blue (an
+#: estimate), vermillion (the curl, a model, a flag), bluish green, orange (a second pathway), sky blue,
+#: reddish purple, yellow, black. Frames, zero lines and shaded bands are grey.
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#E69F00", "#56B4E9", "#CC79A7", "#F0E442", "#000000")
+#: The colour map of filled and contoured surfaces: perceptually uniform and colour-blind safe.
+COLORMAP = "viridis"
+
+
+def colour(k: int) -> str:
+    """The `k`-th colour of `PALETTE` (cycling)."""
+    return PALETTE[k % len(PALETTE)]
 
 
 def centred_square(ax: Axes, lim: float, *, compact: bool = False) -> None:
@@ -38,7 +52,7 @@ def new_axes(ax: Axes | None = None, *, figsize=(5.0, 5.0), projection: str | No
 
 
 def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, title: str | None = None,
-                           curl_ci: tuple[float, float] | None = None, color: str = "C0",
+                           curl_ci: tuple[float, float] | None = None, color: str = PALETTE[0],
                            compact: bool = False) -> Figure:
     """Stiffness ellipse of Ks with the curl part as a circle of radius |ka|.
 
@@ -59,7 +73,7 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
     ka = stiffness.ka
     if ka != 0.0:
         r = abs(ka)
-        ax.add_patch(Circle((0, 0), r, fill=False, color="C3", lw=1.5,
+        ax.add_patch(Circle((0, 0), r, fill=False, color=PALETTE[1], lw=1.5,
                             label=f"Ka: radius |ka| = {r:.3g} N/m (arc: sense only)"))
     lim = 1.15 * max(float(np.abs(pts).max()), abs(ka), 1e-12)
     if ka != 0.0:
@@ -68,10 +82,10 @@ def plot_stiffness_ellipse(stiffness: Stiffness, ax: Axes | None = None, *, titl
         sense = 1.0 if ka > 0 else -1.0
         rho = max(r, lim / 3.0)
         arc = np.linspace(0.25, 1.35, 40) * sense
-        ax.plot(rho * np.cos(arc), rho * np.sin(arc), color="C3", lw=2.5, solid_capstyle="butt")
+        ax.plot(rho * np.cos(arc), rho * np.sin(arc), color=PALETTE[1], lw=2.5, solid_capstyle="butt")
         ax.add_patch(FancyArrowPatch(rho * np.array([np.cos(arc[-2]), np.sin(arc[-2])]),
                                      rho * np.array([np.cos(arc[-1]), np.sin(arc[-1])]),
-                                     arrowstyle="-|>", mutation_scale=22, color="C3", lw=0))
+                                     arrowstyle="-|>", mutation_scale=22, color=PALETTE[1], lw=0))
     centred_square(ax, lim, compact=compact)
     if compact:
         return fig
@@ -120,7 +134,7 @@ def plot_pincushion(K, ax: Axes | None = None, *, part: str = "K", n: int = 16, 
     ax.quiver(np.zeros(n), np.zeros(n), u[:, 0], u[:, 1], angles="xy", scale_units="xy", scale=1, color="0.6",
               width=0.004, label="displacement")
     ax.quiver(u[:, 0], u[:, 1], force[:, 0] * scale, force[:, 1] * scale, angles="xy", scale_units="xy", scale=1,
-              color="C3", width=0.006, label=f"force of {part} (scaled)")
+              color=PALETTE[1], width=0.006, label=f"force of {part} (scaled)")
     ax.set_aspect("equal")
     ax.set_xlim(-2.2, 2.2)
     ax.set_ylim(-2.2, 2.2)
@@ -148,13 +162,13 @@ def plot_potential(K, ax: Axes | None = None, *, extent: float = 1.0, surface: b
     energy = s.potential(pts)
     xx, yy = 1e3 * xx, 1e3 * yy  # the axes in mm
     if surface:
-        ax.plot_surface(xx, yy, energy, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
+        ax.plot_surface(xx, yy, energy, cmap=COLORMAP, linewidth=0, antialiased=True, alpha=0.9)
         ax.contour(xx, yy, energy, levels=8, colors="k", linewidths=0.6, offset=0.0)
         ax.set_zlabel("E (J)")
         ax.set_box_aspect(None, zoom=0.8)  # room for the z label inside the figure
         ax.zaxis.set_major_locator(MaxNLocator(4))
     else:
-        cs = ax.contour(xx, yy, energy, levels=10, cmap="viridis")
+        cs = ax.contour(xx, yy, energy, levels=10, cmap=COLORMAP)
         ax.clabel(cs, fontsize=7, fmt="%.2g")
         ax.set_aspect("equal")
     ax.xaxis.set_major_locator(MaxNLocator(4 if surface else 5))
@@ -184,7 +198,7 @@ def plot_ellipses_by_posture(rows: list[dict], *, max_panels: int = 6) -> Figure
             (str(r.get("condition") or ""), unit @ ks.T))
     postures = list(by_posture)[:max_panels]
     conditions = sorted({c for curves in by_posture.values() for c, _ in curves})
-    colour = {c: f"C{k % 10}" for k, c in enumerate(conditions)}
+    colours = {c: colour(k) for k, c in enumerate(conditions)}
     lim = 1.15 * max(float(np.abs(curve).max()) for curves in by_posture.values() for _, curve in curves)
     cols = min(3, len(postures))
     nrows = math.ceil(len(postures) / cols)
@@ -192,7 +206,7 @@ def plot_ellipses_by_posture(rows: list[dict], *, max_panels: int = 6) -> Figure
     for k, posture in enumerate(postures):
         ax = fig.add_subplot(nrows, cols, k + 1)
         for condition, curve in by_posture[posture]:
-            ax.plot(curve[:, 0], curve[:, 1], color=colour[condition], lw=1.0, alpha=0.8)
+            ax.plot(curve[:, 0], curve[:, 1], color=colours[condition], lw=1.0, alpha=0.8)
         centred_square(ax, lim)
         ax.set_xlabel("x (N/m)")
         ax.set_ylabel("y (N/m)")
@@ -200,6 +214,26 @@ def plot_ellipses_by_posture(rows: list[dict], *, max_panels: int = 6) -> Figure
     if len(conditions) > 1 or conditions != [""]:
         from matplotlib.lines import Line2D
 
-        fig.legend([Line2D([], [], color=colour[c]) for c in conditions], [c or "(no condition)" for c in conditions],
+        fig.legend([Line2D([], [], color=colours[c]) for c in conditions], [c or "(no condition)" for c in conditions],
                    loc="outside lower center", ncols=min(len(conditions), 4), fontsize=8, title="condition")
+    return fig
+
+
+def plot_curl_significance(rows: list[dict], *, alpha: float = 0.05, min_ratio: float = 0.05,
+                           holm: bool = False) -> Figure:
+    """A batch's curl effect size (antisym_ratio = ||Ka||_F / ||Ks||_F) against its significance (-log10 of the
+    curl p, Holm-adjusted with `holm`), flagged recordings apart; dashed: alpha, dotted: min_ratio."""
+    fig, ax = new_axes(figsize=(5.0, 4.0))
+    ratio = np.array([r["antisym_ratio"] for r in rows], dtype=float)
+    p = np.array([r.get("curl_p_holm" if holm else "curl_p") or np.nan for r in rows], dtype=float)
+    flagged = np.array([bool(r.get("flag")) for r in rows], dtype=bool)
+    y = -np.log10(np.clip(p, 1e-300, 1.0))
+    ax.scatter(ratio[~flagged], y[~flagged], color=PALETTE[0], label="not flagged")
+    ax.scatter(ratio[flagged], y[flagged], color=PALETTE[1], marker="D", label="flagged")
+    ax.axhline(-np.log10(alpha), color="0.5", ls="--", lw=0.8)
+    ax.axvline(min_ratio, color="0.5", ls=":", lw=0.8)
+    ax.set_xlabel("antisym_ratio ||Ka|| / ||Ks|| (dimensionless)")
+    ax.set_ylabel("-log10(curl p" + (", Holm-adjusted)" if holm else ")"))
+    ax.set_title("Curl across the batch")
+    ax.legend(fontsize=8)
     return fig

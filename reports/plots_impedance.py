@@ -16,6 +16,8 @@ from matplotlib.ticker import MaxNLocator
 from ident.text import units_of
 from protocols.recording import AXES
 
+from .plots import PALETTE, colour
+
 __all__ = ["plot_frf", "plot_irf", "plot_compact", "model_impedance"]
 
 _AXES = "".join(AXES)  # "xyz": element (i, j) is force axis i against displacement axis j
@@ -85,10 +87,10 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
     for i in range(d):
         for j in range(d):
             mag = fig.add_subplot(grid[2 * i, j])
-            mag.fill_between(f, lo[:, i, j], hi[:, i, j], color="C0", alpha=0.25, lw=0,
+            mag.fill_between(f, lo[:, i, j], hi[:, i, j], color=PALETTE[0], alpha=0.25, lw=0,
                              label=f"{level} band")
-            mag.loglog(f, np.abs(Z[:, i, j]), color="C0", lw=1, label="estimate")
-            mag.loglog(f, np.abs(model[:, i, j]), color="C3", lw=1.2, ls="--", label="K, B, M fit")
+            mag.loglog(f, np.abs(Z[:, i, j]), color=PALETTE[0], lw=1, label="estimate")
+            mag.loglog(f, np.abs(model[:, i, j]), color=PALETTE[1], lw=1.2, ls="--", label="K, B, M fit")
             mag.axvspan(*band, color="0.9", zorder=-1)
             if d == 1:
                 mag.set_title(f"Z = -{force} / {angle} ({u['K']})", fontsize=10)
@@ -98,8 +100,8 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
             mag.tick_params(labelbottom=False)  # the phase below shares and labels the frequency axis
             phase = fig.add_subplot(grid[2 * i + 1, j], sharex=mag)
             # unwrapped along frequency (an off-diagonal element's phase would jump at +/-180 deg), in deg
-            phase.semilogx(f, _unwrapped_deg(Z[:, i, j]), color="C0", lw=1)
-            phase.semilogx(f, _unwrapped_deg(model[:, i, j]), color="C3", lw=1.2, ls="--")
+            phase.semilogx(f, _unwrapped_deg(Z[:, i, j]), color=PALETTE[0], lw=1)
+            phase.semilogx(f, _unwrapped_deg(model[:, i, j]), color=PALETTE[1], lw=1.2, ls="--")
             phase.axvspan(*band, color="0.9", zorder=-1)
             phase.yaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 4.5, 9, 10]))
             phase.set_ylabel("phase (deg)")
@@ -108,7 +110,7 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
                 mag.legend(fontsize=7, loc="best")
     coh = fig.add_subplot(grid[2 * d, :])
     for k in range(d):
-        coh.semilogx(f, coherence[:, k], lw=1, label=f"{_row(k, d, u)} row" if d > 1 else force)
+        coh.semilogx(f, coherence[:, k], color=colour(k), lw=1, label=f"{_row(k, d, u)} row" if d > 1 else force)
     coh.axvspan(*band, color="0.9", zorder=-1, label=f"fitting band {band[0]:g}-{band[1]:g} Hz")
     coh.set_ylim(0, 1.02)
     coh.set_xlabel("frequency (Hz)")
@@ -131,9 +133,9 @@ def plot_irf(fit, *, alpha: float = 0.05) -> Figure:
     for i in range(d):
         for j in range(d):
             ax = fig.add_subplot(d, d, d * i + j + 1)
-            ax.fill_between(lags_ms, lo[:, i, j], hi[:, i, j], color="C0", alpha=0.25, lw=0,
+            ax.fill_between(lags_ms, lo[:, i, j], hi[:, i, j], color=PALETTE[0], alpha=0.25, lw=0,
                             label=f"{100 * (1 - alpha):g}% bounds")
-            ax.plot(lags_ms, fit.h[:, i, j], color="C0", lw=1, label="IRF")
+            ax.plot(lags_ms, fit.h[:, i, j], color=PALETTE[0], lw=1, label="IRF")
             ax.axhline(0, color="0.6", lw=0.8)
             ax.axvline(0, color="0.6", lw=0.8, ls=":")
             if d == 1:
@@ -156,11 +158,11 @@ def plot_compact(fit, ax) -> None:
         keep = f > 0
         model = model_impedance(fit, f[keep])
         for k in range(d):
-            ax.loglog(f[keep], np.abs(fit.impedance[keep, k, k]), color=f"C{k}", lw=0.8)
-            ax.loglog(f[keep], np.abs(model[:, k, k]), color=f"C{k}", lw=0.8, ls="--")
+            ax.loglog(f[keep], np.abs(fit.impedance[keep, k, k]), color=colour(k), lw=0.8)
+            ax.loglog(f[keep], np.abs(model[:, k, k]), color=colour(k), lw=0.8, ls="--")
         ax.set_xlabel("Hz", fontsize=6)
     else:
         for k in range(d):
-            ax.plot(1e3 * fit.lags_s, fit.h[:, k, k], color=f"C{k}", lw=0.8)
+            ax.plot(1e3 * fit.lags_s, fit.h[:, k, k], color=colour(k), lw=0.8)
         ax.set_xlabel("ms", fontsize=6)
     ax.tick_params(labelsize=5)

@@ -13,7 +13,7 @@ from ident.stiffness import Stiffness
 from ident.text import units_of
 from synthetic.chain import PlanarChain
 
-from .plots import new_axes, plot_stiffness_ellipse
+from .plots import PALETTE, colour, new_axes, plot_stiffness_ellipse
 
 __all__ = ["plot_postures", "plot_mobility", "plot_stiffness_timecourse", "plot_residuals", "plot_cascade",
            "plot_delay_profile"]
@@ -42,7 +42,7 @@ def plot_postures(chain: PlanarChain, postures: Sequence, stiffnesses: Sequence,
         joints = chain.joint_positions(q)
         ax.plot(joints[:, 0], joints[:, 1], "-o", color="0.4", lw=2, ms=4, label="arm" if i == 0 else None)
         pts = joints[-1] + scale * _ellipse_points(k.Ks)
-        ax.plot(pts[:, 0], pts[:, 1], color="C0", lw=1.5, label="stiffness ellipse" if i == 0 else None)
+        ax.plot(pts[:, 0], pts[:, 1], color=PALETTE[0], lw=1.5, label="stiffness ellipse" if i == 0 else None)
     ax.plot([0], [0], "ks", ms=6)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
@@ -64,7 +64,7 @@ def plot_mobility(chain: PlanarChain, postures: Sequence, ax: Axes | None = None
         axes = vecs @ np.diag(1.0 / np.sqrt(vals)) @ vecs.T  # sqrt of the mass matrix: momentum of unit energy
         pts = joints[-1] + 0.15 * reach / max(1.0 / np.sqrt(vals.min()), 1e-12) * _ellipse_points(axes)
         ax.plot(joints[:, 0], joints[:, 1], "-o", color="0.4", lw=2, ms=4, label="linkage" if i == 0 else None)
-        ax.plot(pts[:, 0], pts[:, 1], color="C2", lw=1.5, label="mobility ellipse" if i == 0 else None)
+        ax.plot(pts[:, 0], pts[:, 1], color=PALETTE[2], lw=1.5, label="mobility ellipse" if i == 0 else None)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -82,11 +82,12 @@ def plot_stiffness_timecourse(fit, ax: Axes | None = None, *, alpha: float = 0.0
     lo, hi = fit.bands(alpha)
     d = fit.K_t.shape[1]
     for c, (name, i, j) in enumerate(entry_names(d)):
-        ax.fill_between(fit.t, lo[:, i, j], hi[:, i, j], color=f"C{c % 10}", alpha=0.25, linewidth=0)
-        ax.plot(fit.t, fit.K_t[:, i, j], color=f"C{c % 10}", lw=1.2, label=name)
+        ax.fill_between(fit.t, lo[:, i, j], hi[:, i, j], color=colour(c), alpha=0.25, linewidth=0)
+        # past the palette's eight colours (the ninth entry of a 3-D K), dash-dotted
+        ax.plot(fit.t, fit.K_t[:, i, j], color=colour(c), lw=1.2, ls="-" if c < len(PALETTE) else "-.", label=name)
         if truth is not None:
             tr = np.asarray(truth, dtype=float)
-            ax.plot(tr[:, 0], tr[:, 1 + d * i + j], "--", color=f"C{c % 10}", lw=0.8)
+            ax.plot(tr[:, 0], tr[:, 1 + d * i + j], "--", color=colour(c), lw=0.8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(f"stiffness ({units_of(fit.metadata)['K']})")
     ax.set_title(title or f"K(t), {fit.tv_method}, {100 * (1 - alpha):g}% bands" + (" (dashed: truth)" if truth is not None else ""))
@@ -111,8 +112,8 @@ def plot_residuals(fit, fig: Figure | None = None) -> Figure:
             "displacement direction (deg)" if dof == 2 else "displacement azimuth in x-y (deg)")
     for k in range(dof):
         name = "" if dof == 1 else "xyz"[k]
-        ax1.plot(onsets, r[:, k], "o", ms=3, label=f"F{name}")
-        ax2.plot(direction, r[:, k], "o", ms=3, label=f"F{name}")
+        ax1.plot(onsets, r[:, k], "o", ms=3, color=colour(k), label=f"F{name}")
+        ax2.plot(direction, r[:, k], "o", ms=3, color=colour(k), label=f"F{name}")
     for ax in (ax1, ax2):
         ax.axhline(0, color="0.6", lw=0.8)
         ax.set_ylabel(f"residual force ({unit})")
@@ -151,7 +152,7 @@ def plot_cascade(fit, *, alpha: float = 0.05) -> Figure:
         elif d == 2:
             c = fit.curl_of(kind, alpha)
             plot_stiffness_ellipse(Stiffness(K), ax, title=title, curl_ci=tuple(c["curl_ci"]),
-                                   color="C0" if kind == "intrinsic" else "C1")
+                                   color=PALETTE[0] if kind == "intrinsic" else PALETTE[3])
         else:
             ax.remove()
             sub = fig.add_subfigure(grid[0, col])
@@ -180,11 +181,11 @@ def plot_cascade(fit, *, alpha: float = 0.05) -> Figure:
             ax = fig.add_subplot(grid[1 + i, j])
             intrinsic = -(Ki[i, j] * h + Bi[i, j] * hd + M[i, j] * hdd) * dt
             reflex = -(Kr[i, j] * late(h) + Br[i, j] * reflex_v) * dt
-            ax.plot(1e3 * lags, intrinsic, color="C0", lw=1, label="intrinsic (left axis)")
-            ax.set_ylabel(f"intrinsic, {units['force']} / ({units['position']} s)", color="C0", fontsize=8)
+            ax.plot(1e3 * lags, intrinsic, color=PALETTE[0], lw=1, label="intrinsic (left axis)")
+            ax.set_ylabel(f"intrinsic, {units['force']} / ({units['position']} s)", color=PALETTE[0], fontsize=8)
             ax2 = ax.twinx()  # the reflex is far smaller than the inertial peak: its own scale
-            ax2.plot(1e3 * lags, reflex, color="C1", lw=1.5, label="reflex (right axis)")
-            ax2.set_ylabel(f"reflex, {units['force']} / ({units['position']} s)", color="C1", fontsize=8)
+            ax2.plot(1e3 * lags, reflex, color=PALETTE[3], lw=1.5, label="reflex (right axis)")
+            ax2.set_ylabel(f"reflex, {units['force']} / ({units['position']} s)", color=PALETTE[3], fontsize=8)
             ax.axvline(1e3 * fit.delay, color="0.6", ls=":", lw=0.8)
             ax.set_title(f"F{names[i]} per unit d{names[j]} impulse", fontsize=9)
             ax.set_xlabel("lag (ms)")
@@ -203,14 +204,14 @@ def plot_delay_profile(fit, ax: Axes | None = None) -> Figure:
     delays, ll = (np.asarray(a, dtype=float) for a in fit.profile)
     finite = np.isfinite(ll)
     rel = ll - np.max(ll[finite])
-    ax.plot(1e3 * delays[finite], rel[finite], color="C0", lw=1.2, marker=".", ms=3)
+    ax.plot(1e3 * delays[finite], rel[finite], color=PALETTE[0], lw=1.2, marker=".", ms=3)
     ax.axhline(-PROFILE_LL_UNITS, color="0.5", ls="--", lw=0.8, label=f"{PROFILE_LL_UNITS:g} units below the maximum")
-    ax.axvspan(1e3 * fit.delay_ci[0], 1e3 * fit.delay_ci[1], color="C1", alpha=0.2, label="delay interval")
-    ax.axvline(1e3 * fit.delay, color="C1", lw=1.2, label=f"fitted {1e3 * fit.delay:.1f} ms")
+    ax.axvspan(1e3 * fit.delay_ci[0], 1e3 * fit.delay_ci[1], color=PALETTE[3], alpha=0.2, label="delay interval")
+    ax.axvline(1e3 * fit.delay, color=PALETTE[3], lw=1.2, label=f"fitted {1e3 * fit.delay:.1f} ms")
     floor = max(float(np.min(rel[finite])), -40.0 * PROFILE_LL_UNITS)
     ax.set_ylim(floor - 1.0, 0.1 * abs(floor) + 1.0)
     ax.set_xlabel("reflex delay (ms)")
-    ax.set_ylabel("log-likelihood - maximum")
+    ax.set_ylabel("log-likelihood - maximum (nats)")
     state = "determined" if fit.delay_determined else "NOT determined"
     ax.set_title(f"Reflex delay profile ({state})")
     ax.legend(loc="lower right", fontsize=8)

@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 
 from ident.stiffness import Stiffness
 
-from .plots import centred_square
+from .plots import PALETTE, centred_square
 
 __all__ = ["plot_joint_stiffness", "plot_stiffness_ellipsoid", "plot_stiffness_any"]
 
@@ -37,9 +37,9 @@ def plot_joint_stiffness(stiffness: Stiffness, ax: Axes | None = None, *, ci: tu
     d = np.linspace(-span, span, 3)
     if ci is not None and np.all(np.isfinite(ci)):
         lo, hi = sorted(ci)
-        ax.fill_between(d, -lo * d, -hi * d, color="C0", alpha=0.25, lw=0,
+        ax.fill_between(d, -lo * d, -hi * d, color=PALETTE[0], alpha=0.25, lw=0,
                         label=f"{level} CI [{lo:.3g}, {hi:.3g}] {units['K']}")
-    ax.plot(d, -k * d, color="C0", lw=2, label=f"K = {k:.3g} {units['K']}")
+    ax.plot(d, -k * d, color=PALETTE[0], lw=2, label=f"K = {k:.3g} {units['K']}")
     ax.axhline(0, color="0.8", lw=0.5)
     ax.axvline(0, color="0.8", lw=0.5)
     if compact:
@@ -73,15 +73,15 @@ def plot_stiffness_ellipsoid(stiffness: Stiffness, fig: Figure | None = None, *,
     names = "xyz"
     for ax, plane in zip(axes, planes):
         pts = _projected_ellipse(s.Ks, plane)
-        ax.plot(pts[:, 0], pts[:, 1], color="C0", lw=2, label="Ks (projected ellipsoid)")
+        ax.plot(pts[:, 0], pts[:, 1], color=PALETTE[0], lw=2, label="Ks (projected ellipsoid)")
         for lam, vec, style in zip(s.eigenvalues, s.eigenvectors.T, ("-", "--", ":")):
             seg = np.outer([-lam, lam], vec[list(plane)])
-            ax.plot(seg[:, 0], seg[:, 1], style, color="C0", lw=0.8)
+            ax.plot(seg[:, 0], seg[:, 1], style, color=PALETTE[0], lw=0.8)
         c = curl[list(plane)]
         if np.linalg.norm(curl) > 0:
             ax.annotate("", xy=(c[0], c[1]), xytext=(0.0, 0.0),
-                        arrowprops={"arrowstyle": "-|>", "color": "C3", "lw": 1.5})
-            ax.plot([], [], color="C3", lw=1.5, label=f"curl vector (|curl| = {np.linalg.norm(curl):.3g} {unit})")
+                        arrowprops={"arrowstyle": "-|>", "color": PALETTE[1], "lw": 1.5})
+            ax.plot([], [], color=PALETTE[1], lw=1.5, label=f"curl vector (|curl| = {np.linalg.norm(curl):.3g} {unit})")
         centred_square(ax, lim, compact=compact)
         if compact:
             continue

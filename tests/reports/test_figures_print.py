@@ -3,7 +3,6 @@ checked: no two tick labels of one axis overlap, no text runs past the figure's 
 shows data is labelled with a unit."""
 
 import re
-import warnings
 
 import numpy as np
 import pytest
@@ -11,13 +10,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.text import Text
 
-from ident import Stiffness
-from protocols import stochastic
-from synthetic import LinearSubject
+from tests.reports.figure_cases import FIGURES, frf_fit
 
 pytestmark = pytest.mark.xdist_group("figures_print")
 
-K2 = np.array([[300.0, -40.0], [20.0, 200.0]])
 UNIT = re.compile(r"\([^)]*\)|\b(mm|N|N/m|Hz|deg|ms|N s/m|kg|rad|s|J|mJ)\b")
 
 
@@ -92,64 +88,20 @@ def check_print(fig: Figure, name: str) -> None:
     assert not problems, "\n".join(problems)
 
 
-@pytest.fixture(scope="module")
-def plane():
-    return LinearSubject(K=K2, B=5.0 * np.eye(2), M=1.2 * np.eye(2)).simulate(
-        stochastic(0.002, 10.0, 6.0, seed=1, dof=2), seed=2)
+@pytest.mark.parametrize("name", list(FIGURES))
+def test_figure_is_fit_to_print(name):
+    """Issue 29, item 5: every figure of reports/plots*.py (figure_cases.FIGURES: the plane's, a joint's and
+    space's stiffness, the impedance and impulse responses, the cascade and its delay profile, the posture
+    overlay and the arm, mobility, the time course, residuals, the batch's curl scatter)."""
+    check_print(FIGURES[name](), name)
 
 
-def test_stiffness_ellipse():
-    from reports import plot_stiffness_ellipse
-
-    check_print(plot_stiffness_ellipse(Stiffness(K2), curl_ci=(20.0, 40.0), title="Demo arm, q = (45, 90) deg"),
-                "ellipse")
-
-
-@pytest.mark.parametrize("surface", [False, True])
-def test_potential(surface):
-    from reports.plots import plot_potential
-
-    check_print(plot_potential(Stiffness(K2), surface=surface), f"potential surface={surface}")
-
-
-def test_pincushion():
-    from reports.plots import plot_pincushion
-
-    check_print(plot_pincushion(Stiffness(K2)), "pincushion")
-
-
-def test_frf(plane):
-    from ident import fit_frf
+def test_frf_phase_is_unwrapped():
     from reports.plots_impedance import plot_frf
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        fit = fit_frf(plane, segment=2.0)
-    fig = plot_frf(fit)
-    check_print(fig, "frf")
+    fig = plot_frf(frf_fit())
     # the phases are unwrapped: no jump of nearly 360 deg between neighbouring frequencies
     for ax in fig.axes[1:-1:2]:
         for line in ax.get_lines():
             y = line.get_ydata()
             assert np.all(np.abs(np.diff(y)) < 180.0), ax.get_title()
-
-
-def test_irf(plane):
-    from ident import fit_irf
-    from reports.plots_impedance import plot_irf
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        fit = fit_irf(plane, max_lag=0.02)
-    check_print(plot_irf(fit), "irf")
-
-
-def test_cascade():
-    from ident import fit_cascade
-    from reports.plots_limb import plot_cascade
-    from tests.ident.cascade_cases import cascade_recording
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        fit = fit_cascade(cascade_recording(0, duration=10.0, bandwidth=15.0))
-    check_print(plot_cascade(fit), "cascade")
