@@ -100,8 +100,12 @@ def plot_frf(fit, *, alpha: float = 0.05) -> Figure:
             mag.tick_params(labelbottom=False)  # the phase below shares and labels the frequency axis
             phase = fig.add_subplot(grid[2 * i + 1, j], sharex=mag)
             # unwrapped along frequency (an off-diagonal element's phase would jump at +/-180 deg), in deg
-            phase.semilogx(f, _unwrapped_deg(Z[:, i, j]), color=PALETTE[0], lw=1)
-            phase.semilogx(f, _unwrapped_deg(model[:, i, j]), color=PALETTE[1], lw=1.2, ls="--")
+            estimate = _unwrapped_deg(Z[:, i, j])
+            fitted = _unwrapped_deg(model[:, i, j])
+            if estimate.size:  # the model by whole turns onto the estimate (-180 and 180 deg are one phase)
+                fitted = fitted + 360.0 * np.round((estimate[0] - fitted[0]) / 360.0)
+            phase.semilogx(f, estimate, color=PALETTE[0], lw=1)
+            phase.semilogx(f, fitted, color=PALETTE[1], lw=1.2, ls="--")
             phase.axvspan(*band, color="0.9", zorder=-1)
             phase.yaxis.set_major_locator(MaxNLocator(5, steps=[1, 2, 4.5, 9, 10]))
             phase.set_ylabel("phase (deg)")

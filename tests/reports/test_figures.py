@@ -123,7 +123,9 @@ def test_frf_figure_draws_the_estimate_its_bands_the_model_and_the_coherence(mul
             np.testing.assert_allclose(estimate.get_ydata(), np.abs(fit.impedance[keep, i, j]))
             z = fit.K[i, j] + 1j * w * fit.B[i, j] - w**2 * fit.M[i, j]  # the model, written out here
             np.testing.assert_allclose(model.get_ydata(), np.abs(z), rtol=1e-12)
-            np.testing.assert_allclose(phase.lines[1].get_ydata(), np.degrees(np.angle(z)), atol=1e-9)
+            drawn = phase.lines[1].get_ydata()  # the model's phase, by whole turns next to the estimate's
+            np.testing.assert_allclose((drawn - np.degrees(np.angle(z)) + 180) % 360 - 180, 0, atol=1e-9)
+            assert abs(drawn[0] - phase.lines[0].get_ydata()[0]) <= 180.0
             band = [c for c in mag.collections if isinstance(c, PolyCollection)]
             assert band, "no confidence band"
             top = band[0].get_paths()[0].vertices[:, 1].max()

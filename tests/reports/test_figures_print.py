@@ -105,3 +105,6 @@ def test_frf_phase_is_unwrapped():
         for line in ax.get_lines():
             y = line.get_ydata()
             assert np.all(np.abs(np.diff(y)) < 180.0), ax.get_title()
+        # and the model's phase is drawn next to the estimate's, not a whole turn away (-180 and 180 deg)
+        estimate, model = (line.get_ydata() for line in ax.get_lines()[:2])
+        assert abs(model[0] - estimate[0]) <= 180.0, ax.get_title()
