@@ -8,8 +8,10 @@ makes the row an error row. Rows are appended to
 ``DIR/progress.jsonl`` as each recording finishes, so an interrupted batch
 resumes (``resume=True``) without refitting what is done; ``results.csv``,
 ``results.parquet``, ``groups.csv`` (the group statistics per condition and
-subject, `reports.groups`) and ``report.html`` are then written atomically from
-all rows. The flag rule's `alpha` and `min_ratio` are options; with `holm` the
+subject, `reports.groups`), ``report.html`` (the overview) and a page per
+recording, ``recordings/<n>-<stem>.html`` (its figure, estimates with standard
+errors, flags and warnings; made from the row's ``page``, which the worker
+fills), are then written atomically from all rows. The flag rule's `alpha` and `min_ratio` are options; with `holm` the
 curl p-values are Holm-corrected across the batch before flagging.
 """
 
@@ -28,7 +30,7 @@ import pandas as pd
 
 from protocols.errors import NOT_ABOUT_THE_DATA, one_line, shown
 
-__all__ = ["fit_one", "run_batch", "holm", "COLUMNS", "BatchResult", "WARNING_SEPARATOR"]
+__all__ = ["fit_one", "run_batch", "holm", "recording_pages", "COLUMNS", "BatchResult", "WARNING_SEPARATOR"]
 
 def _entries(name: str) -> list[str]:
     from ident.frames import matrix_entries
@@ -126,14 +128,16 @@ def _read(path: str, reader: dict):
 
 def fit_one(path: str, method: str = "static", options: dict | None = None, alpha: float = 0.05,
             min_ratio: float = 0.05, thumbnail: bool = True, reader: dict | None = None,
-            strict: bool = False, request=None) -> dict[str, Any]:
+            strict: bool = False, request=None, page: bool = True) -> dict[str, Any]:
     """Read and fit one recording; return its table row (never raises).
 
     `reader`: the reader options (``read_recording``'s, plus ``schedule``, a schedule file for logs
     without phase labels), as ``springlike report`` takes them from its command line. `request` (a
     `fitting.FitRequest`, as the command line builds it) is the fit, calibration and handle mass included;
     without it, `method` and its keyword `options`. Every warning of the reading and the fit goes into the
-    row's ``warnings``; with `strict` a warning makes the row an error row.
+    row's ``warnings``; with `strict` a warning makes the row an error row. With `page`, the row's ``page``
+    holds what the study's page of this recording shows (`pages.recording_detail`: its figure, estimates with
+    standard errors, summary), made here, where the fit is.
     """
     import warnings
 
@@ -181,13 +185,17 @@ def fit_one(path: str, method: str = "static", options: dict | None = None, alph
             from .plots_space import plot_stiffness_any
 
             fig = Figure(figsize=(2.4, 2.4), layout="constrained")
-            if method in ("frf", "irf"):  # the nonparametric estimate itself: |Z| or h of the diagonal
+            if request.method in ("frf", "irf"):  # the nonparametric estimate itself: |Z| or h of the diagonal
                 from .plots_impedance import plot_compact
 
                 plot_compact(fit, fig.add_subplot())
             else:
                 plot_stiffness_any(fit.stiffness, ax=fig.add_subplot(), compact=True)
             row["thumbnail"] = figure_data_uri(fig, dpi=60)
+        if page:
+            from .pages import recording_detail
+
+            row["page"] = recording_detail(fit, d, alpha=alpha, min_ratio=min_ratio)
     except (SpringlikeError, OSError, ValueError, np.linalg.LinAlgError) as exc:
         message = _without_file(str(exc).splitlines()[0] if str(exc) else "", str(path))
         row["error"] = f"{type(exc).__name__}: {one_line(message)}"
@@ -211,6 +219,17 @@ def _single_threaded_blas() -> Iterator[None]:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def recording_pages(paths: Sequence[str | os.PathLike]) -> list[str]:
+    """Each recording's page, relative to the batch's folder: ``recordings/<n>-<stem>.html``, numbered in the
+    batch's order (two recordings of one name in different folders get two pages); the stem keeps letters,
+    digits, '.', '-' and '_' (a file's name is untrusted)."""
+    import re
+
+    width = max(3, len(str(len(paths))))
+    return [f"recordings/{k + 1:0{width}d}-{re.sub(r'[^A-Za-z0-9._-]+', '_', Path(p).stem)[:60] or 'recording'}.html"
+            for k, p in enumerate(paths)]
 
 
 def _key(path: str, method: str) -> str:
@@ -358,8 +377,9 @@ def run_batch(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, met
     method = request.method
     out = Path(out)
     log = out / "progress.jsonl"
-    finals = [out / "results.csv", out / "results.parquet", out / "groups.csv", out / "report.html"]
     paths = [str(p) for p in paths]
+    finals = [out / "results.csv", out / "results.parquet", out / "groups.csv", out / "report.html",
+              *(out / page for page in recording_pages(paths))]
     if log.exists() and not (resume or force):
         raise SpringlikeError(f"{shown(out)}: holds an earlier batch; pass --resume to continue it or --force to start over")
     check_outputs(finals + [log], inputs=[q for p in paths for q in (Path(p), Path(p).with_suffix(".json"))],
@@ -408,7 +428,7 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
     from protocols import atomic_path, write_text
 
     from .groups import group_statistics, write_groups
-    from .html import render_batch_page
+    from .html import render_batch_page, render_recording_page
 
     table = pd.DataFrame([{c: r.get(c) for c in COLUMNS} for r in rows], columns=COLUMNS)
     for col in ("subject", "condition", "posture", "options", "warnings", "error", "file", "method"):
@@ -431,6 +451,12 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
         if overlay is not None:
             figures.append(("Stiffness ellipses (the image of the unit circle under Ks) of every recording, one panel "
                             "per posture on common axes, coloured by condition", overlay))
+    pages = recording_pages([r["file"] for r in rows])
+    (out / "recordings").mkdir(exist_ok=True)
+    for k, (row, page) in enumerate(zip(rows, pages)):
+        neighbour = lambda j: Path(pages[j]).name if 0 <= j < len(pages) else None  # noqa: E731
+        write_text(out / page, render_recording_page(row, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
+                                                     prev=neighbour(k - 1), next=neighbour(k + 1)), force=True)
     html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
-                             figures=figures, groups=groups)
+                             figures=figures, groups=groups, pages=pages)
     write_text(out / "report.html", html, force=True)
