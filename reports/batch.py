@@ -455,8 +455,10 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
     (out / "recordings").mkdir(exist_ok=True)
     for k, (row, page) in enumerate(zip(rows, pages)):
         neighbour = lambda j: Path(pages[j]).name if 0 <= j < len(pages) else None  # noqa: E731
-        write_text(out / page, render_recording_page(row, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
-                                                     prev=neighbour(k - 1), next=neighbour(k + 1)), force=True)
+        messages = [w for w in (row.get("warnings") or "").split(WARNING_SEPARATOR) if w]
+        write_text(out / page, render_recording_page(row, warnings=messages, alpha=alpha, min_ratio=min_ratio,
+                                                     holm=use_holm, prev=neighbour(k - 1), next=neighbour(k + 1)),
+                   force=True)
     html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
                              figures=figures, groups=groups, pages=pages)
     write_text(out / "report.html", html, force=True)

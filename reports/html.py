@@ -158,14 +158,13 @@ def _page_value(v) -> tuple[str, str]:
     return f"{v:.4g}", repr(float(v))
 
 
-def render_recording_page(row: dict, *, alpha: float, min_ratio: float, holm: bool, back: str = "../report.html",
-                          prev: str | None = None, next: str | None = None) -> str:
+def render_recording_page(row: dict, *, warnings: list[str], alpha: float, min_ratio: float, holm: bool,
+                          back: str = "../report.html", prev: str | None = None, next: str | None = None) -> str:
     """The study's page of one recording from its batch row: its flags (the heteronymous-feedback flag, the
-    curl, its SE and p, Holm's p, the ratio), its warnings one per line, its estimates with standard errors
-    and intervals, its figure and its summary (the row's ``page``, `pages.recording_detail`), or its error."""
+    curl, its SE and p, Holm's p, the ratio), its `warnings` (the row's, one message each) one per line, its
+    estimates with standard errors and intervals, its figure and its summary (the row's ``page``,
+    `pages.recording_detail`), or its error."""
     from pathlib import PurePath
-
-    from .batch import WARNING_SEPARATOR
 
     detail = row.get("page") or {}
     flags = []
@@ -199,7 +198,6 @@ def render_recording_page(row: dict, *, alpha: float, min_ratio: float, holm: bo
             entries.append({"entry": e["entry"], "estimate": est, "estimate_v": est_v, "se": se, "se_v": se_v,
                             "ci": f"[{ci[0]:.4g}, {ci[1]:.4g}]" if ci else ""})
         parameters.append({"unit": p["unit"], "entries": entries})
-    warnings = [w for w in (row.get("warnings") or "").split(WARNING_SEPARATOR) if w]
     figure = {"uri": detail["figure"], "caption": detail["caption"]} if detail.get("figure") else None
     file = str(row.get("file") or "")
     return _RECORDING.render(name=PurePath(file).name or file, file=file, subject=row.get("subject"),

@@ -243,6 +243,6 @@ def test_a_resumed_row_without_its_detail_still_has_a_page(study, tmp_path):
     row = {c: None for c in COLUMNS}
     row.update(file="old.csv", method="static", dof=2, coordinates="endpoint", Kxx=301.5, Kxy=-2.0, Kyx=1.0,
                Kyy=199.0, flag=False, warnings="")
-    parsed = _Page(render_recording_page(row, alpha=0.05, min_ratio=0.05, holm=False))
+    parsed = _Page(render_recording_page(row, warnings=[], alpha=0.05, min_ratio=0.05, holm=False))
     assert {k: float(v[0]) for k, v in parsed.estimates.items()} == {"Kxx": 301.5, "Kxy": -2.0, "Kyx": 1.0, "Kyy": 199.0}
     assert parsed.images == [] and parsed.error is None
