@@ -187,28 +187,46 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
     else:
         lags = int(min(max_lag, n - 1))
 
-    def term(g: NDArray, lag: int) -> NDArray:
-        a, b = (z[lag:], z[: n - lag]) if lag else (z, z)
-        if not general:
-            return np.kron(g, a.T @ b)
-        return sum(g[r, r2] * (a[:, r].T @ b[:, r2]) for r in range(k) for r2 in range(k))
+    gammas = [gamma0]  # Gamma_e(l), l = 0, 1, ...
+    if general:
+        # S = sum_t sum_r z_t,r w_t,r^T with w_t,r = sum_(|l| <= L) sum_r' G(l)[r, r'] z_(t-l),r' (G(l) =
+        # Gamma_e(l), G(-l) = its transpose): one FFT convolution per L tried, where the sum of products over
+        # lags cost L k n q^2 (the cascade's delay and the force-lag test spent most of their time there)
+        size = 1 << int(np.ceil(np.log2(n + max(top, lags) + 1)))
+        zf = np.fft.rfft(z, size, axis=0)  # (f, k, q)
+        flat = z.reshape(n * k, -1)
+    else:
+        meat = np.kron(gamma0, z.T @ z)
 
-    meat = term(gamma0, 0)
-    rho2 = np.zeros(k)
-    done = 0
-    while True:
-        for lag in range(done + 1, lags + 1):
+    def long_run(lags: int) -> NDArray:
+        """S to lag L; the plain form adds the lags not yet in `meat`."""
+        nonlocal meat
+        for lag in range(len(gammas), lags + 1):
             g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
-            block = term(g, lag)
-            meat += block + block.T
-            rho2 += (np.diag(g) / sd**2) ** 2
-        done = lags
-        lam, vec = np.linalg.eigh(meat)
+            gammas.append(g)
+            if not general:
+                block = np.kron(g, z[lag:].T @ z[: n - lag])
+                meat = meat + block + block.T
+        if not general:
+            return meat
+        kernel = np.zeros((size, k, k))
+        kernel[: lags + 1] = gammas[: lags + 1]
+        if lags:
+            kernel[size - lags :] = np.transpose(gammas[lags:0:-1], (0, 2, 1))
+        kf = np.fft.rfft(kernel, axis=0)  # (f, k, k)
+        wf = np.stack([sum(kf[:, r, r2, None] * zf[:, r2] for r2 in range(k)) for r in range(k)], axis=1)
+        w = np.fft.irfft(wf, size, axis=0)[:n]
+        s_ = flat.T @ w.reshape(n * k, -1)
+        return (s_ + s_.T) / 2
+
+    while True:
+        lam, vec = np.linalg.eigh(long_run(lags))
         # flat weights need not give a PSD estimate: cut inside an oscillating autocorrelation (the encoder
         # noise's, differentiated) they can lose whole directions; then L is doubled until they do not
         if max_lag is not None or lags >= top or lam.min() >= -1e-8 * max(lam.max(), np.finfo(float).tiny):
             break
         lags = min(2 * lags, top)
+    rho2 = sum(((np.diag(g) / sd**2) ** 2 for g in gammas[1 : lags + 1]), np.zeros(k))
     meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))  # clip the (small) negative part
     df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p, 1.0))
     return HacResult(meat=meat, bandwidth=float(lags), df=df)
