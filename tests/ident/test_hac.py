@@ -1,6 +1,9 @@
 import numpy as np
 
+import pytest
+
 from ident import default_lags, newey_west, newey_west_direct
+from ident.hac import conditional_hac
 
 
 def test_moving_sum_form_equals_the_lag_sum_up_to_the_edges():
@@ -63,3 +66,25 @@ def test_conditional_hac_is_the_covariance_of_the_scores_given_the_instruments()
     ratio = np.diag(np.mean(est, axis=0)) / np.diag(exact)
     assert np.all((0.92 <= ratio) & (ratio <= 1.08)), ratio
     assert np.all(np.diag(np.mean(iid, axis=0)) / np.diag(exact) < 0.3)
+
+
+@pytest.mark.parametrize("k, q, max_lag", [(1, 5, None), (2, 14, None), (3, 12, 7), (2, 8, 0)])
+def test_conditional_hac_per_equation_instruments_is_the_sum_over_lags(k, q, max_lag):
+    """The (n, k, q) form (computed by FFT convolution) equals sum_l sum_(r, r') Gamma_e(l)[r, r'] sum_t
+    z_t,r z_(t-l),r'^T written out, at the bandwidth it chose, to 1e-12 (clipped and scaled alike)."""
+    rng = np.random.default_rng(k * 100 + q)
+    n = 1500
+    e = rng.normal(size=(n, k))
+    for j in range(k):
+        e[:, j] = np.convolve(e[:, j], np.ones(4 + 3 * j), "same")  # coloured, differently per row
+    z = np.cumsum(rng.normal(size=(n, k, q)), axis=0) * 0.05 + rng.normal(size=(n, k, q))
+    got = conditional_hac(z, e, max_lag)
+    lags = int(got.bandwidth)
+    meat = sum(e[:, r] @ e[:, r2] / n * (z[:, r].T @ z[:, r2]) for r in range(k) for r2 in range(k))
+    for lag in range(1, lags + 1):
+        g = e[lag:].T @ e[:-lag] / n
+        block = sum(g[r, r2] * (z[lag:, r].T @ z[:-lag, r2]) for r in range(k) for r2 in range(k))
+        meat = meat + block + block.T
+    lam, vec = np.linalg.eigh(meat)
+    meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / (n - q // k))
+    assert np.abs(got.meat - meat).max() <= 1e-12 * np.abs(meat).max()
