@@ -51,6 +51,22 @@ delay given, z RMS 0.96-1.15 over 30 fits, against 1.02-1.22 with `_hac`), other
 whose bandwidth comes from the residuals' colour (`_hac`). The delay's variance is conditional on the
 command's regressors too when the profile is fitted on them.
 
+Coloured force noise: feasible GLS (``prewhiten``, the default). The first pass above gives the force
+residuals. When an AR model of them (one for all force rows, order by BIC up to `NOISE_AR_MAX_ORDER`,
+Yule-Walker) has more noise at low frequencies (its spectral density at 0 Hz `NOISE_COLOUR_MIN` times or
+more its smallest in the band the perturbation excites: drift, tremor, voluntary corrections), the force, every regressor and every instrument pass through its whitening
+filter 1 - sum a_j q^-j and then a zero-phase low-pass at that band, and everything is estimated again on
+them: the delay's profile, the coefficients and their HAC covariance. Both are linear operators applied to
+every series alike, so the cascade's equation holds for the filtered series with the same coefficients and
+delay; the low-pass keeps the whitening's steep gain above the noise's band from amplifying what lies
+above the perturbation's, encoder noise alone, which leaked into the HAC (the intrinsic curl test's size
+was 0.095 under 5 Hz noise without it). The plain profile weighs the samples as if the noise were white:
+under 5 Hz coloured noise it took a second maximum of its likelihood 25 ms from the true delay (22.9
+log-likelihood units above it) in 1 of 400 records of 20 s, with coefficients up to 77 SE off, and delays
+2-4 ms off with coefficients 4-7 SE off in a dozen more (tests/benchmarks/bench_cascade_calibration.py).
+Prewhitened, over those 400 records the delay's RMS error fell from 1.96 ms to 0.37 ms, the coefficients'
+z RMS from up to 2.39 to 0.94-1.07 and their mean z from up to 0.35 to within 0.11 (docs/methods.md).
+
 Separability. The reflex terms must not be linear combinations of the
 intrinsic ones: for a slowly varying d, d(t - tau) = d - tau d' + tau^2 d''/2,
 which is exactly a static hold and a ramp. The fit refuses (DesignError) when
@@ -65,14 +81,14 @@ import warnings
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, stats
+from scipy import optimize, signal, stats
 
 from protocols.errors import DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from .dynamic import MIN_SAMPLES
-from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics, follows_command
+from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics, follows_command, instrument_band
 from ..hac import HacResult, _bartlett_moving, conditional_hac
 from .cascade_fit import (PROFILE_LL_UNITS, SELECTION_ALPHA, CascadeFit, _pathway_columns, block_wald, curl_source,
                           select_terms)
@@ -104,6 +120,18 @@ MIN_REFLEX_INNOVATION = 0.02
 #: delay's own warning names). REKLAB's real ankle records: 0.06 (z_pf).
 SPLIT_RELATIVE_SE_MAX = 0.10
 
+#: The largest order of the force noise's AR model in the prewhitened (feasible GLS) second pass.
+NOISE_AR_MAX_ORDER = 20
+#: The second pass runs when the AR model's spectral density at 0 Hz is at least this factor above its smallest
+#: value in the band the perturbation excites (`ident.kinematics.instrument_band`): low-frequency force noise
+#: (5 Hz noise: 390), what GLS is for. White force noise, low-passed at the cutoff just above that band, gave
+#: 3.6 (the filter's roll-off), 20 Hz noise 7: they keep the plain fit, whose delay was the more precise there
+#: (0.20 against 0.31 ms RMS over 200 records). A residual that rises with frequency is the encoder noise,
+#: differentiated into the intrinsic B and M terms (it is 1 at 0.05 N of force noise): weighting toward low
+#: frequencies, where the pathways are nearly collinear, there cost the choice of the reflex's terms (the
+#: velocity term's likelihood beat the true position term's in 1 of 4 records).
+NOISE_COLOUR_MIN = 10.0
+
 
 def _rv_names(kind: str, d: int) -> tuple[str, ...]:
     base = tuple(f"rv{k + 1}" for k in range(d))
@@ -130,7 +158,8 @@ def _reflex_input(kind: str, t: NDArray, signal_: NDArray, cutoff: float, rate: 
 
 def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: float | None = None,
                 cutoff: float = 30.0, instrument: str = "auto", alpha: float = 0.05,
-                reflex_dynamics: str = "auto", reflex_terms: str = "auto") -> CascadeFit:
+                reflex_dynamics: str = "auto", reflex_terms: str = "auto", prewhiten: bool = True,
+                _noise_ar: NDArray | None = None) -> CascadeFit:
     """Separate the intrinsic and reflex pathways of a stochastic-perturbation recording (module docstring).
 
     Parameters
@@ -157,6 +186,11 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         likelihood, and the other added when its HAC Wald test in the two-term fit rejects at
         `SELECTION_ALPHA`; both are kept when the single terms' likelihoods are within `PROFILE_LL_UNITS`
         and the test does not reject. The low-pass reflex is a velocity pathway: 'velocity' only.
+    prewhiten : bool
+        Feasible GLS (default): when the first pass's force residuals are coloured (an AR model of order
+        1-`NOISE_AR_MAX_ORDER` by BIC), the force and every regressor and instrument are filtered by that
+        AR model's whitening filter and the delay, the coefficients and their HAC covariance are estimated
+        again on them (module docstring). False: ordinary least squares / IV on the filtered data alone.
 
     Raises
     ------
@@ -195,9 +229,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     elif reflex_terms == "auto":
         return select_terms(lambda terms, delay_=delay: fit_cascade(
             recording, nonlinearity=nonlinearity, delay=delay_, cutoff=cutoff, instrument=instrument, alpha=alpha,
-            reflex_dynamics=reflex_dynamics, reflex_terms=terms))
+            reflex_dynamics=reflex_dynamics, reflex_terms=terms, prewhiten=prewhiten))
     keep_pos, keep_vel = reflex_terms in ("position", "both"), reflex_terms in ("velocity", "both")
-    check_excitation(recording)
+    if _noise_ar is None:  # the second pass's recording is the first's
+        check_excitation(recording)
     t, x, f = recording.t, recording.position, recording.force
     n = t.size
     rate = (n - 1) / float(t[-1] - t[0])
@@ -238,7 +273,27 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         # the command's joint angles, to first order about the mean posture
         cmd_in = recording.commanded @ conv.T if joint else recording.commanded
         z = (zf, zv, za, _reflex_input(nonlinearity, t, cmd_in, cutoff, rate))
-    y = y[idx]
+    y_raw = y[idx]
+    # the prewhitening filter of the second pass (feasible GLS): rows t >= NOISE_AR_MAX_ORDER of
+    # e_t - sum_j a_j e_(t-j), the same rows whatever the order, so that the profile likelihoods of fits
+    # with different filters (the reflex terms' selection) are over the same samples
+    ar = np.zeros(0) if _noise_ar is None else np.asarray(_noise_ar, dtype=float)
+    skip = NOISE_AR_MAX_ORDER if _noise_ar is not None else 0
+
+    # then low-passed (zero phase) at the band the perturbation excites: the whitening filter's gain grows
+    # steeply above the noise's band, and what lies above the perturbation's is encoder noise alone, which,
+    # so amplified, leaked into the HAC (the intrinsic curl test's size was 0.095 under 5 Hz noise)
+    band = instrument_band(recording.commanded if use_iv else x, rate)
+    band_sos = signal.butter(4, band, fs=rate / step, output="sos") if ar.size and band < 0.4 * rate / step else None
+
+    def white(m_: NDArray) -> NDArray:
+        out = m_[skip:].copy()
+        for j, a_j in enumerate(ar, 1):
+            out -= a_j * m_[skip - j : m_.shape[0] - j]
+        return out if band_sos is None else signal.sosfiltfilt(band_sos, out, axis=0)
+
+    y = white(y_raw)
+    rows = y.shape[0]
     rv_names = _rv_names(nonlinearity, d)
     n_int = 1 + 3 * d  # intercept, d, v, a
     lp_cache: dict = {}
@@ -263,13 +318,14 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         return np.column_stack(([_shift(xf_, idx, phi[0])] if keep_pos else [])
                                + ([_shift(rv_, idx, phi[0])] if keep_vel else []))
 
-    def design(phi, src=None) -> NDArray:
-        """The whole design: the intrinsic columns (1, d, v, a), then the reflex's."""
+    def design(phi, src=None, raw: bool = False) -> NDArray:
+        """The whole design: the intrinsic columns (1, d, v, a), then the reflex's; prewhitened unless `raw`."""
         key = src is None
         if key not in bases:
             xf_, v_, a_, _ = (xf, v, a, rv_in) if src is None else src
             bases[key] = np.column_stack([np.ones(idx.size), xf_[idx], v_[idx], a_[idx]])
-        return np.column_stack([bases[key], reflex_columns(phi, src)])
+        full = np.column_stack([bases[key], reflex_columns(phi, src)])
+        return full if raw else white(full)
 
     # The profile on the command's regressors (free of encoder noise) when the hand follows the command: then
     # that least-squares fit is the model itself. Behind a compliant servo the hand does not (the 30 kN/m robot
@@ -278,7 +334,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     follows = z is not None and follows_command(xf[idx], z[0][idx])  # both centred above
     profile_src = z if follows else None
     first = (float(lags[0]),) + ((LOWPASS_CORNERS_HZ[2], LOWPASS_DAMPINGS[1]) if lowpass else ())
-    X0 = design(first)
+    X0 = design(first, raw=True)
     scale = np.sqrt(np.mean(X0**2, axis=0))
     scale[scale == 0] = 1.0
 
@@ -288,7 +344,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     ff, fy, yy = fixed.T @ fixed, fixed.T @ y, y.T @ y
 
     def loglik(phi) -> float:
-        var = reflex_columns(phi, profile_src) / scale[n_int:]
+        var = white(reflex_columns(phi, profile_src)) / scale[n_int:]
         gram = np.block([[ff, fixed.T @ var], [var.T @ fixed, var.T @ var]])
         xty = np.vstack([fy, var.T @ y])
         try:
@@ -296,10 +352,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         except np.linalg.LinAlgError:
             return -np.inf
         sse = yy - theta_.T @ xty
-        sign, logdet = np.linalg.slogdet(sse / idx.size)
-        return float(-0.5 * idx.size * logdet) if sign > 0 else -np.inf
+        sign, logdet = np.linalg.slogdet(sse / rows)
+        return float(-0.5 * rows * logdet) if sign > 0 else -np.inf
 
-    Xi_s = design(first)[:, :n_int] / scale[:n_int]
+    Xi_s = design(first, raw=True)[:, :n_int] / scale[:n_int]
     Xi_gram = np.linalg.cholesky(Xi_s.T @ Xi_s)
 
     def innovation(phi) -> float:
@@ -339,7 +395,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         phi = (float(best) if hi_ == lo_ else float(optimize.minimize_scalar(
             lambda L: -loglik((L,)), bounds=(lo_, hi_), method="bounded", options={"xatol": 1e-3}).x),)
     lag = phi[0]
-    X = design(phi)
+    X = design(phi, raw=True)
     named = _pathway_columns(d)
     columns = ("1",) + named["K_i"] + named["B_i"] + named["M"] + (named["K_r"] if keep_pos else ()) \
         + (rv_names if keep_vel else ())
@@ -357,8 +413,14 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
 
     theta_s, Xs, inst, cross = solve(phi)
     resid = y - Xs @ theta_s
+    if prewhiten and _noise_ar is None:
+        noise_ar = _noise_ar_of(resid)
+        if _colour(noise_ar, band, rate / step) >= NOISE_COLOUR_MIN:  # coloured: the second pass, on the prewhitened force, regressors and instruments
+            return fit_cascade(recording, nonlinearity=nonlinearity, delay=delay, cutoff=cutoff,
+                               instrument=instrument, alpha=alpha, reflex_dynamics=reflex_dynamics,
+                               reflex_terms=reflex_terms, _noise_ar=noise_ar)
     p = Xs.shape[1]
-    scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(d * p, idx.size).T  # (n, dp)
+    scores = (resid.T[:, None, :] * inst.T[None, :, :]).reshape(d * p, rows).T  # (n, dp)
     hac = conditional_hac(inst, resid) if use_iv else _hac(scores, resid)
     bread = np.linalg.inv(np.kron(np.eye(d), cross))
     cov_s = bread @ hac.meat @ bread.T
@@ -382,7 +444,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         G = [((design(moved(j, 1), profile_src) - design(moved(j, -1), profile_src)) / (2 * steps[j]) / scale) @ pi
              for j in free]
         m = len(free)
-        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(d * p, idx.size).T]
+        sc = np.column_stack([(u.T[:, None, :] * R.T[None, :, :]).reshape(d * p, rows).T]
                              + [np.sum(u * g, axis=1) for g in G])
         jac = np.zeros((d * p + m, d * p + m))
         jac[: d * p, : d * p] = np.kron(np.eye(d), R.T @ R)
@@ -393,7 +455,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                 jac[d * p + c, d * p + c2] = float(np.sum(g * g2))
         inv = np.linalg.inv(jac)
         if use_iv and follows:  # the reduced form's regressors are the command's: condition on them
-            w = np.zeros((idx.size, d, d * p + m))
+            w = np.zeros((rows, d, d * p + m))
             for r in range(d):
                 w[:, r, r * p : (r + 1) * p] = R
                 for c, g in enumerate(G):
@@ -419,9 +481,9 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     f_ref = X[:, n_int:] @ theta[n_int:]
     vaf = lambda target, pred: 100.0 * (1.0 - float(np.sum(((target - target.mean(0)) - (pred - pred.mean(0))) ** 2))  # noqa: E731
                                         / float(np.sum((target - target.mean(0)) ** 2)))
-    alone, *_ = np.linalg.lstsq(X[:, :n_int], y, rcond=None)
-    vafs = {"total": vaf(y, f_int + f_ref), "intrinsic": vaf(y - f_ref, f_int), "reflex": vaf(y - f_int, f_ref),
-            "intrinsic_only": vaf(y, X[:, :n_int] @ alone)}
+    alone, *_ = np.linalg.lstsq(X[:, :n_int], y_raw, rcond=None)
+    vafs = {"total": vaf(y_raw, f_int + f_ref), "intrinsic": vaf(y_raw - f_ref, f_int),
+            "reflex": vaf(y_raw - f_int, f_ref), "intrinsic_only": vaf(y_raw, X[:, :n_int] @ alone)}
     split_corr, split_ratio = _split_diagnostics(Xs, cov, n_int, d)
     k_i_se = np.sqrt(np.clip(np.diag(cov), 0.0, None)).reshape(d, -1)[:, 1 : 1 + d]
     k_total = theta[1 : 1 + d].T + (theta[n_int : n_int + d].T if keep_pos else 0.0)
@@ -473,6 +535,7 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     cov_type = (f"HAC ({kind} at {rate / step:g} Hz; t with {hac.df:.0f} df)"
                 + ("; instrument: commanded displacement" if use_iv else "")
                 + ("; delay uncertainty included" if delay is None else "; delay given")
+                + (f"; GLS: prewhitened by an AR({ar.size}) model of the force noise" if ar.size else "")
                 + ("; the low-pass's corner and damping uncertainty included" if lowpass else ""))
     fit = CascadeFit(params=theta, cov=cov, columns=columns, delay=lag / rate, delay_ci=delay_ci,
                       delay_given=delay is not None, profile=(lags / rate, logliks), nonlinearity=nonlinearity,
@@ -486,6 +549,38 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
                       profile_loglik=float(loglik(phi)))
     warn_if_force_sign_inverted(fit.matrix("M"), fit.matrix_se("M"), fit.matrix("K_i"), recording.metadata, source)
     return fit
+
+
+def _noise_ar_of(resid: NDArray[np.float64], max_order: int | None = None) -> NDArray[np.float64]:
+    """The force noise's AR model for the prewhitening (feasible GLS): one filter for all force rows, its order
+    0-`max_order` (default `NOISE_AR_MAX_ORDER`) by BIC on the pooled autocorrelations of the standardised
+    residuals, its coefficients by Yule-Walker (a stable filter). An empty array: white (order 0)."""
+    from scipy.linalg import solve_toeplitz
+
+    top = NOISE_AR_MAX_ORDER if max_order is None else max_order
+    e = (resid - resid.mean(axis=0)) / np.maximum(resid.std(axis=0), np.finfo(float).tiny)
+    n, k = e.shape
+    r = np.array([np.sum(e[lag:] * e[: n - lag]) for lag in range(top + 1)]) / (n * k)
+    best, coef = n * k * np.log(r[0]), np.zeros(0)
+    for order in range(1, top + 1):
+        a = solve_toeplitz(r[:order], r[1 : order + 1])
+        s2 = r[0] - a @ r[1 : order + 1]
+        if s2 <= 0:
+            break
+        bic = n * k * np.log(s2) + order * np.log(n * k)
+        if bic < best:
+            best, coef = bic, a
+    return coef
+
+
+def _colour(ar: NDArray[np.float64], band: float, fs: float) -> float:
+    """The AR model's spectral density at 0 Hz over its smallest value from 0 to `band` Hz: how much more
+    noise there is at low frequencies than anywhere in the band (1: none more)."""
+    if not ar.size:
+        return 1.0
+    f = np.linspace(0.0, min(band, fs / 2), 256)
+    gain = np.abs(1.0 - np.exp(-2j * np.pi * np.outer(f, np.arange(1, ar.size + 1)) / fs) @ ar) ** -2
+    return float(gain[0] / gain.min())
 
 
 def _split_diagnostics(Xs: NDArray, cov: NDArray, n_int: int, d: int) -> tuple[float, float]:

@@ -63,19 +63,26 @@ def test_standard_errors_are_calibrated(repeats):
     assert 0.7 < np.sqrt(np.mean(zd**2)) < 1.35
 
 
-@pytest.mark.filterwarnings("ignore:.*poorly separated:protocols.errors.DataWarning")  # honest here: a weak split
-def test_hac_under_coloured_force_noise():
-    """5 Hz coloured force noise (0.4 N), the delay given: z RMS within [0.7, 1.35] over 30 fits (0.96-1.15
-    with the covariance conditional on the command). An iid covariance is 2-4 times too small here, and a
-    VAR(1)-prewhitened HAC of the scores 1.4-3 times too large (measured). With the delay estimated too,
-    z RMS is 0.91-1.39 (1.0-1.5 before): the delay's variance is still short under coloured noise."""
-    z = []
-    for seed in range(30):
-        fit = fit_cascade(cascade_recording(seed, duration=20.0, force_rms=0.4, noise_bandwidth=5.0), delay=0.030)
-        z.append(np.r_[((fit.matrix("K_i") - KI) / fit.matrix_se("K_i")).ravel(),
-                       ((fit.matrix("K_r") - KR) / fit.matrix_se("K_r")).ravel()])
-    rms = np.sqrt(np.mean(np.square(z), axis=0))
-    assert rms.min() > 0.7 and rms.max() < 1.35, rms
+@pytest.mark.filterwarnings("ignore:.*poorly separated:protocols.errors.DataWarning")  # the plain fit's, here
+def test_the_second_pass_runs_for_low_frequency_noise_only():
+    """GLS for noise with more power at low frequencies than in the band (5 Hz noise: the AR model's density
+    at 0 Hz hundreds of times its band minimum), not for white force noise (low-passed at the cutoff: about
+    3.6) nor when asked not to."""
+    from ident.timedomain.cascade import NOISE_COLOUR_MIN, _colour, _noise_ar_of
+
+    coloured = cascade_recording(5, duration=20.0, force_rms=0.4, noise_bandwidth=5.0)
+    assert "GLS: prewhitened by an AR(" in fit_cascade(coloured, reflex_terms="both").cov_type
+    assert "GLS" not in fit_cascade(coloured, reflex_terms="both", prewhiten=False).cov_type
+    assert "GLS" not in fit_cascade(cascade_recording(5, duration=20.0), reflex_terms="both").cov_type
+    rng = np.random.default_rng(0)
+    e = rng.normal(size=(20000, 2))
+    assert _noise_ar_of(e).size == 0 and _colour(np.zeros(0), 20.0, 200.0) == 1.0
+    red = e.copy()
+    for t in range(1, red.shape[0]):  # AR(1), rho 0.9: density at 0 Hz (1 + 0.9)^2 / (1 - 0.9)^2 = 361 times
+        red[t] += 0.9 * red[t - 1]    # that at Nyquist
+    ar = _noise_ar_of(red)
+    assert ar.size >= 1 and abs(ar[0] - 0.9) < 0.02
+    assert 300 < _colour(ar, 100.0, 200.0) < 430 and _colour(-ar, 100.0, 200.0) < NOISE_COLOUR_MIN
 
 
 def test_symmetric_intrinsic_curl_is_not_significant(repeats):
