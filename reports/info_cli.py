@@ -64,6 +64,9 @@ def run_info(args, reader: dict) -> int:
     from protocols.errors import one_line
     from protocols.formats.describe import describe
 
+    from protocols.formats.units import parse_units
+
+    parse_units(reader.get("units"))  # a bad --units is the command's error, as in fit, not a file's
     found, failed = [], 0
     for path in args.files:
         try:

@@ -97,3 +97,11 @@ def test_info_of_a_matlab_nldat_names_its_channels(tmp_path, capsys):
     assert var["class"] == "nldat" and var["channels"] == ["pos1", "tq1"] and var["domainIncr_s"] == 0.001
     assert "--columns x=z_pf2:pos1,fx=z_pf2:tq1" in obj["fit_command"]
     assert obj["duration_s"] == pytest.approx(2.999)
+
+
+def test_a_bad_units_option_is_the_commands_error(files, capsys):
+    """A unit nobody knows is the command's bad input, as in fit (one line, exit 2), not a file described with
+    'not read as a recording'."""
+    assert main(["info", str(files["csv"]), "--units", "position=furlong"]) == 2
+    _one_line_error(capsys, "--units: unknown position unit 'furlong'")
+    assert capsys.readouterr().out == ""
