@@ -55,7 +55,8 @@ def render(info) -> str:
         lines.append(f"  ... and {len(d['channels']) - len(shown)} more (--format json lists them all)")
     for note in d["notes"]:
         lines.append(f"  note      {note}")
-    lines.append(f"  fit with  {d['fit_command']}")
+    if d["fit_command"] is not None:
+        lines.append(f"  fit with  {d['fit_command']}")
     return "\n".join(lines)
 
 

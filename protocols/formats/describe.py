@@ -37,9 +37,12 @@ class FileInfo:
     perturbation: dict[str, Any] = field(default_factory=dict)
     fit_options: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    fittable: bool = True  # False: the file is described, but springlike cannot fit it (its notes say why)
 
     @property
-    def fit_command(self) -> str:
+    def fit_command(self) -> str | None:
+        if not self.fittable:
+            return None
         words = ["springlike", "fit", self.path]
         for k, v in self.fit_options.items():
             words += [f"--{k}"] + ([] if v == "" else [v])
@@ -304,6 +307,7 @@ def _nwb(path: Path) -> FileInfo:
                       + (", a springlike fit (processing/stiffness)" if found["fit"] else ""))
     if not found["springlike"]:
         info.notes.append("not written by springlike (no processing/springlike): springlike cannot fit it")
+        info.fittable = False
     return info
 
 

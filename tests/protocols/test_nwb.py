@@ -132,6 +132,14 @@ def test_damaged_and_foreign_files_are_one_line(tmp_path):
         with pytest.raises(RecordingError, match=match) as info:
             read_recording(tmp_path / name)
         assert "\n" not in str(info.value)
+    # info describes the foreign file but offers no fit command that would fail
+    from protocols.formats.describe import describe
+    from reports.info_cli import render
+
+    other = describe(tmp_path / "other.nwb")
+    assert other.fit_command is None and other.to_dict()["fittable"] is False
+    assert "fit with" not in render(other) and "springlike cannot fit it" in render(other)
+    assert describe(good).fit_command == f"springlike fit {good}"
 
 
 def test_metadata_that_is_not_json_is_refused_before_writing(tmp_path):
