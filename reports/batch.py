@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -225,8 +226,6 @@ def recording_pages(paths: Sequence[str | os.PathLike]) -> list[str]:
     """Each recording's page, relative to the batch's folder: ``recordings/<n>-<stem>.html``, numbered in the
     batch's order (two recordings of one name in different folders get two pages); the stem keeps letters,
     digits, '.', '-' and '_' (a file's name is untrusted)."""
-    import re
-
     width = max(3, len(str(len(paths))))
     return [f"recordings/{k + 1:0{width}d}-{re.sub(r'[^A-Za-z0-9._-]+', '_', Path(p).stem)[:60] or 'recording'}.html"
             for k, p in enumerate(paths)]
@@ -459,6 +458,10 @@ def _write_outputs(rows, out: Path, *, method, alpha, min_ratio, use_holm, group
         write_text(out / page, render_recording_page(row, warnings=messages, alpha=alpha, min_ratio=min_ratio,
                                                      holm=use_holm, prev=neighbour(k - 1), next=neighbour(k + 1)),
                    force=True)
+    current = {Path(page).name for page in pages}
+    for stale in (out / "recordings").glob("*.html"):  # an earlier batch's (--force with fewer recordings)
+        if stale.name not in current and re.fullmatch(r"\d+-.+\.html", stale.name):
+            stale.unlink()
     html = render_batch_page(rows, COLUMNS, method=method, alpha=alpha, min_ratio=min_ratio, holm=use_holm,
                              figures=figures, groups=groups, pages=pages)
     write_text(out / "report.html", html, force=True)

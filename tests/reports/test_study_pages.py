@@ -246,3 +246,17 @@ def test_a_resumed_row_without_its_detail_still_has_a_page(study, tmp_path):
     parsed = _Page(render_recording_page(row, warnings=[], alpha=0.05, min_ratio=0.05, holm=False))
     assert {k: float(v[0]) for k, v in parsed.estimates.items()} == {"Kxx": 301.5, "Kxy": -2.0, "Kyx": 1.0, "Kyy": 199.0}
     assert parsed.images == [] and parsed.error is None
+
+
+def test_a_batch_started_over_with_fewer_recordings_leaves_no_stale_pages(study, tmp_path):
+    """--force with two of the study's recordings: recordings/ holds their two pages, not the earlier seven,
+    and a file of the user's own there is left alone."""
+    import shutil as _shutil
+
+    out = tmp_path / "study"
+    _shutil.copytree(study["out"], out)
+    assert len(list((out / "recordings").glob("*.html"))) == len(study["paths"])
+    (out / "recordings" / "notes.html").write_text("mine")
+    assert main(["report", *study["paths"][:2], "--out", str(out), "--workers", "1", "--force"]) == 0
+    left = sorted(p.name for p in (out / "recordings").glob("*.html"))
+    assert left == sorted(["notes.html", *(Path(p).name for p in recording_pages(study["paths"][:2]))])
