@@ -16,24 +16,31 @@ instruments the measured displacement, whose encoder noise otherwise biases the 
 variables: K's diagonal 0.4-0.5 SE low over 30 records of 60 s with 20 um) and, twice differentiated by the
 mass term, fills the residual with noise far above the perturbation's band. Position, force and command then
 pass through the low-pass at the command's band (`ident.kinematics.instrument_band`: 99 % of its acceleration
-power), which keeps the low-frequency derivatives of Z and so the moments. The instruments are the
+power), which keeps what the command excites. The instruments are the
 principal directions of the lagged command (its SVD, U S V^T), the rank r by MDL on the force's
 projections onto them (the command is noise-free, so the directions it does not excite carry noise alone),
 at most the directions whose first-stage F, s_k^2 over the variance of what of X the command does not
 explain, is `MIN_FIRST_STAGE_F` (on a multisine, whose command's singular values fall to 1e-11, MDL alone
 kept directions that made U_r^T X V_r singular), and the IRF is coef = V_r (U_r^T X V_r)^-1 U_r^T y. Its covariance is conditional on the instruments
-(`ident.hac.conditional_hac`); K, B and M all come from this rank-r IRF. Measured over 30 records of 60 s
-(0.2 N, 20 um): mean standardised errors within +/- 0.44, RMS 0.8-1.2 (K), 0.75-1.09 (B), 0.96-1.11 (M),
-where the least-squares IRF's were 0.68-0.99, 0.78-0.95 and 0.77-1.11 with K's and B's means off by up to
-0.5 SE.
+(`ident.hac.conditional_hac`).
 
-Moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw) at 0), M = sum tau^2 h dt / 2; without the
-command, K and B
-are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
+K, B, M with the command: the parametric impedance closest to the IRF where the command has its power, the
+least-squares fit of -(K c + B c' + M c'') to the IRF's response to the command, sum_tau h(tau) c(t - tau) dt
+(c' and c'' by fourth-order central differences of the filtered command at the recording's rate). Like the
+moments it is linear in the IRF, but it weighs each of the IRF's directions by how strongly the command
+excites it, so the directions the rank rule drops (which it must: weak instruments) move it little. The
+moments weigh every direction alike (a ramp and a parabola over +/- 50 ms have content at every frequency),
+and the dropped directions carry the M term's large high-frequency part: on a slow 4th-order Butterworth
+spectrum they put Kxx +0.49, Mxx +0.59 and Myy +0.66 SE high over 100 records of 20 s
+(`tests/ident/test_irf_spectra.py`; an independent generator); the band fit's means are within +/- 0.23 on
+that spectrum, the package's stochastic() and a multisine, RMS 0.88-1.18.
+
+Without the command, K, B and M are the IRF's moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw)
+at 0), M = sum tau^2 h dt / 2; K and B are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
 (the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
 errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
-(`ident.hac.hac_auto`; the dynamic fit's is conditional on its regressors instead); bounds on h are +/- t quantiles at its df. The moments are
-linear in the IRF, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
+(`ident.hac.hac_auto`; the dynamic fit's is conditional on its regressors instead); bounds on h are +/- t quantiles at its df. K, B, M are
+linear in the IRF either way, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
 3 x 3 in space) is its contrasts' (`ident.frequency.kbm.curl_cov_of`). `vaf`: the variance of the
 (filtered) force accounted for by the IRF, %.
 """
@@ -52,7 +59,7 @@ from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..lag import warn_if_force_lags
-from ..kinematics import instrument_band
+from ..kinematics import _differences, instrument_band
 from ..hac import conditional_hac, hac_auto
 from ..text import units_of
 from .kbm import KbmFitMixin, curl_cov_of
@@ -124,8 +131,9 @@ class IrfFit(KbmFitMixin):
         lines = [self._kbm_head("impulse-response"),
                  f"h ({d} x {d}, ({units_of(self.coordinates)['K']})/s), lags {1e3 * self.lags_s[0]:g} to "
                  f"{1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
-                 f"{self.rank} (MDL); instrument: {self.instrument}; VAF {self.vaf:.1f} %; K, B, M from the IRF's "
-                 "moments", f"covariance: {self._cov_text()}", ""]
+                 f"{self.rank} (MDL); instrument: {self.instrument}; VAF {self.vaf:.1f} %; K, B, M "
+                 + ("fitted to the IRF's response to the command" if self.instrument == "command" else
+                    "from the IRF's moments"), f"covariance: {self._cov_text()}", ""]
         return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
 
     def _cov_text(self) -> str:
@@ -154,6 +162,9 @@ def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
 #: Smallest first-stage F (squared singular value of the command over the first stage's noise variance) of a
 #: direction the instrumented IRF keeps (Staiger & Stock's weak-instrument rule of thumb).
 MIN_FIRST_STAGE_F = 10.0
+#: ... and at least this fraction of the command's largest singular value (a noise-free measured position
+#: leaves the first stage without noise, and the numerically null directions would make U_r^T X V_r singular).
+MIN_RELATIVE_SV = 1e-6
 
 
 def _iv_solution(Xs, Zs, y_c, scale):
@@ -167,7 +178,7 @@ def _iv_solution(Xs, Zs, y_c, scale):
     # measured displacement the command does not explain), a first-stage F of at least MIN_FIRST_STAGE_F
     first = Xs - U @ (U.T @ Xs)
     noise = float(np.sqrt(np.mean(first**2)))
-    strong = int(np.sum(sv >= np.sqrt(MIN_FIRST_STAGE_F) * noise))
+    strong = int(np.sum(sv >= max(np.sqrt(MIN_FIRST_STAGE_F) * noise, MIN_RELATIVE_SV * sv[0])))
     rank = min(mdl_rank(rss, d * m), max(strong, 1))
     Ur, Vr = U[:, :rank], Vt[:rank].T
     a_inv = np.linalg.inv(Ur.T @ Xs @ Vr)
@@ -207,10 +218,15 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
         corner = min(corner, instrument_band(recording.commanded, recording.rate))
         channels.append(recording.commanded)
     sos = signal.butter(4, corner, fs=recording.rate, output="sos")
-    both = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)[::step]
-    trim = int(np.ceil(0.1 * fs))
-    both = both[trim:-trim]
+    full = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)
     nd = recording.position.shape[1]
+    both = full[::step]
+    trim = int(np.ceil(0.1 * fs))
+    if use_iv:  # the command's derivatives at the recording's rate (fourth-order central differences), decimated
+        cf = full[:, 2 * nd :]
+        cv_, ca_ = (np.pad(z, ((2, 2), (0, 0)))[::step][trim:-trim]
+                    for z in _differences([cf[2 + k : cf.shape[0] - 2 + k] for k in range(-2, 3)], 1.0 / recording.rate))
+    both = both[trim:-trim]
     d, f = both[:, :nd] - both[:, :nd].mean(axis=0), both[:, nd : 2 * nd]
     n_lag = int(round(max_lag * fs))
     lags = np.arange(-n_lag, n_lag + 1)
@@ -229,9 +245,8 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     Xs = X / scale
     if use_iv:
         c = both[:, 2 * nd : 3 * nd] - both[:, 2 * nd : 3 * nd].mean(axis=0)
-        Z = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
-        coef, cov, resid, hac, r = _iv_solution(Xs, (Z - Z.mean(axis=0)) / scale, y_c, scale)
-        coef_full, cov_full = coef, cov  # K and B from the rank-r IRF too (module docstring)
+        c_lag = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
+        coef, cov, resid, hac, r = _iv_solution(Xs, (c_lag - c_lag.mean(axis=0)) / scale, y_c, scale)
     else:
         U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
         proj = U.T @ y_c  # (p, d)
@@ -243,24 +258,33 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     h = -(coef / dt).T.reshape(nd, nd, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(nd, nd, lags.size).transpose(2, 0, 1)
     tau = lags * dt
-    # K and B come from the moments of the full-rank least-squares IRF: the rank truncation that cleans h
-    # biases its low-frequency moments (K's diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full
-    # rank: -0.4 to -0.5). M stays with the MDL-rank IRF: its second moment weighs the long lags, where
-    # the full-rank IRF carries the unexcited high frequencies, attenuated by encoder noise (+1.2 to +1.4 SE).
-    # moments: linear in coef; rows of L map vec(coef) (per force row: k-major, lags) to (K, B, M)_ik
-    mom = {"K": -np.ones_like(tau), "B": tau, "M": -(tau**2) / 2}  # times coef (note h dt = -coef)
+    # rows of L map vec(coef) (per force row: k-major, lags) to the (i, k) entries of K, B, M
+    if use_iv:
+        # the parametric impedance closest to the IRF where the command has its power: the least-squares fit
+        # of -(K c + B c' + M c'') to the IRF's response to the command c (module docstring)
+        c_w = c_lag - c_lag.mean(axis=0)
+        D = np.hstack([c[n_lag : n_lag + m], cv_[n_lag : n_lag + m], ca_[n_lag : n_lag + m]])
+        weights = -np.linalg.lstsq(D - D.mean(axis=0), c_w, rcond=None)[0]  # (3 nd, p)
+        rows = {name: weights[j * nd : (j + 1) * nd] for j, name in enumerate("KBM")}
+    else:
+        # moments of the least-squares IRF: K = Z(0), B and M its first two derivatives there; K and B
+        # from the full-rank IRF (the rank truncation that cleans h biases its low-frequency moments: K's
+        # diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full rank: -0.4 to -0.5), M from the
+        # MDL-rank one (its second moment weighs the long lags, where the full-rank IRF carries the
+        # unexcited high frequencies, attenuated by encoder noise: +1.2 to +1.4 SE)
+        rows = {name: np.tile(wts, (nd, 1)) * (np.arange(nd)[:, None] == np.arange(p)[None, :] // lags.size)
+                for name, wts in (("K", -np.ones(p)), ("B", np.tile(tau, nd)), ("M", -np.tile(tau, nd) ** 2 / 2))}
     est, se = {}, {}
-    for name, wts in mom.items():
+    for name, row in rows.items():
         L = np.zeros((nd * nd, nd * p))  # row nd i + k: the (i, k) entry (vec K row-major)
         for i in range(nd):
-            for k in range(nd):
-                L[nd * i + k, i * p + k * lags.size : i * p + (k + 1) * lags.size] = wts
-        c_use, cov_use = (coef, cov) if name == "M" else (coef_full, cov_full)
+            L[nd * i : nd * (i + 1), i * p : (i + 1) * p] = row
+        c_use, cov_use = (coef, cov) if use_iv or name == "M" else (coef_full, cov_full)
         vals = L @ c_use.T.reshape(-1)
-        cv = L @ cov_use @ L.T
-        est[name], se[name] = vals.reshape(nd, nd), np.sqrt(np.clip(np.diag(cv), 0.0, None)).reshape(nd, nd)
+        cvv = L @ cov_use @ L.T
+        est[name], se[name] = vals.reshape(nd, nd), np.sqrt(np.clip(np.diag(cvv), 0.0, None)).reshape(nd, nd)
         if name == "K":
-            curl_cov = curl_cov_of(cv)
+            curl_cov = curl_cov_of(cvv)
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
     fit = IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
                  M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,

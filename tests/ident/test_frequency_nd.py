@@ -60,7 +60,8 @@ def test_noise_free_recovery(d, kind):
     assert _rel(fit.B, B) < 0.05 and _rel(fit.M, M) < 0.03, (_rel(fit.B, B), _rel(fit.M, M))
     if kind == "irf":
         assert fit.h.shape == (fit.lags_s.size, d, d) and fit.vaf > 99.9
-        np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-10, atol=1e-9)  # K is h's area
+        # K (fitted to the IRF's response in the command's band) is also h's area, Z(0), to the IRF's accuracy
+        np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-4, atol=1e-4 * np.abs(K).max())
     else:
         assert fit.spectrum == kind
         n_f = fit.frequencies_hz.size

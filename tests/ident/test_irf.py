@@ -30,8 +30,8 @@ def test_noise_free_moments_give_k_b_m():
     assert np.max(np.abs(fit.B - B)) < 0.02 * np.abs(B).max()
     assert np.max(np.abs(fit.M - M)) < 0.01 * np.abs(M).max()
     assert fit.vaf > 99.9 and fit.lags_s[0] == pytest.approx(-0.05) and fit.lags_s[-1] == pytest.approx(0.05)
-    # K is the IRF's area
-    np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-10)
+    # K, fitted to the IRF's response in the command's band, is also the IRF's area, Z(0)
+    np.testing.assert_allclose(fit.h.sum(axis=0) / fit.rate, fit.K, rtol=1e-4)
 
 
 def _z_scores(seeds, noise, instrument):
@@ -58,14 +58,16 @@ def test_the_command_removes_the_encoder_noise_bias():
 
 @pytest.fixture(scope="module")
 def iv_fits():
-    """30 instrumented fits of 60 s records, 0.2 N and 20 um (the docs' default)."""
-    return [fit_irf(_rec(seed, Noise(0.2, 20e-6)), instrument="command") for seed in range(30)]
+    """60 instrumented fits of 60 s records, 0.2 N and 20 um (the docs' default). 60 rather than 30: with K, B,
+    M from the IRF's band fit, seeds 0-29 alone gave B's pooled RMS 1.18 and seeds 30-89 0.87-1.06 (the RMS of
+    4 x 30 standardised errors has an SD of about 0.07)."""
+    return [fit_irf(_rec(seed, Noise(0.2, 20e-6)), instrument="command") for seed in range(60)]
 
 
 def test_instrumented_irf_bounds_cover_its_expectation(iv_fits):
-    """The bounds on h itself: over the 30 fits (rank 18 in every one) each fit's 95 % bounds hold the
+    """The bounds on h itself: over the 60 fits (rank 18 in every one) each fit's 95 % bounds hold the
     Monte Carlo mean of h at 0.93-0.97 of the lags and entries, and (h - mean) / h_se has RMS 0.9-1.1
-    (measured 0.950 and 0.99; with h_se halved the coverage is 0.71)."""
+    (measured 0.961 and 0.98; with h_se halved the coverage was 0.71 over 30)."""
     h = np.array([f.h for f in iv_fits])
     mean = h.mean(axis=0)
     inside = [(lo <= mean) & (mean <= hi) for lo, hi in (f.bounds() for f in iv_fits)]
@@ -75,8 +77,8 @@ def test_instrumented_irf_bounds_cover_its_expectation(iv_fits):
 
 
 def test_instrumented_standard_errors_are_calibrated(iv_fits):
-    """0.2 N and 20 um (the docs' default), 30 records of 60 s: the instrumented IRF's standardised
-    errors of K, B and M have RMS 0.85-1.15 and means within 0.5 (measured 0.92-1.04; the least-squares
+    """0.2 N and 20 um (the docs' default), 60 records of 60 s: the instrumented IRF's standardised
+    errors of K, B and M have RMS 0.85-1.15 and means within 0.5 (measured 0.98-1.07; the least-squares
     IRF's prewhitened HAC gave 0.83-0.94 with K's diagonal 0.36-0.5 SE low; an iid covariance or a
     prewhitened HAC of the scores in place of the conditional one fail this)."""
     z = {name: np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in iv_fits])
