@@ -60,6 +60,15 @@ def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
     return (np.diag(1.0 / sd_d) @ x @ np.diag(sd_f)).T
 
 
+def _tls_batch(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
+    """`_tls` of a stack of resamples d (b, n, dof), f (b, n, dof): (b, dof, dof)."""
+    dof = d.shape[-1]
+    c = np.concatenate([d / sd_d, -f / sd_f], axis=-1)
+    v = np.swapaxes(np.linalg.svd(c, full_matrices=False)[2], -1, -2)
+    x = -v[:, :dof, dof:] @ np.linalg.inv(v[:, dof:, dof:])
+    return np.swapaxes(x * (1.0 / sd_d)[:, None] * sd_f[None, :], -1, -2)
+
+
 def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int = 1000, seed: int = 0,
             source: str = "epochs"):
     """Total least squares K, its epoch-bootstrap covariance and the number of degenerate resamples left out."""
@@ -74,17 +83,19 @@ def fit_tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray, *, n_boot: int
     if n_boot < 2:
         return k, np.full((dof * dof, dof * dof), np.nan), 0
     rng = np.random.default_rng(seed)
-    boots = []
-    dropped = 0
-    for idx in rng.integers(0, n, (n_boot, n)):
-        sv = np.linalg.svd(d[idx], compute_uv=False)
-        if not sv[-1] * COND_RANK > sv[0]:
-            dropped += 1
-            continue
-        try:
-            boots.append(_tls(d[idx], f[idx], sd_d, sd_f).ravel())
-        except np.linalg.LinAlgError:
-            dropped += 1
+    idx = rng.integers(0, n, (n_boot, n))
+    sv = np.linalg.svd(d[idx], compute_uv=False)  # all resamples at once (a loop of SVDs took 20 s per 200 fits)
+    keep = sv[:, -1] * COND_RANK > sv[:, 0]
+    try:
+        boots = list(_tls_batch(d[idx[keep]], f[idx[keep]], sd_d, sd_f).reshape(-1, dof * dof))
+        dropped = int(n_boot - keep.sum())
+    except np.linalg.LinAlgError:  # a singular block in some resample: one at a time, that one left out
+        boots, dropped = [], int(n_boot - keep.sum())
+        for sel in idx[keep]:
+            try:
+                boots.append(_tls(d[sel], f[sel], sd_d, sd_f).ravel())
+            except np.linalg.LinAlgError:
+                dropped += 1
     if dropped > 0.05 * n_boot:
         warnings.warn(f"{source}: {dropped} of {n_boot} bootstrap resamples of the {n} epochs could not identify K "
                       "and were left out; the TLS standard errors rest on the rest", DataWarning, stacklevel=3)
