@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
-           "instrument_band", "INSTRUMENT_BAND_SHARE", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE", "follows_command"]
+           "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE", "follows_command"]
 
 
 #: Largest share of a regressor's filtered variance that encoder noise may make up before the
@@ -50,6 +50,30 @@ def instrument_band(command: NDArray[np.float64], rate: float) -> float:
     if not cum[-1] > 0:
         return rate / 2
     return float(f[min(int(np.searchsorted(cum, INSTRUMENT_BAND_SHARE * cum[-1])), f.size - 1)])
+
+
+#: The measured position's signal band ends where its spectrum falls to this multiple of the encoder noise's.
+SIGNAL_BAND_SNR = 10.0
+
+
+def signal_band(position: NDArray[np.float64], rate: float, snr: float = SIGNAL_BAND_SNR) -> float:
+    """Highest frequency (Hz) at which the measured position's spectrum (Welch, 2 s segments, summed over the
+    axes) is still `snr` times the white encoder noise's (`encoder_noise_sd`); `rate` / 2 when the
+    noise is not resolved.
+
+    Without a command the least-squares fits see the encoder noise in their regressors; above this band the
+    measured position is noise alone, so there the fit's directions are attenuated toward zero (errors in
+    variables) and their covariance, which takes the regressors as fixed, is not theirs.
+    """
+    from scipy import signal
+
+    x = np.asarray(position, dtype=float)
+    noise = float(np.sum(encoder_noise_sd(x) ** 2)) * 2.0 / rate  # one-sided PSD of white noise, summed over axes
+    if not noise > 0:
+        return rate / 2
+    f, pxx = signal.welch(x - x.mean(axis=0), fs=rate, nperseg=min(x.shape[0], int(2 * rate)), axis=0)
+    above = np.nonzero(np.sum(pxx, axis=1) >= snr * noise)[0]
+    return float(f[above[-1]]) if above.size else rate / 2
 
 
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2

@@ -1,9 +1,9 @@
-"""Two-sided d x d impulse response of the impedance (d = 1, 2 or 3 coordinates), and K, B, M from its moments.
+"""Two-sided d x d impulse response of the impedance (d = 1, 2 or 3 coordinates), and K, B, M fitted to it.
 
 Model (Kearney & Hunter; REKLAB's ``irf``): F_i(t) = F0_i - sum_k sum_tau h_ik(tau) d_k(t - tau) dt over
 lags tau = -L..L, so that Z(jw) = sum_tau h(tau) e^(-jw tau) dt is the impedance (Z = K + jwB - w^2 M for
-a linear subject). Position and force pass through one zero-phase low-pass (at 0.4 x `rate`) and are
-decimated to `rate` Hz, which leaves the linear model exact.
+a linear subject). Position and force pass through one zero-phase low-pass (at 0.4 x `rate`, or lower: below)
+and are decimated to `rate` Hz, which leaves the linear model exact.
 
 Solution: least squares on the lagged displacements with a pseudo-inverse of reduced rank: the
 singular values of the (centred, scaled) design are taken in decreasing order and the rank r minimises
@@ -35,12 +35,20 @@ spectrum they put Kxx +0.49, Mxx +0.59 and Myy +0.66 SE high over 100 records of
 (`tests/ident/test_irf_spectra.py`; an independent generator); the band fit's means are within +/- 0.23 on
 that spectrum, the package's stochastic() and a multisine, RMS 0.88-1.18.
 
-Without the command, K, B and M are the IRF's moments: K = sum h dt (Z at 0), B = -sum tau h dt (dZ/d(jw)
-at 0), M = sum tau^2 h dt / 2; K and B are the moments of the full-rank least-squares IRF (the truncation biases them), M of the MDL-rank one
-(the full-rank IRF's long lags carry unexcited, noise-attenuated frequencies). Standard
-errors: the pseudo-inverse's sandwich with the prewhitened, automatic-bandwidth HAC meat of the scores
-(`ident.hac.hac_auto`; the dynamic fit's is conditional on its regressors instead); bounds on h are +/- t quantiles at its df. K, B, M are
-linear in the IRF either way, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
+Without the command, the fit is least squares on the measured position, whose encoder noise is in its
+regressors. The low-pass comes down to the position's signal band (`ident.kinematics.signal_band`: where its
+spectrum is still 10 times the encoder noise's); above it the regressors are noise alone, their directions
+attenuated toward zero (on a 12 Hz multisine the IRF's moments put K 3.5-4 SE and M 6.7-7.8 SE low). The
+covariance is the sandwich of the rank-r pseudo-inverse with the HAC of its scores U_r[t] e_t conditional on
+the design (`ident.hac.conditional_hac`); the prewhitened Bartlett HAC used before gave SEs 1.5-3 times too
+large (K's z RMS 0.27-0.35 on the Butterworth spectrum). K, B, M are the same band fit, weighted by the
+measured position low-passed at its clean band, where its spectrum is `CLEAN_BAND_SNR` (1e4) times the
+noise's: there the least-squares IRF's errors-in-variables attenuation is at most 1e-4 (at 1e3 the
+diagonal M's were 0.1-0.3 SE low over 100 records). Over 100 records of 20 s on each of the three spectra:
+means within +/- 0.22, RMS 0.87-1.21; at 60 um of encoder noise (20 records of 60 s) within 0.52.
+
+Standard errors are linear maps of the IRF's covariance; bounds on h are +/- t quantiles at its df. K, B, M are
+linear in the IRF, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,
 3 x 3 in space) is its contrasts' (`ident.frequency.kbm.curl_cov_of`). `vaf`: the variance of the
 (filtered) force accounted for by the IRF, %.
 """
@@ -59,8 +67,8 @@ from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..lag import warn_if_force_lags
-from ..kinematics import _differences, instrument_band
-from ..hac import conditional_hac, hac_auto
+from ..kinematics import _differences, instrument_band, signal_band
+from ..hac import conditional_hac
 from ..text import units_of
 from .kbm import KbmFitMixin, curl_cov_of
 
@@ -133,13 +141,14 @@ class IrfFit(KbmFitMixin):
                  f"{1e3 * self.lags_s[-1]:g} ms at {self.rate:g} Hz; pseudo-inverse rank "
                  f"{self.rank} (MDL); instrument: {self.instrument}; VAF {self.vaf:.1f} %; K, B, M "
                  + ("fitted to the IRF's response to the command" if self.instrument == "command" else
-                    "from the IRF's moments"), f"covariance: {self._cov_text()}", ""]
+                    "fitted to the IRF's response to the position's clean band"),
+                 f"covariance: {self._cov_text()}", ""]
         return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
 
     def _cov_text(self) -> str:
         return (f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
                 "conditional on them" if self.instrument == "command" else
-                f"pseudo-inverse (rank {self.rank} by MDL), prewhitened Bartlett HAC")
+                f"pseudo-inverse (rank {self.rank} by MDL), HAC conditional on the design")
 
 
 def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
@@ -152,9 +161,9 @@ def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
     pinv_rows = Vt[:rank].T / s[:rank]  # (p, r): coef = pinv_rows @ (U_r^T y)
     coef_s = pinv_rows @ proj[:rank]  # (p, d)
     resid = y_c - Xs @ coef_s
-    hac = hac_auto(np.hstack([U[:, :rank] * resid[:, [i]] for i in range(d)]))  # (m, d r)
     A = np.kron(np.eye(d), pinv_rows)  # (d p, d r) acting on [row x; row y; ...]
     unscale = np.tile(1.0 / scale, d)
+    hac = conditional_hac(U[:, :rank], resid)  # the scores U_r[t] e_t, conditional on the design
     cov = (A @ hac.meat @ A.T * m / (m - rank)) * np.outer(unscale, unscale)
     return coef_s / scale[:, None], cov, resid, hac
 
@@ -165,6 +174,10 @@ MIN_FIRST_STAGE_F = 10.0
 #: ... and at least this fraction of the command's largest singular value (a noise-free measured position
 #: leaves the first stage without noise, and the numerically null directions would make U_r^T X V_r singular).
 MIN_RELATIVE_SV = 1e-6
+#: Without the command, K, B, M are weighted by the measured position below the frequency where its spectrum
+#: falls to this multiple of the encoder noise's (`ident.kinematics.signal_band`): there the least-squares
+#: IRF's errors-in-variables attenuation is at most 1 / CLEAN_BAND_SNR.
+CLEAN_BAND_SNR = 1e4
 
 
 def _iv_solution(Xs, Zs, y_c, scale):
@@ -189,6 +202,13 @@ def _iv_solution(Xs, Zs, y_c, scale):
     unscale = np.tile(1.0 / scale, d)
     cov = (T @ hac.meat @ T.T) * np.outer(unscale, unscale)
     return coef_s / scale[:, None], cov, resid, hac, rank
+
+
+def _decimated_derivatives(x: NDArray, rate: float, step: int, trim: int) -> tuple[NDArray, NDArray]:
+    """x' and x'' of the filtered series x (n, d) by fourth-order central differences at its `rate`, then
+    decimated by `step` and trimmed by `trim` samples at each end, as the fit's series are."""
+    v, a = _differences([x[2 + k : x.shape[0] - 2 + k] for k in range(-2, 3)], 1.0 / rate)
+    return tuple(np.pad(z, ((2, 2), (0, 0)))[::step][trim:-trim] for z in (v, a))
 
 
 def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0, instrument: str = "auto") -> IrfFit:
@@ -217,15 +237,15 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     if use_iv:
         corner = min(corner, instrument_band(recording.commanded, recording.rate))
         channels.append(recording.commanded)
+    else:  # above the measured position's signal band its regressors are encoder noise alone (module docstring)
+        corner = min(corner, signal_band(recording.position, recording.rate))
     sos = signal.butter(4, corner, fs=recording.rate, output="sos")
     full = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)
     nd = recording.position.shape[1]
     both = full[::step]
     trim = int(np.ceil(0.1 * fs))
-    if use_iv:  # the command's derivatives at the recording's rate (fourth-order central differences), decimated
-        cf = full[:, 2 * nd :]
-        cv_, ca_ = (np.pad(z, ((2, 2), (0, 0)))[::step][trim:-trim]
-                    for z in _differences([cf[2 + k : cf.shape[0] - 2 + k] for k in range(-2, 3)], 1.0 / recording.rate))
+    if use_iv:
+        cv_, ca_ = _decimated_derivatives(full[:, 2 * nd :], recording.rate, step, trim)
     both = both[trim:-trim]
     d, f = both[:, :nd] - both[:, :nd].mean(axis=0), both[:, nd : 2 * nd]
     n_lag = int(round(max_lag * fs))
@@ -253,36 +273,30 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
         rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
         r = mdl_rank(rss, nd * m)
         coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
-        coef_full, cov_full, _, _ = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, p)
     dt = 1.0 / fs
     h = -(coef / dt).T.reshape(nd, nd, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(nd, nd, lags.size).transpose(2, 0, 1)
     tau = lags * dt
-    # rows of L map vec(coef) (per force row: k-major, lags) to the (i, k) entries of K, B, M
-    if use_iv:
-        # the parametric impedance closest to the IRF where the command has its power: the least-squares fit
-        # of -(K c + B c' + M c'') to the IRF's response to the command c (module docstring)
-        c_w = c_lag - c_lag.mean(axis=0)
-        D = np.hstack([c[n_lag : n_lag + m], cv_[n_lag : n_lag + m], ca_[n_lag : n_lag + m]])
-        weights = -np.linalg.lstsq(D - D.mean(axis=0), c_w, rcond=None)[0]  # (3 nd, p)
-        rows = {name: weights[j * nd : (j + 1) * nd] for j, name in enumerate("KBM")}
-    else:
-        # moments of the least-squares IRF: K = Z(0), B and M its first two derivatives there; K and B
-        # from the full-rank IRF (the rank truncation that cleans h biases its low-frequency moments: K's
-        # diagonal by -0.8 to -0.9 SE over 30 records of 60 s; full rank: -0.4 to -0.5), M from the
-        # MDL-rank one (its second moment weighs the long lags, where the full-rank IRF carries the
-        # unexcited high frequencies, attenuated by encoder noise: +1.2 to +1.4 SE)
-        rows = {name: np.tile(wts, (nd, 1)) * (np.arange(nd)[:, None] == np.arange(p)[None, :] // lags.size)
-                for name, wts in (("K", -np.ones(p)), ("B", np.tile(tau, nd)), ("M", -np.tile(tau, nd) ** 2 / 2))}
+    # K, B, M: the parametric impedance closest to the IRF where a weighting series c has its power, the
+    # least-squares fit of -(K c + B c' + M c'') to the IRF's response to c (module docstring). c is the
+    # command, or without one the measured position low-passed at its clean band
+    if not use_iv:
+        clean = min(signal_band(recording.position, recording.rate, CLEAN_BAND_SNR), corner)
+        wfull = signal.sosfiltfilt(signal.butter(4, clean, fs=recording.rate, output="sos"), full[:, :nd], axis=0)
+        c = wfull[::step][trim:-trim]
+        c = c - c.mean(axis=0)
+        c_lag = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
+        cv_, ca_ = _decimated_derivatives(wfull, recording.rate, step, trim)
+    D = np.hstack([c[n_lag : n_lag + m], cv_[n_lag : n_lag + m], ca_[n_lag : n_lag + m]])
+    weights = -np.linalg.lstsq(D - D.mean(axis=0), c_lag - c_lag.mean(axis=0), rcond=None)[0]  # (3 nd, p)
     est, se = {}, {}
-    for name, row in rows.items():
-        L = np.zeros((nd * nd, nd * p))  # row nd i + k: the (i, k) entry (vec K row-major)
+    for j, name in enumerate("KBM"):
+        L = np.zeros((nd * nd, nd * p))  # row nd i + k: the (i, k) entry (vec K row-major), from force row i
         for i in range(nd):
-            L[nd * i : nd * (i + 1), i * p : (i + 1) * p] = row
-        c_use, cov_use = (coef, cov) if use_iv or name == "M" else (coef_full, cov_full)
-        vals = L @ c_use.T.reshape(-1)
-        cvv = L @ cov_use @ L.T
-        est[name], se[name] = vals.reshape(nd, nd), np.sqrt(np.clip(np.diag(cvv), 0.0, None)).reshape(nd, nd)
+            L[nd * i : nd * (i + 1), i * p : (i + 1) * p] = weights[j * nd : (j + 1) * nd]
+        cvv = L @ cov @ L.T
+        est[name] = (L @ coef.T.reshape(-1)).reshape(nd, nd)
+        se[name] = np.sqrt(np.clip(np.diag(cvv), 0.0, None)).reshape(nd, nd)
         if name == "K":
             curl_cov = curl_cov_of(cvv)
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))

@@ -3,12 +3,12 @@
 random-phase multisine; each fitted with and without the command as instrument. Prints the mean and RMS of the
 standardised errors of every K, B and M entry over the records.
 
-Measured (2-core machine, 100 records of 20 s, 0.2 N and 20 um; the suite's test_irf_spectra.py runs the
-instrumented rows): with the command, every entry's mean z within +/- 0.23 and RMS 0.88-1.18 on all three
-spectra. The moments of the rank-truncated IRF, which the instrumented fit used before, gave the Butterworth
-spectrum's Kxx +0.49, Mxx +0.59, Myy +0.66. Without the command (40 records; still the moments): the
-Butterworth spectrum's z RMS 0.27-0.76 (SEs 2-3 times too large); the multisine's Kxx, Kyy -3.5 to -4.0 and
-Mxx, Myy -6.7 to -7.8 (the encoder noise's errors in variables); stochastic() 0.66-1.11.
+Measured (2-core machine, 100 records of 20 s, 0.2 N and 20 um; the suite's test_irf_spectra.py runs the same
+rows): every entry's mean z within +/- 0.23 and RMS 0.87-1.21 on all three spectra, with the command and
+without it (docs/validation.md, "The IRF across perturbation spectra", has the table). Before: with the
+command the moments of the rank-truncated IRF put the Butterworth spectrum's Kxx +0.49, Mxx +0.59, Myy +0.66;
+without it, the Butterworth spectrum's z RMS was 0.27-0.76 (a prewhitened HAC, SEs 2-3 times too large) and
+the multisine's Kxx, Kyy -3.5 to -4.0 and Mxx, Myy -6.7 to -7.8 (errors in variables above the signal band).
 
     python tests/benchmarks/bench_irf_spectra.py [--records 100] [--duration 20] [--max-lag 0.05]
 """

@@ -47,7 +47,10 @@ def test_the_irfs_documented_covariance_is_the_one_it_uses(recording):
     with_cmd = fit_irf(recording)
     without = fit_irf(Recording(t=recording.t, position=recording.position, force=recording.force,
                                 metadata=recording.metadata))
-    assert "conditional on them" in with_cmd._cov_text() and "prewhitened" in without._cov_text()
-    assert "prewhitened" in doc and "conditional on the instruments" in doc
-    assert "hac_auto" in docstring and "as in the dynamic fit" not in docstring
+    assert "conditional on them" in with_cmd._cov_text() and "conditional on the design" in without._cov_text()
+    assert "conditional on the instruments" in doc and "conditional on the design" in doc
+    assert "VAR-prewhitened" not in doc and "conditional on the design (`ident.hac.conditional_hac`)" in docstring
+    # what each summary says K, B, M are, as the docs say it
+    assert "response to the command" in with_cmd.summary() and "response to the command" in doc
+    assert "clean band" in without.summary() and "clean band" in doc
     assert np.isfinite(with_cmd.K_se).all() and np.isfinite(without.K_se).all()

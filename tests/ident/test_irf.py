@@ -44,16 +44,17 @@ def _z_scores(seeds, noise, instrument):
     return {name: np.array(v) for name, v in z.items()}
 
 
-def test_the_command_removes_the_encoder_noise_bias():
-    """60 um of encoder noise, 20 records of 60 s: least squares on the measured displacement puts K's
-    diagonal about 11 SE and M's 24 SE low (errors in variables); instrumented by the command every entry's
-    mean standardised error is within 0.6 (a mean of 20 has SD 0.22) and K, B, M's RMS within 0.8-1.25."""
-    direct = _z_scores(range(20), Noise(0.2, 60e-6), "none")
-    assert np.all(direct["K"].mean(axis=0)[[0, 1], [0, 1]] < -5) and np.all(direct["M"].mean(axis=0)[[0, 1], [0, 1]] < -5)
-    iv = _z_scores(range(20), Noise(0.2, 60e-6), "command")
-    for name, z in iv.items():
-        assert np.all(np.abs(z.mean(axis=0)) < 0.6), (name, z.mean(axis=0))
-        assert 0.8 <= np.sqrt(np.mean(z**2)) <= 1.25, (name, np.sqrt(np.mean(z**2)))
+@pytest.mark.parametrize("instrument", ["none", "command"])
+def test_sixty_micrometres_of_encoder_noise_bias_neither_fit(instrument):
+    """60 um of encoder noise, 20 records of 60 s: every entry's mean standardised error within 0.6 (a mean of
+    20 has SD 0.22) and K, B, M's pooled RMS within 0.8-1.25, with the command as instrument and without it.
+    Without it, least squares on the measured displacement sees the noise in its regressors; the moments of
+    that IRF (the method before) put K's diagonal about 11 SE and M's 24 SE low. Weighted by the measured
+    position in its clean band (`CLEAN_BAND_SNR`), K, B, M are 0.52 SE off at most, RMS 0.99-1.11."""
+    z = _z_scores(range(20), Noise(0.2, 60e-6), instrument)
+    for name, v in z.items():
+        assert np.all(np.abs(v.mean(axis=0)) < 0.6), (instrument, name, v.mean(axis=0))
+        assert 0.8 <= np.sqrt(np.mean(v**2)) <= 1.25, (instrument, name, np.sqrt(np.mean(v**2)))
 
 
 @pytest.fixture(scope="module")

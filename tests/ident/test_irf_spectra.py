@@ -18,16 +18,17 @@ from .spectra import B, K, M, SPECTRA, record
 RECORDS = 100
 
 
+@pytest.mark.parametrize("instrument", ["command", "none"])
 @pytest.mark.parametrize("spectrum", SPECTRA)
-def test_the_instrumented_irf_is_calibrated_on_every_spectrum(spectrum):
-    fits = [fit_irf(record(spectrum, seed)) for seed in range(RECORDS)]
-    assert all(f.instrument == "command" for f in fits)
+def test_the_irf_is_calibrated_on_every_spectrum(spectrum, instrument):
+    fits = [fit_irf(record(spectrum, seed), instrument=instrument) for seed in range(RECORDS)]
+    assert all(f.instrument == instrument for f in fits)
     for name, truth in (("K", K), ("B", B), ("M", M)):
         z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
         mean, rms = z.mean(axis=0), np.sqrt(np.mean(z**2, axis=0))
-        assert np.all(np.abs(mean) <= 0.3), (spectrum, name, mean)
-        assert np.all((0.8 <= rms) & (rms <= 1.25)), (spectrum, name, rms)
-        assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (spectrum, name, np.sqrt(np.mean(z**2)))
+        assert np.all(np.abs(mean) <= 0.3), (spectrum, instrument, name, mean)
+        assert np.all((0.8 <= rms) & (rms <= 1.25)), (spectrum, instrument, name, rms)
+        assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (spectrum, instrument, name, np.sqrt(np.mean(z**2)))
 
 
 @pytest.mark.parametrize("spectrum", SPECTRA)
