@@ -32,8 +32,8 @@ excites it, so the directions the rank rule drops (which it must: weak instrumen
 moments weigh every direction alike (a ramp and a parabola over +/- 50 ms have content at every frequency),
 and the dropped directions carry the M term's large high-frequency part: on a slow 4th-order Butterworth
 spectrum they put Kxx +0.49, Mxx +0.59 and Myy +0.66 SE high over 100 records of 20 s
-(`tests/ident/test_irf_spectra.py`; an independent generator); the band fit's means are within +/- 0.23 on
-that spectrum, the package's stochastic() and a multisine, RMS 0.88-1.18.
+(`tests/ident/test_irf_spectra.py`; an independent generator); the band fit's means are within +/- 0.20 on
+that spectrum, the package's stochastic() and a multisine, RMS 0.87-1.26.
 
 Without the command, the fit is least squares on the measured position, whose encoder noise is in its
 regressors. The low-pass comes down to the position's signal band (`ident.kinematics.signal_band`: where its
@@ -45,7 +45,7 @@ large (K's z RMS 0.27-0.35 on the Butterworth spectrum). K, B, M are the same ba
 measured position low-passed at its clean band, where its spectrum is `CLEAN_BAND_SNR` (1e4) times the
 noise's: there the least-squares IRF's errors-in-variables attenuation is at most 1e-4 (at 1e3 the
 diagonal M's were 0.1-0.3 SE low over 100 records). Over 100 records of 20 s on each of the three spectra:
-means within +/- 0.22, RMS 0.87-1.21; at 60 um of encoder noise (20 records of 60 s) within 0.52.
+means within +/- 0.22, RMS 0.87-1.26; at 60 um of encoder noise (20 records of 60 s) within 0.52.
 
 Standard errors are linear maps of the IRF's covariance; bounds on h are +/- t quantiles at its df. K, B, M are
 linear in the IRF, so Cov(vec K) is the full d^2 x d^2 one, and the curl's covariance (1 x 1 in the plane,

@@ -4,7 +4,7 @@ random-phase multisine; each fitted with and without the command as instrument. 
 standardised errors of every K, B and M entry over the records.
 
 Measured (2-core machine, 100 records of 20 s, 0.2 N and 20 um; the suite's test_irf_spectra.py runs the same
-rows): every entry's mean z within +/- 0.23 and RMS 0.87-1.21 on all three spectra, with the command and
+rows): every entry's mean z within +/- 0.22 and RMS 0.87-1.26 on all three spectra, with the command and
 without it (docs/validation.md, "The IRF across perturbation spectra", has the table). Before: with the
 command the moments of the rank-truncated IRF put the Butterworth spectrum's Kxx +0.49, Mxx +0.59, Myy +0.66;
 without it, the Butterworth spectrum's z RMS was 0.27-0.76 (a prewhitened HAC, SEs 2-3 times too large) and

@@ -21,6 +21,7 @@ B = np.array([[8.0, 1.0], [1.0, 6.0]])
 M = np.array([[1.5, -0.3], [-0.3, 1.1]])
 SPECTRA = ("stochastic", "butterworth", "multisine")
 RATE = 1000.0
+NOISE_STREAM = 20261218
 
 
 def _shaped(kind: str, m: int, rng: np.random.Generator):
@@ -40,7 +41,9 @@ def _shaped(kind: str, m: int, rng: np.random.Generator):
 def record(kind: str, seed: int, *, duration: float = 20.0, force_rms: float = 0.2, position_rms: float = 20e-6,
            rms: float = 0.002) -> Recording:
     """One record of `duration` s at 1 kHz: 2 mm RMS per axis, `force_rms` N and `position_rms` m of white noise."""
-    rng = np.random.default_rng([seed, SPECTRA.index(kind)])
+    # a stream of its own: default_rng([seed, 0]) is default_rng(seed), the one stochastic(seed=seed) draws its
+    # displacement from, and the noise would be correlated with the input
+    rng = np.random.default_rng([NOISE_STREAM, SPECTRA.index(kind), seed])
     m = int(round(duration * RATE))
     if kind == "stochastic":
         sched = stochastic(rms=rms, bandwidth=10.0, duration=duration, seed=seed)

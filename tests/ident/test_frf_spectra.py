@@ -1,0 +1,35 @@
+"""The frf's K, B, M over seeded repeats from the independent generator of `tests/ident/spectra.py` (issue 30,
+item 4: a review had Bxx's z RMS at 1.46 over 16 records at 1 N). 60 records of 60 s on the package's
+stochastic() at 0.2 N and at 1 N of white force noise, with the command as instrument (the default).
+
+Measured: K and M means within +/- 0.23, pooled RMS 0.94-1.04; B's means within 0.29, pooled RMS 1.01-1.04 (B's SE has
+n_b - 1 = 12 df, whose t has RMS 1.10) and its t intervals cover 0.90-0.98 per entry. The review's 1.46 is not
+confirmed (this package's own generator gives Bxx 0.97 at both levels over 60 records). On a slow Butterworth
+roll-off Byx's RMS is 1.44-1.75 (docs/validation.md, known gaps).
+"""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ident import fit_frf
+
+from .spectra import B, K, M, record
+
+RECORDS = 60
+
+
+@pytest.mark.parametrize("force_rms", [0.2, 1.0])
+def test_frf_k_b_m_are_calibrated_at_two_noise_levels(force_rms):
+    fits = [fit_frf(record("stochastic", seed, duration=60.0, force_rms=force_rms)) for seed in range(RECORDS)]
+    for name, truth in (("K", K), ("M", M)):
+        z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
+        assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (force_rms, name, z.mean(axis=0))
+        assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (force_rms, name, np.sqrt(np.mean(z**2)))
+    z = np.array([(f.B - B) / f.B_se for f in fits])
+    assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (force_rms, z.mean(axis=0))
+    # t(12) has RMS 1.10: a normal-based SE without the t would show 1.10 too, so the intervals are tested at t
+    assert 0.9 <= np.sqrt(np.mean(z**2)) <= 1.3, (force_rms, np.sqrt(np.mean(z**2)))
+    q = np.array([stats.t.ppf(0.975, f.B_df) for f in fits])[:, None, None]
+    cover = np.mean(np.abs(z) <= q, axis=0)
+    assert np.all((0.86 <= cover) & (cover <= 1.0)) and 0.92 <= cover.mean() <= 0.98, (force_rms, cover)
