@@ -1,9 +1,9 @@
 """rosbag2 sqlite3 storage (``.db3``, split or not), read with the standard library's sqlite3.
 
 A ``.db3`` file holds a ``topics`` table (id, name, type, serialization format) and a ``messages`` table
-(topic id, log timestamp ns, CDR payload). Each wanted topic is read with one query ordered by timestamp,
-its rows fetched in blocks; a block's payloads are joined into one buffer and decoded by the numpy gathers
-of the MCAP path (`ros2_decode.decode_batch`), so no Python work is done per message for the force and pose
+(topic id, log timestamp ns, CDR payload). Each wanted topic is read with one aggregate query per range of
+ids, in which SQLite concatenates the payloads into one blob (`_blocks`), and decoded by the numpy gathers of
+the MCAP path (`ros2_decode.decode_batch`), so no Python work is done per message for the force and pose
 streams and only a block of payloads is held at a time. Message types need no definitions for the
 fixed-layout messages; the others (TF, a JointState whose layout varies) are deserialized by rosbags with
 the bag's own definitions when it carries them, else the standard ROS 2 (Humble) type store. A split bag's
@@ -156,15 +156,100 @@ def _read(conns, files, source, start_ns, time_source, start, end, pose_frame, n
     return out
 
 
+#: Message ids per aggregate query of `_blocks` (about 80 MB of payloads for a WrenchStamped topic).
+_ID_BLOCK = 1 << 20
+
+
+def _ints(text: str | None, n: int) -> np.ndarray | None:
+    """The n comma-separated integers SQLite's group_concat made, or None when they are not n integers."""
+    import warnings
+
+    if n == 0:
+        return np.zeros(0, np.int64)
+    if text is None:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns, and stops, at what is not an integer
+        try:
+            out = np.fromstring(text, dtype=np.int64, sep=",")
+        except (DeprecationWarning, ValueError):
+            return None
+    return out if out.size == n else None
+
+
 def _blocks(conn: sqlite3.Connection, tid: int, lo: int | None, hi: int | None, source: str):
-    """(log times, payload buffer, payload offsets, payload sizes) of one topic's messages, a block of rows at a
-    time, in timestamp order."""
-    query, args = "SELECT timestamp, data FROM messages WHERE topic_id = ?", [tid]
+    """(log times, payload buffer, payload offsets, payload sizes) of one topic's messages in (timestamp, id)
+    order, a block of rows at a time.
+
+    Each block is one aggregate query over a range of ids, in which SQLite concatenates the payloads into one
+    blob, so no Python object is made per message (fetching the rows one by one took three quarters of the
+    read). The topic's stamps are read first (text, no payloads): when they rise with the ids, as rosbag2
+    writes them, the blocks are decoded as they come, one payload block held at a time; otherwise the topic
+    is decoded as one batch in (timestamp, id) order.
+    """
+    where, args = "topic_id = ?", [tid]
     if lo is not None:
-        query, args = query + " AND timestamp >= ?", args + [lo]
+        where, args = where + " AND timestamp >= ?", args + [lo]
     if hi is not None:
-        query, args = query + " AND timestamp < ?", args + [hi]
-    cur = conn.execute(query + " ORDER BY timestamp, id", args)
+        where, args = where + " AND timestamp < ?", args + [hi]
+    first, last = conn.execute("SELECT min(id), max(id) FROM messages").fetchone()
+    if first is None:
+        return
+    if str(conn.execute("PRAGMA encoding").fetchone()[0]).upper() != "UTF-8":
+        yield from _row_blocks(conn, where, args, source)  # group_concat would convert a UTF-16 file's blobs
+        return
+    damaged = RecordingError(f"{source}: a message row is damaged (its timestamp or payload is not what rosbag2 "
+                             "writes)")
+    ranges = [(s0, s0 + _ID_BLOCK) for s0 in range(int(first), int(last) + 1, _ID_BLOCK)]
+    # a damaged row (NULL, or a number or text where rosbag2 writes an integer stamp and a blob) shows as a
+    # count that does not match, or text that is not integers (a typeof() per row cost a third of the read)
+    keys = []
+    for r in ranges:  # a range of rowids is scanned in rowid order, so ties in time keep the id order
+        n, stamps = conn.execute(f"SELECT count(*), group_concat(timestamp) FROM messages WHERE {where} AND id >= ? "
+                                 "AND id < ?", args + list(r)).fetchone()
+        log_t = _ints(stamps, n)
+        if log_t is None:
+            raise damaged
+        keys.append(log_t)
+    log_t = np.concatenate(keys)
+    in_order = bool(np.all(np.diff(log_t) >= 0))
+    payloads = []
+    for r, t_r in zip(ranges, keys):
+        if not t_r.size:
+            continue
+        query = f"FROM messages WHERE {where} AND id >= ? AND id < ?"
+        n, short, long, blob = conn.execute(f"SELECT count(*), min(length(data)), max(length(data)), "
+                                            f"CAST(group_concat(data, '') AS BLOB) {query}", args + list(r)).fetchone()
+        if n != t_r.size or short is None or blob is None:
+            raise damaged
+        if short == long:  # one message size (a stamped topic with one frame_id): no sizes to fetch
+            size = np.full(n, short, np.int64)
+        else:
+            size = _ints(conn.execute(f"SELECT group_concat(length(data)) {query}", args + list(r)).fetchone()[0], n)
+        if size is None or len(blob) != int(size.sum()):
+            raise damaged
+        data = np.zeros(n, np.int64)
+        np.cumsum(size[:-1], out=data[1:])
+        if in_order:
+            yield t_r, np.frombuffer(blob, np.uint8), data, size
+        else:
+            payloads.append((np.frombuffer(blob, np.uint8), data, size))
+    if payloads:  # (timestamp, id) order: the ids too
+        parts = [_ints(conn.execute(f"SELECT group_concat(id) FROM messages WHERE {where} AND id >= ? AND id < ?",
+                                    args + list(r)).fetchone()[0], t_r.size) for r, t_r in zip(ranges, keys)]
+        if any(part is None for part in parts):
+            raise damaged
+        ids = np.concatenate(parts)
+        order = np.lexsort((ids, log_t))
+        starts = np.cumsum([0] + [p[0].size for p in payloads[:-1]])
+        data = np.concatenate([p[1] + s0 for p, s0 in zip(payloads, starts)])
+        size = np.concatenate([p[2] for p in payloads])
+        yield log_t[order], np.concatenate([p[0] for p in payloads]), data[order], size[order]
+
+
+def _row_blocks(conn: sqlite3.Connection, where: str, args: list, source: str):
+    """`_blocks` one row at a time (a database whose text encoding is not UTF-8)."""
+    cur = conn.execute(f"SELECT timestamp, data FROM messages WHERE {where} ORDER BY timestamp, id", args)
     while rows := cur.fetchmany(_BLOCK):
         stamps, blobs = zip(*rows)
         n = len(blobs)

@@ -219,3 +219,45 @@ def test_a_bag_without_a_force_topic_says_so_in_its_own_words(tmp_path, msgs):
     with pytest.raises(RecordingError, match=r"no geometry_msgs/msg/WrenchStamped topic for the force; topics are:") as err:
         read_recording(bag)
     assert "AnyReader" not in str(err.value) and "typestore" not in str(err.value)
+
+
+def _rewrite_messages(db, order_by: str) -> None:
+    """Rewrite the messages table in another row order (new ids), as a bag whose ids do not follow time."""
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute(f"SELECT topic_id, timestamp, data FROM messages ORDER BY {order_by}").fetchall()
+        conn.execute("DELETE FROM messages")
+        conn.executemany("INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)", rows)
+
+
+@pytest.mark.parametrize("order_by", ["timestamp DESC", "topic_id DESC, (timestamp * 7919) % 1000003"])
+def test_rows_out_of_time_order_and_many_blocks_read_as_rosbags_reads_them(tmp_path, msgs, order_by, monkeypatch):
+    """The .db3 reader aggregates a range of ids per query (SQLite concatenates the payloads); rows whose ids
+    do not rise with their stamps are put in (timestamp, id) order, and a block of 97 ids (many blocks, one
+    message's worth of stamps spread over several) gives the recording rosbags' reader gives, to the bit."""
+    import protocols.formats.sqlite_bag as sqlite_bag
+
+    db = write_rosbag2(msgs, tmp_path / "bag", "sqlite3") / "bag.db3"
+    _rewrite_messages(db, order_by)
+    old = _through_rosbags(db)
+    for block in (1 << 20, 97):
+        monkeypatch.setattr(sqlite_bag, "_ID_BLOCK", block)
+        new = read_recording(db)
+        for name in ("t", "position", "force", "phase", "epoch"):
+            np.testing.assert_array_equal(getattr(new, name), getattr(old, name), err_msg=f"{name}, block {block}")
+
+
+@pytest.mark.parametrize("damage", ["timestamp = NULL", "timestamp = 1.5e18", "timestamp = 'soon'", "data = NULL"])
+def test_a_damaged_message_row_is_one_line(tmp_path, msgs, damage):
+    """A row that holds what rosbag2 never writes (a NULL, a real or a text stamp, no payload) is one
+    RecordingError naming the file, not a traceback and not a silently shifted stream."""
+    db = write_rosbag2(msgs, tmp_path / "bag", "sqlite3") / "bag.db3"
+    with sqlite3.connect(db) as conn:
+        conn.execute("PRAGMA ignore_check_constraints = 1")
+        conn.execute("CREATE TABLE m2 (id INTEGER PRIMARY KEY, topic_id INTEGER, timestamp, data)")
+        conn.execute("INSERT INTO m2 SELECT id, topic_id, timestamp, data FROM messages")
+        conn.execute("DROP TABLE messages")
+        conn.execute("ALTER TABLE m2 RENAME TO messages")
+        conn.execute(f"UPDATE messages SET {damage} WHERE id = (SELECT min(id) + 5 FROM messages)")
+    with pytest.raises(RecordingError, match=r"bag\.db3: a message row is damaged") as err:
+        read_recording(db)
+    assert "\n" not in str(err.value)
