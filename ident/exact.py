@@ -57,7 +57,7 @@ from scipy import special
 
 from .robust import _adjustments, _per_epoch, _sym_power, _weighted
 
-__all__ = ["ExactReference", "ratio_tail", "P_FLOOR"]
+__all__ = ["ExactReference", "ratio_tail", "ratio_tails", "P_FLOOR"]
 
 _STEP = 0.2
 POWER_DRAWS = 20_000
@@ -96,6 +96,45 @@ def ratio_tail(g: NDArray, a: NDArray, q: float) -> float:
     integrand = np.exp(real + 1j * phase - 0.5 * np.log(r)).imag
     val = 0.5 + (np.trapezoid(integrand, tau) + s0 * mean) / np.pi
     return float(np.clip(val, 0.0, 1.0))
+
+
+def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
+    """`ratio_tail` of many forms at once: row r of g, a (r, k) (zero-padded: a zero g_k with a zero a_k adds
+    nothing) at q[r]; the same grids and the same integral, rows in one array (a call per form cost 0.26 ms,
+    nearly all of it numpy's per-call overhead)."""
+    g = np.clip(np.atleast_2d(np.asarray(g, dtype=float)), 0.0, None)
+    a2 = np.atleast_2d(np.asarray(a, dtype=float)) ** 2
+    q = np.asarray(q, dtype=float).reshape(-1)
+    d = (q * q)[:, None] * g
+    scale = np.maximum(np.max(d, axis=1, initial=0.0), a2.sum(axis=1))
+    empty = scale == 0.0
+    scale = np.where(empty, 1.0, scale)
+    d, a2 = d / scale[:, None], a2 / scale[:, None]
+    mean = a2.sum(axis=1) - d.sum(axis=1)
+    s0 = 1e-4 / (1.0 + np.abs(mean) + np.sqrt(np.sum(d * d, axis=1) + a2.sum(axis=1) ** 2))
+    rest = np.sort(d, axis=1)[:, :-1]
+    powers = 10.0 ** np.arange(0, 16.01, 0.25)
+    bound = -0.25 * np.sum(np.log1p(4.0 * (rest[:, None, :] * powers[None, :, None]) ** 2), axis=2)
+    below = bound < -_DECAY
+    top = np.where(below.any(axis=1), powers[np.argmax(below, axis=1)], powers[-1])
+    lo, hi = np.log(s0), np.log(top)
+    coarse = 2.0 * np.exp(np.linspace(lo, hi, 64, axis=1))[:, :, None] * d[:, None, :]
+    rate = np.max(np.sum(0.5 * coarse / (1.0 + coarse * coarse), axis=2), axis=1) + 1.0
+    step = np.minimum(_STEP, 1.2 / rate)
+    count = np.ceil((hi + _STEP - lo) / step).astype(int)  # len(np.arange(lo, hi + _STEP, step))
+    i = np.arange(int(count.max()))
+    valid = i[None, :] < count[:, None]
+    tau = lo[:, None] + i[None, :] * step[:, None]
+    s = np.exp(np.where(valid, tau, lo[:, None]))
+    x = 2.0 * s[:, :, None] * d[:, None, :]
+    real = -0.25 * np.sum(np.log1p(x * x), axis=2)
+    phase = -0.5 * np.sum(np.arctan(x), axis=2)
+    r = 1.0 - 2j * s * np.sum(a2[:, None, :] * (1.0 - 1j * x) / (1.0 + x * x), axis=2)
+    integrand = np.where(valid, np.exp(real + 1j * phase - 0.5 * np.log(r)).imag, 0.0)
+    ends = (i[None, :] == 0) | (i[None, :] == count[:, None] - 1)
+    integral = step * np.sum(np.where(ends, 0.5, 1.0) * integrand, axis=1)
+    val = np.clip(0.5 + (integral + s0 * mean) / np.pi, 0.0, 1.0)
+    return np.where(empty, 0.0, val)
 
 
 def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
@@ -196,10 +235,65 @@ class ExactReference:
 
     def critical(self, j: int, alpha: float = 0.05) -> float:
         """q with P(|T_j| > q) = alpha under H0: the (1 - alpha) CI is estimate -/+ q SE."""
-        key = (int(j), float(alpha))
-        if key not in self._critical_cache:
-            self._critical_cache[key] = self._critical_uncached(*key)
-        return self._critical_cache[key]
+        return float(self.critical_many([j], alpha)[0])
+
+    def critical_many(self, js, alpha: float = 0.05) -> NDArray:
+        """`critical` of several contrasts, found together: the secant steps of all of them in one batched
+        evaluation of the tails (`ratio_tails`), in (log q, log sf) from Bell-McCaffrey's t (or near z), to
+        1e-6 in log q; a contrast the secant does not settle is inverted alone (`_critical_uncached`)."""
+        alpha = float(alpha)
+        js = [int(j) for j in js]
+        todo = [j for j in dict.fromkeys(js) if (j, alpha) not in self._critical_cache]
+        if todo:
+            for j, q in zip(todo, self._critical_batch(todo, alpha)):
+                self._critical_cache[(j, alpha)] = q if np.isfinite(q) else self._critical_uncached(j, alpha)
+        return np.array([self._critical_cache[(j, alpha)] for j in js])
+
+    def _critical_batch(self, js: list[int], alpha: float, xtol: float = 1e-6, maxiter: int = 30) -> NDArray:
+        """The secant of `_critical_uncached` (scipy's, in lockstep over `js`); nan where it does not converge."""
+        width = max(self._forms[j][0].size for j in js)
+        g = np.zeros((len(js), width))
+        a = np.zeros((len(js), width))
+        for row, j in enumerate(js):
+            g[row, : self._forms[j][0].size], a[row, : self._forms[j][1].size] = self._forms[j]
+        target = np.log(alpha)
+
+        def f(rows, x):
+            sf = np.maximum(ratio_tails(g[rows], a[rows], np.exp(x)), P_FLOOR)
+            return np.log(np.maximum(sf, 1e-300)) - target
+
+        start = np.full(len(js), 1.2 * float(-special.ndtri(alpha / 2.0)))
+        if self._start_df is not None:
+            df = self._start_df[js]
+            ok = np.isfinite(df) & (df > 0)
+            start[ok] = -special.stdtrit(df[ok], alpha / 2.0)
+        p0, p1 = np.log(start), np.log(start) - 0.05
+        every = np.arange(len(js))
+        with np.errstate(all="ignore"):
+            q0, q1 = f(every, p0), f(every, p1)
+            swap = np.abs(q1) < np.abs(q0)
+            p0, p1 = np.where(swap, p1, p0), np.where(swap, p0, p1)
+            q0, q1 = np.where(swap, q1, q0), np.where(swap, q0, q1)
+            root = np.full(len(js), np.nan)
+            active = np.isfinite(q0) & np.isfinite(q1)
+            for _ in range(maxiter):
+                if not active.any():
+                    break
+                big = np.abs(q1) > np.abs(q0)
+                p = np.where(big, (-q0 / q1 * p1 + p0) / (1 - q0 / q1), (-q1 / q0 * p0 + p1) / (1 - q1 / q0))
+                stuck = active & ((q1 == q0) | ~np.isfinite(p))
+                active &= ~stuck
+                done = active & (np.abs(p - p1) <= xtol)
+                root[done] = p[done]
+                active &= ~done
+                if not active.any():
+                    break
+                rows = np.flatnonzero(active)
+                p0[rows], q0[rows] = p1[rows], q1[rows]
+                p1[rows] = p[rows]
+                q1[rows] = f(rows, p1[rows])
+                active &= np.isfinite(q1)
+        return np.exp(root)
 
     def power(self, j: int, delta: float, alpha: float = 0.05) -> float:
         """P(|T_j| > critical(j, alpha)) when the contrast is `delta` away from the tested value.

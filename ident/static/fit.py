@@ -280,8 +280,9 @@ class StaticFit:
         n - d for the classical one).
         """
         d = self.dof
-        if self.reference is not None:
-            crit = np.array([self.reference.critical(j, alpha) for j in range(d * d)]).reshape(d, d)
+        if self.reference is not None:  # the curl's critical values too, found with the entries' (`critical_many`)
+            n_forms = d * d + CURL_CONTRASTS[d].shape[0]
+            crit = self.reference.critical_many(range(n_forms), alpha)[: d * d].reshape(d, d)
         else:
             df = self.K_df if self.K_df is not None else np.full((d, d), float(self.df_resid))
             crit = t_ppf(1 - alpha / 2, df)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ident.exact import ExactReference, ratio_tail
+from ident.exact import ExactReference, ratio_tail, ratio_tails
 from ident.robust import bm_df, cr2_cov
 
 # the module's fixtures are computed once, on one worker, for all its tests (pytest-xdist --dist loadgroup)
@@ -116,3 +116,25 @@ def test_exact_power_is_the_rejection_rate_of_the_statistic():
 
 def _meat(d, omega):
     return sum(np.kron(o, np.outer(di, di)) for di, o in zip(d, omega))
+
+
+def test_the_batched_tails_and_critical_values_are_the_scalar_ones():
+    """Issue 28, item 4: `ratio_tails` (many forms, zero-padded, in one array) equals `ratio_tail` form by form
+    to 1e-14, and `critical_many` (the secant of all contrasts in lockstep) the scalar secant's critical values to
+    1e-12, on forms of 3-40 terms (the a_k taken unsquared fails it; a grid point more or less at the ends does not,
+    the integrand is below 1e-11 there)."""
+    rng = np.random.default_rng(7)
+    forms = []
+    for _ in range(40):
+        k = int(rng.integers(3, 40))
+        forms.append((np.append(rng.gamma(rng.uniform(0.3, 3.0), 1.0, k - 1), 0.0), rng.standard_normal(k)))
+    width = max(g.size for g, _ in forms)
+    g = np.array([np.pad(f[0], (0, width - f[0].size)) for f in forms])
+    a = np.array([np.pad(f[1], (0, width - f[1].size)) for f in forms])
+    q = rng.uniform(0.5, 6.0, len(forms))
+    scalar = np.array([ratio_tail(gi, ai, qi) for (gi, ai), qi in zip(forms, q)])
+    np.testing.assert_allclose(ratio_tails(g, a, q), scalar, rtol=0, atol=1e-14)
+    ref = ExactReference.from_forms(forms)
+    batch = ref.critical_many(range(len(forms)), 0.05)
+    alone = np.array([ExactReference.from_forms(forms)._critical_uncached(j, 0.05) for j in range(len(forms))])
+    np.testing.assert_allclose(batch, alone, rtol=1e-12)
