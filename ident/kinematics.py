@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 from protocols.errors import DesignError, RecordingError
 
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
-           "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE", "FOLLOW_TOLERANCE", "follows_command"]
+           "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE",
+           "FOLLOW_TOLERANCE", "follows_command"]
 
 
 #: Largest share of a regressor's filtered variance that encoder noise may make up before the
