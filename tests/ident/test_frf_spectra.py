@@ -1,11 +1,12 @@
 """The frf's K, B, M over seeded repeats from the independent generator of `tests/ident/spectra.py` (issue 30,
 item 4: a review had Bxx's z RMS at 1.46 over 16 records at 1 N). 60 records of 60 s on the package's
-stochastic() at 0.2 N and at 1 N of white force noise, with the command as instrument (the default).
+stochastic() and on the 4th-order Butterworth spectrum, at 0.2 N and at 1 N of white force noise, with the
+command as instrument (the default).
 
-Measured: K and M means within +/- 0.23, pooled RMS 0.94-1.04; B's means within 0.29, pooled RMS 1.01-1.04 (B's SE has
-n_b - 1 = 12 df, whose t has RMS 1.10) and its t intervals cover 0.90-0.98 per entry. The review's 1.46 is not
-confirmed (this package's own generator gives Bxx 0.97 at both levels over 60 records). On a slow Butterworth
-roll-off Byx's RMS is 1.44-1.75 (docs/validation.md, known gaps).
+Measured: K and M means within +/- 0.23, pooled RMS 0.94-1.06; B's means within 0.29, pooled RMS 1.01-1.13
+(B's SE has n_b - 1 = 12 df, whose t has RMS 1.10) and its t intervals cover 0.90-0.98 per entry. The review's
+1.46 is not confirmed (this package's own generator gives Bxx 0.97 at both levels over 60 records). On the
+generator's first noise stream one Butterworth record in 60 had Byx 8.8 SE off (docs/validation.md, known gaps).
 """
 
 import numpy as np
@@ -20,8 +21,9 @@ RECORDS = 60
 
 
 @pytest.mark.parametrize("force_rms", [0.2, 1.0])
-def test_frf_k_b_m_are_calibrated_at_two_noise_levels(force_rms):
-    fits = [fit_frf(record("stochastic", seed, duration=60.0, force_rms=force_rms)) for seed in range(RECORDS)]
+@pytest.mark.parametrize("spectrum", ["stochastic", "butterworth"])
+def test_frf_k_b_m_are_calibrated_at_two_noise_levels(spectrum, force_rms):
+    fits = [fit_frf(record(spectrum, seed, duration=60.0, force_rms=force_rms)) for seed in range(RECORDS)]
     for name, truth in (("K", K), ("M", M)):
         z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
         assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (force_rms, name, z.mean(axis=0))
