@@ -105,6 +105,8 @@ def _check_range(start, end) -> None:
 def checked_format(path: Path) -> str:
     """The reader key (`READERS`) of `path`, after checking that it is a readable file of that format (not
     missing, not a device or a folder with a file's suffix, not a Git LFS pointer)."""
+    if not os.path.lexists(path):  # a missing file is missing, whatever its suffix
+        raise RecordingError(f"{path}: no such file")
     suffix = _suffix(path)
     if suffix not in READERS:
         raise RecordingError(f"{shown(path)}: unsupported recording format {suffix or '(no suffix)'!r}; "

@@ -86,10 +86,13 @@ def test_bad_phase_label(tmp_path):
 
 
 def test_wrong_suffix_and_missing_file(tmp_path):
+    (tmp_path / "x.txt").write_text("t,x\n")
     with pytest.raises(RecordingError, match="unsupported recording format '.txt'"):
         read_recording(tmp_path / "x.txt")
-    with pytest.raises(RecordingError, match="no such file"):
-        read_recording(tmp_path / "nope.csv")
+    # a missing file is missing, whatever its suffix (it was 'unsupported recording format' for a .txt or none)
+    for name in ("nope.csv", "nope.txt", "nope_dir"):
+        with pytest.raises(RecordingError, match=f"{name}: no such file"):
+            read_recording(tmp_path / name)
 
 
 def test_bad_sidecar(tmp_path, recording):
