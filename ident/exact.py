@@ -67,41 +67,15 @@ _DECAY = float(np.log(1e11))  # the bound on |phi| where the integral stops
 
 
 def ratio_tail(g: NDArray, a: NDArray, q: float) -> float:
-    """P((a^T y)^2 > q^2 sum_k g_k y_k^2) for independent standard normal y_k and g_k >= 0."""
-    g = np.clip(np.asarray(g, dtype=float), 0.0, None)
-    a2 = np.asarray(a, dtype=float) ** 2
-    d = q * q * g  # the form's diagonal part is -d
-    scale = float(max(np.max(d, initial=0.0), a2.sum()))
-    if scale == 0.0:
-        return 0.0
-    d, a2 = d / scale, a2 / scale
-    # below s0, Im phi(s) = s E[form] + O(s^3): that part of the integral is s0 E[form]. Above, |phi(s)| <=
-    # prod over all d_k but the largest of (1 + 4 s^2 d_k^2)^-1/4 (interlacing), which sets where it can stop
-    mean = a2.sum() - d.sum()
-    s0 = 1e-4 / (1.0 + abs(mean) + np.sqrt(np.sum(d * d) + a2.sum() ** 2))
-    rest = np.sort(d)[:-1]
-    powers = 10.0 ** np.arange(0, 16.01, 0.25)
-    bound = -0.25 * np.sum(np.log1p(4.0 * (rest[None, :] * powers[:, None]) ** 2), axis=1)
-    top = float(powers[np.argmax(bound < -_DECAY)] if np.any(bound < -_DECAY) else powers[-1])
-    # in tau = log s the phase turns at about sum_k x_k / (2 (1 + x_k^2)), x_k = 2 s d_k (at most k / 4): the
-    # step keeps it under 1.2 rad, which the trapezoidal rule resolves to about 1e-7 (the tests)
-    coarse = 2.0 * np.exp(np.linspace(np.log(s0), np.log(top), 64))[:, None] * d
-    rate = float(np.max(np.sum(0.5 * coarse / (1.0 + coarse * coarse), axis=1))) + 1.0
-    tau = np.arange(np.log(s0), np.log(top) + _STEP, min(_STEP, 1.2 / rate))
-    s = np.exp(tau)
-    x = 2.0 * s[:, None] * d  # m_k = 1 + i x_k
-    real = -0.25 * np.sum(np.log1p(x * x), axis=1)
-    phase = -0.5 * np.sum(np.arctan(x), axis=1)
-    r = 1.0 - 2j * s * np.sum(a2 * (1.0 - 1j * x) / (1.0 + x * x), axis=1)
-    integrand = np.exp(real + 1j * phase - 0.5 * np.log(r)).imag
-    val = 0.5 + (np.trapezoid(integrand, tau) + s0 * mean) / np.pi
-    return float(np.clip(val, 0.0, 1.0))
+    """P((a^T y)^2 > q^2 sum_k g_k y_k^2) for independent standard normal y_k and g_k >= 0 (`ratio_tails` of
+    one form)."""
+    return float(ratio_tails(np.asarray(g, dtype=float)[None], np.asarray(a, dtype=float)[None], [q])[0])
 
 
 def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     """`ratio_tail` of many forms at once: row r of g, a (r, k) (zero-padded: a zero g_k with a zero a_k adds
-    nothing) at q[r]; the same grids and the same integral, rows in one array (a call per form cost 0.26 ms,
-    nearly all of it numpy's per-call overhead)."""
+    nothing) at q[r], each on its own grid (module docstring), the rows in one array (a call per form cost
+    0.26 ms, nearly all of it numpy's per-call overhead)."""
     g = np.clip(np.atleast_2d(np.asarray(g, dtype=float)), 0.0, None)
     a2 = np.atleast_2d(np.asarray(a, dtype=float)) ** 2
     q = np.asarray(q, dtype=float).reshape(-1)
@@ -110,6 +84,8 @@ def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     empty = scale == 0.0
     scale = np.where(empty, 1.0, scale)
     d, a2 = d / scale[:, None], a2 / scale[:, None]
+    # below s0, Im phi(s) = s E[form] + O(s^3): that part of the integral is s0 E[form]. Above, |phi(s)| <=
+    # prod over all d_k but the largest of (1 + 4 s^2 d_k^2)^-1/4 (interlacing), which sets where it can stop
     mean = a2.sum(axis=1) - d.sum(axis=1)
     s0 = 1e-4 / (1.0 + np.abs(mean) + np.sqrt(np.sum(d * d, axis=1) + a2.sum(axis=1) ** 2))
     rest = np.sort(d, axis=1)[:, :-1]
@@ -118,6 +94,8 @@ def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     below = bound < -_DECAY
     top = np.where(below.any(axis=1), powers[np.argmax(below, axis=1)], powers[-1])
     lo, hi = np.log(s0), np.log(top)
+    # in tau = log s the phase turns at about sum_k x_k / (2 (1 + x_k^2)), x_k = 2 s d_k (at most k / 4): the
+    # step keeps it under 1.2 rad, which the trapezoidal rule resolves to about 1e-7 (the tests)
     coarse = 2.0 * np.exp(np.linspace(lo, hi, 64, axis=1))[:, :, None] * d[:, None, :]
     rate = np.max(np.sum(0.5 * coarse / (1.0 + coarse * coarse), axis=2), axis=1) + 1.0
     step = np.minimum(_STEP, 1.2 / rate)
@@ -126,7 +104,7 @@ def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     valid = i[None, :] < count[:, None]
     tau = lo[:, None] + i[None, :] * step[:, None]
     s = np.exp(np.where(valid, tau, lo[:, None]))
-    x = 2.0 * s[:, :, None] * d[:, None, :]
+    x = 2.0 * s[:, :, None] * d[:, None, :]  # m_k = 1 + i x_k
     real = -0.25 * np.sum(np.log1p(x * x), axis=2)
     phase = -0.5 * np.sum(np.arctan(x), axis=2)
     r = 1.0 - 2j * s * np.sum(a2[:, None, :] * (1.0 - 1j * x) / (1.0 + x * x), axis=2)

@@ -119,10 +119,10 @@ def _meat(d, omega):
 
 
 def test_the_batched_tails_and_critical_values_are_the_scalar_ones():
-    """Issue 28, item 4: `ratio_tails` (many forms, zero-padded, in one array) equals `ratio_tail` form by form
-    to 1e-14, and `critical_many` (the secant of all contrasts in lockstep) the scalar secant's critical values to
-    1e-12, on forms of 3-40 terms (the a_k taken unsquared fails it; a grid point more or less at the ends does not,
-    the integrand is below 1e-11 there)."""
+    """Issue 28, item 4: `ratio_tails` on zero-padded forms in one array equals each form evaluated alone (no
+    padding) to 1e-14, and `critical_many` (the secant of all contrasts in lockstep) the scalar secant's critical
+    values to 1e-12, on forms of 3-40 terms (the batch padded with g = 1 instead of 0 fails it; `ratio_tail`, the
+    one-form case, is checked against t's tail above, and the a_k taken unsquared fails the level test)."""
     rng = np.random.default_rng(7)
     forms = []
     for _ in range(40):
