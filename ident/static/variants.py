@@ -52,16 +52,11 @@ def fit_pd(d: NDArray, f: NDArray, sigma: NDArray) -> NDArray:
 
 
 def _tls(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
-    dof = d.shape[1]
-    c = np.column_stack([d / sd_d, -f / sd_f])
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    v = vt.T
-    x = -v[:dof, dof:] @ np.linalg.inv(v[dof:, dof:])
-    return (np.diag(1.0 / sd_d) @ x @ np.diag(sd_f)).T
+    return _tls_batch(d[None], f[None], sd_d, sd_f)[0]
 
 
 def _tls_batch(d: NDArray, f: NDArray, sd_d: NDArray, sd_f: NDArray) -> NDArray:
-    """`_tls` of a stack of resamples d (b, n, dof), f (b, n, dof): (b, dof, dof)."""
+    """Total least squares K (module docstring) of a stack of epoch sets d, f (b, n, dof): (b, dof, dof)."""
     dof = d.shape[-1]
     c = np.concatenate([d / sd_d, -f / sd_f], axis=-1)
     v = np.swapaxes(np.linalg.svd(c, full_matrices=False)[2], -1, -2)
