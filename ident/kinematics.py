@@ -57,10 +57,11 @@ def instrument_band(command: NDArray[np.float64], rate: float) -> float:
 SIGNAL_BAND_SNR = 10.0
 
 
-def signal_band(position: NDArray[np.float64], rate: float, snr: float = SIGNAL_BAND_SNR) -> float:
+def signal_band(position: NDArray[np.float64], rate: float, snr: float | tuple[float, ...] = SIGNAL_BAND_SNR
+                ) -> float | tuple[float, ...]:
     """Highest frequency (Hz) at which the measured position's spectrum (Welch, 2 s segments, summed over the
     axes) is still `snr` times the white encoder noise's (`encoder_noise_sd`); `rate` / 2 when the
-    noise is not resolved.
+    noise is not resolved. A tuple of ratios gives a tuple of bands, from one spectrum.
 
     Without a command the least-squares fits see the encoder noise in their regressors; above this band the
     measured position is noise alone, so there the fit's directions are attenuated toward zero (errors in
@@ -68,13 +69,19 @@ def signal_band(position: NDArray[np.float64], rate: float, snr: float = SIGNAL_
     """
     from scipy import signal
 
+    ratios = np.atleast_1d(np.asarray(snr, dtype=float))
     x = np.asarray(position, dtype=float)
     noise = float(np.sum(encoder_noise_sd(x) ** 2)) * 2.0 / rate  # one-sided PSD of white noise, summed over axes
     if not noise > 0:
-        return rate / 2
-    f, pxx = signal.welch(x - x.mean(axis=0), fs=rate, nperseg=min(x.shape[0], int(2 * rate)), axis=0)
-    above = np.nonzero(np.sum(pxx, axis=1) >= snr * noise)[0]
-    return float(f[above[-1]]) if above.size else rate / 2
+        bands = [rate / 2] * ratios.size
+    else:
+        f, pxx = signal.welch(x - x.mean(axis=0), fs=rate, nperseg=min(x.shape[0], int(2 * rate)), axis=0)
+        total = np.sum(pxx, axis=1)
+        bands = []
+        for ratio in ratios:
+            above = np.nonzero(total >= ratio * noise)[0]
+            bands.append(float(f[above[-1]]) if above.size else rate / 2)
+    return tuple(bands) if np.ndim(snr) else bands[0]
 
 
 _D1 = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0  # fourth-order central stencils, offsets -2..2

@@ -67,7 +67,7 @@ from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..lag import warn_if_force_lags
-from ..kinematics import _differences, instrument_band, signal_band
+from ..kinematics import SIGNAL_BAND_SNR, _differences, instrument_band, signal_band
 from ..hac import conditional_hac
 from ..text import units_of
 from .kbm import KbmFitMixin, curl_cov_of
@@ -238,7 +238,8 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
         corner = min(corner, instrument_band(recording.commanded, recording.rate))
         channels.append(recording.commanded)
     else:  # above the measured position's signal band its regressors are encoder noise alone (module docstring)
-        corner = min(corner, signal_band(recording.position, recording.rate))
+        band, clean = signal_band(recording.position, recording.rate, (SIGNAL_BAND_SNR, CLEAN_BAND_SNR))
+        corner = min(corner, band)
     sos = signal.butter(4, corner, fs=recording.rate, output="sos")
     full = signal.sosfiltfilt(sos, np.hstack(channels), axis=0)
     nd = recording.position.shape[1]
@@ -281,8 +282,8 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     # least-squares fit of -(K c + B c' + M c'') to the IRF's response to c (module docstring). c is the
     # command, or without one the measured position low-passed at its clean band
     if not use_iv:
-        clean = min(signal_band(recording.position, recording.rate, CLEAN_BAND_SNR), corner)
-        wfull = signal.sosfiltfilt(signal.butter(4, clean, fs=recording.rate, output="sos"), full[:, :nd], axis=0)
+        wfull = signal.sosfiltfilt(signal.butter(4, min(clean, corner), fs=recording.rate, output="sos"), full[:, :nd],
+                                   axis=0)
         c = wfull[::step][trim:-trim]
         c = c - c.mean(axis=0)
         c_lag = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
