@@ -261,3 +261,25 @@ def test_a_damaged_message_row_is_one_line(tmp_path, msgs, damage):
     with pytest.raises(RecordingError, match=r"bag\.db3: a message row is damaged") as err:
         read_recording(db)
     assert "\n" not in str(err.value)
+
+
+def test_a_utf16_database_is_read_row_by_row_as_rosbags_reads_it(tmp_path, msgs):
+    """SQLite's group_concat reads a UTF-16 database's blobs as text; such a file (rosbag2 writes UTF-8) is
+    read one row at a time instead, and gives the recording rosbags' reader gives, to the bit."""
+    db = write_rosbag2(msgs, tmp_path / "bag", "sqlite3") / "bag.db3"
+    utf16 = tmp_path / "utf16" / "bag.db3"
+    utf16.parent.mkdir()
+    with sqlite3.connect(db) as old_db, sqlite3.connect(utf16) as new:  # ATTACH needs one encoding: copy rows
+        new.execute("PRAGMA encoding = 'UTF-16le'")
+        for name, sql in old_db.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table'").fetchall():
+            new.execute(sql)
+            rows = old_db.execute(f"SELECT * FROM {name}").fetchall()
+            if rows:
+                new.executemany(f"INSERT INTO {name} VALUES ({', '.join('?' * len(rows[0]))})", rows)
+        for sql, in old_db.execute("SELECT sql FROM sqlite_master WHERE type = 'index' AND sql IS NOT NULL"):
+            new.execute(sql)
+    with sqlite3.connect(utf16) as conn:
+        assert conn.execute("PRAGMA encoding").fetchone()[0].upper().startswith("UTF-16")
+    new_rec, old = read_recording(utf16), _through_rosbags(db)
+    for name in ("t", "position", "force", "phase", "epoch"):
+        np.testing.assert_array_equal(getattr(new_rec, name), getattr(old, name), err_msg=name)
