@@ -169,11 +169,12 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
     dof = resid.shape[1]
     z = (null_basis.T @ resid).ravel()  # (contrast, force row)
     w = (null_basis[:, :, None] * g[:, None, :]).transpose(1, 2, 0).reshape(dof * m, n)
-    parts = [np.kron(np.eye(m), e) for e in _sym_basis(dof)] + [w @ w.T]
+    parts = np.array([np.kron(np.eye(m), e) for e in _sym_basis(dof)] + [w @ w.T])  # (k, N, N), one array:
+    # the scoring step's traces and forms are then batched products, not k^2 numpy calls (10 of a fit's 18 ms)
 
     def evaluate(theta):
         try:
-            chol = np.linalg.cholesky(sum(t * p for t, p in zip(theta, parts)))
+            chol = np.linalg.cholesky(np.tensordot(theta, parts, axes=1))
         except np.linalg.LinAlgError:
             return -np.inf, None
         half = np.linalg.solve(chol, z)
@@ -186,10 +187,10 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
             break
         inv_chol = np.linalg.inv(chol)
         vinv = inv_chol.T @ inv_chol
-        vp = [vinv @ p for p in parts]
+        vp = vinv @ parts  # (k, N, N)
         y = vinv @ z
-        f = np.array([[np.sum(a * b.T) for b in vp] for a in vp])
-        target = np.linalg.lstsq(f, np.array([y @ p @ y for p in parts]), rcond=None)[0]
+        f = np.einsum("aij,bji->ab", vp, vp)  # tr(V^-1 V_a V^-1 V_b)
+        target = np.linalg.lstsq(f, (parts @ y) @ y, rcond=None)[0]
         for halving in range(30):
             trial = _psd(theta + 0.5**halving * (target - theta), dof)
             ll_trial, chol_trial = evaluate(trial)

@@ -115,18 +115,22 @@ def _logdet(S: NDArray) -> NDArray:
 
 def _loglik(z, H, q_var, R, x0, p0):
     b, n = q_var.shape
-    x = np.broadcast_to(x0, (b, n)).copy()[:, :, None]  # (b, n, 1)
+    d = z.shape[1]
+    x = np.broadcast_to(x0, (b, n)).copy()
     P = np.broadcast_to(p0, (b, n, n)).copy()
     Q = np.zeros((b, n, n))
     Q[:, np.arange(n), np.arange(n)] = q_var
     ll = np.zeros(b)
     Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, d)
-    plane = z.shape[1] == 2
+    plane = d == 2
+    # H is shared by the b models: a product with it is one (b n, n) @ (n, d) matrix product, not b small ones
+    # (numpy's batched matmul of tiny matrices costs a BLAS call each)
     for k in range(z.shape[0]):
         P += Q
-        PH = P @ Ht[k]  # (b, n, d)
-        S = H[k] @ PH + R  # (b, d, d)
-        e = z[k][:, None] - H[k] @ x  # (b, d, 1)
+        PH = (P.reshape(b * n, n) @ Ht[k]).reshape(b, n, d)
+        HP = H[k] @ P  # not (P H')': P drifts from symmetry, and in space that moved the likelihood by 0.05
+        S = H[k] @ PH + R
+        e = (z[k] - x @ Ht[k])[:, :, None]  # (b, d, 1)
         if plane:  # the 2x2 inverse, log det and quadratic form in closed form: the generic calls cost more
             s00, s01, s10, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
             det = s00 * s11 - s01 * s10
@@ -139,14 +143,14 @@ def _loglik(z, H, q_var, R, x0, p0):
             Si = np.linalg.inv(S)
             ll -= 0.5 * (_logdet(S) + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
         G = PH @ Si  # (b, n, d)
-        x += G @ e
+        x += (G @ e)[:, :, 0]
         # Joseph form: P = (I - G H) P (I - G H)' + G R G', which stays positive definite when one
         # update shrinks P by orders of magnitude (the short form lost it at the optimum in our tests)
-        # A P A' with A = I - G H, without forming A: (A P) = P - G (H P), (A P) A' = (A P) - ((A P) H') G'
-        # (the same product, O(n^2 d) instead of O(n^3): 3.5 times fewer flops in the plane)
-        AP = P - G @ (H[k] @ P)
-        Gt = np.transpose(G, (0, 2, 1))
-        P = AP - (AP @ Ht[k]) @ Gt + G @ R @ Gt
+        # A P A' with A = I - G H, without forming A: (A P) = P - G (H P), (A P) A' = (A P) - ((A P) H') G',
+        # and the two products with G' in one: P = A P + (G R - (A P) H') G'
+        AP = P - G @ HP
+        W = G @ R - (AP.reshape(b * n, n) @ Ht[k]).reshape(b, n, d)
+        P = AP + W @ G.transpose(0, 2, 1).copy()
     return ll - 0.5 * z.shape[1] * z.shape[0] * np.log(2 * np.pi)
 
 
