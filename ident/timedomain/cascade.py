@@ -343,8 +343,10 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     fixed = design(first, profile_src)[:, :n_int] / scale[:n_int]
     ff, fy, yy = fixed.T @ fixed, fixed.T @ y, y.T @ y
 
-    def loglik(phi) -> float:
-        var = white(reflex_columns(phi, profile_src)) / scale[n_int:]
+    def loglik(phi, var=None) -> float:
+        """The profile log-likelihood at phi; `var`, when given, is phi's whitened, scaled reflex columns."""
+        if var is None:
+            var = white(reflex_columns(phi, profile_src)) / scale[n_int:]
         gram = np.block([[ff, fixed.T @ var], [var.T @ fixed, var.T @ var]])
         xty = np.vstack([fy, var.T @ y])
         try:
@@ -370,11 +372,37 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         return float(np.min((total - np.sum(proj * proj, axis=0)) / total))
 
     shapes = [(c, z_) for c in LOWPASS_CORNERS_HZ for z_ in LOWPASS_DAMPINGS] if lowpass else [()]
-    grid = np.array([[loglik((float(L),) + s_) for L in lags] for s_ in shapes]).T  # (lags, shapes): a shape's
-    # low-passed series is formed once for all lags
+    def at_lags(series: NDArray) -> NDArray:
+        """series (n, c) at samples idx - L for every grid lag L, side by side: (rows, lags x c), lag-major (for
+        whole lags `_shift` is this gather)."""
+        return series[idx[:, None] - lags[None, :]].reshape(idx.size, -1)
+
+    def shape_row(s_) -> list[float]:
+        """The profile at every lag of one shape: the lags' reflex columns gathered and whitened together (one
+        filter call on the columns side by side, column for column the same numbers as one lag's at a time)."""
+        xf_, _, _, rv_ = (xf, v, a, rv_in) if profile_src is None else profile_src
+        if lowpass:
+            series = reflex_series(rv_, s_[0], s_[1], profile_src is None)
+        else:
+            series = np.column_stack(([xf_] if keep_pos else []) + ([rv_] if keep_vel else []))
+        width = series.shape[1]
+        var = white(at_lags(series)) / np.tile(scale[n_int:], lags.size)
+        return [loglik((float(L),) + s_, var[:, i * width : (i + 1) * width]) for i, L in enumerate(lags)]
+
+    grid = np.array([shape_row(s_) for s_ in shapes]).T  # (lags, shapes)
     logliks = grid.max(axis=1)
-    best_shape = [shapes[j] for j in grid.argmax(axis=1)]
-    separable = np.array([innovation((float(L),) + s_) >= MIN_REFLEX_INNOVATION for L, s_ in zip(lags, best_shape)])
+    best = grid.argmax(axis=1)
+    best_shape = [shapes[j] for j in best]
+    share_at = np.empty(lags.size)  # `innovation` at each lag and its best shape, a shape's lags in one solve
+    for j in np.unique(best):
+        s_ = shapes[j]
+        Xr = at_lags(reflex_series(rv_in, s_[0], s_[1], True) if lowpass else xf)
+        Xr = Xr - Xr.mean(axis=0)
+        proj = np.linalg.solve(Xi_gram, Xi_s.T @ Xr)
+        total = np.sum(Xr * Xr, axis=0)
+        share = ((total - np.sum(proj * proj, axis=0)) / total).reshape(lags.size, -1).min(axis=1)
+        share_at[best == j] = share[best == j]
+    separable = share_at >= MIN_REFLEX_INNOVATION
     if not separable.any():
         raise DesignError(f"{source}: the perturbation is too slow to separate the intrinsic and reflex pathways: the "
                           f"intrinsic regressors explain more than {100 * (1 - MIN_REFLEX_INNOVATION):.0f} % of the "
