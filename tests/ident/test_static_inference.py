@@ -102,7 +102,9 @@ def test_robust_tests_and_intervals_take_the_exact_reference_under_the_fitted_wo
 def test_classical_f_test_rejects_at_about_alpha():
     """The nested F-test (classical, homoskedastic epochs) on 800 isotropic nulls."""
     sched = cal.schedule(8)
-    rej = [fit_static(cal.recording("isotropic", 8, s, sched=sched)).curl_f_test()[1] < 0.05 for s in range(800)]
+    # the F-test reads the fit's Sigma-hat and K alone, the same to the bit whichever covariance is asked (checked)
+    rej = [fit_static(cal.recording("isotropic", 8, s, sched=sched), cov="classical").curl_f_test()[1] < 0.05
+           for s in range(800)]
     assert 0.027 <= np.mean(rej) <= 0.073
 
 
