@@ -48,6 +48,16 @@ class BatchChain:
         set_("_upper_t", upper.T)
         set_("_sqrt_m", np.sqrt(self.masses))
         set_("_rot", np.einsum("bi,ij,ik->bjk", self.inertias, w, w))
+        if n == 2:  # `_dynamics2`'s constants
+            (l1, l2), (m1, m2), (i1, i2), (r1, r2) = self.lengths.T, self.masses.T, self.inertias.T, self.com.T
+            m22 = i2 + m2 * r2 * r2
+            set_("_a2", m2 * l1 * r2)
+            set_("_m_at_right_angle", np.stack([i1 + m1 * r1 * r1 + m2 * l1 * l1 + m22, m22, m22, m22], axis=1))
+            trig = np.zeros((b, 4, 6))  # (cos phi1, sin phi1, cos phi2, sin phi2) -> (J00, J01, J10, J11, x, y)
+            trig[:, 1, 0], trig[:, 3, 0], trig[:, 3, 1] = -l1, -l2, -l2
+            trig[:, 0, 2], trig[:, 2, 2], trig[:, 2, 3] = l1, l2, l2
+            trig[:, 0, 4], trig[:, 2, 4], trig[:, 1, 5], trig[:, 3, 5] = l1, l2, l1, l2
+            set_("_trig2", trig)
 
     @property
     def n_links(self) -> int:
@@ -67,6 +77,8 @@ class BatchChain:
     def dynamics(self, q: NDArray[np.float64], qd: NDArray[np.float64]):
         """(M (B, n, n), c (B, n), J (B, 2, n), endpoint (B, 2), endpoint velocity (B, 2)) at (q, qdot)."""
         b, n = q.shape
+        if n == 2:
+            return self._dynamics2(q, qd)
         phi = np.cumsum(q, axis=1)
         phid2 = np.cumsum(qd, axis=1) ** 2
         cs, sn = np.cos(phi), np.sin(phi)
@@ -84,3 +96,27 @@ class BatchChain:
         x = np.empty((b, 2))
         x[:, 0], x[:, 1] = np.sum(self.lengths * cs, 1), np.sum(self.lengths * sn, 1)
         return m, c, jac, x, (jac @ qd[:, :, None])[:, :, 0]
+
+    def _dynamics2(self, q: NDArray[np.float64], qd: NDArray[np.float64]):
+        """`dynamics` of two links in closed form, the same to 1e-15 (the simulator calls it four times a
+        Runge-Kutta step: 29 us a call for 3 chains against the general products' 57). With a = m2 l1 r2:
+        M = M(q2 = 90 deg) + a cos q2 [[2, 1], [1, 0]], c = a sin q2 (-(2 qd1 + qd2) qd2, qd1^2), and J and
+        the endpoint linear in the links' (cos, sin) of phi1 = q1, phi2 = q1 + q2."""
+        b = q.shape[0]
+        ang = np.empty((b, 3))
+        ang[:, :2] = q
+        ang[:, 2] = q[:, 0] + q[:, 1]
+        cs, sn = np.cos(ang), np.sin(ang)
+        m = (self._m_at_right_angle + (self._a2 * cs[:, 1])[:, None] * _COUPLING2).reshape(b, 2, 2)
+        as2 = self._a2 * sn[:, 1]
+        c = np.empty((b, 2))
+        c[:, 0] = -as2 * (2.0 * qd[:, 0] + qd[:, 1]) * qd[:, 1]
+        c[:, 1] = as2 * qd[:, 0] * qd[:, 0]
+        trig = np.empty((b, 1, 4))
+        trig[:, 0, 0], trig[:, 0, 1], trig[:, 0, 2], trig[:, 0, 3] = cs[:, 0], sn[:, 0], cs[:, 2], sn[:, 2]
+        out = (trig @ self._trig2)[:, 0]
+        jac = out[:, :4].reshape(b, 2, 2)
+        return m, c, jac, out[:, 4:], (jac @ qd[:, :, None])[:, :, 0]
+
+
+_COUPLING2 = np.array([2.0, 1.0, 1.0, 0.0])  # M's cos q2 terms, row-major
