@@ -76,9 +76,11 @@ class BatchChain:
 
     def dynamics(self, q: NDArray[np.float64], qd: NDArray[np.float64]):
         """(M (B, n, n), c (B, n), J (B, 2, n), endpoint (B, 2), endpoint velocity (B, 2)) at (q, qdot)."""
+        return self._dynamics2(q, qd) if q.shape[1] == 2 else self._dynamics(q, qd)
+
+    def _dynamics(self, q: NDArray[np.float64], qd: NDArray[np.float64]):
+        """`dynamics` of any number of links, from the products of the module docstring."""
         b, n = q.shape
-        if n == 2:
-            return self._dynamics2(q, qd)
         phi = np.cumsum(q, axis=1)
         phid2 = np.cumsum(qd, axis=1) ** 2
         cs, sn = np.cos(phi), np.sin(phi)

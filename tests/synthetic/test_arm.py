@@ -93,6 +93,17 @@ def test_passive_linkage_conserves_energy():
     np.testing.assert_allclose(energy(q, qd), e0, rtol=1e-8)
 
 
+def test_two_link_closed_form_is_the_general_dynamics():
+    """`BatchChain.dynamics` takes a closed form for two links (the simulator's hot path); it is the n-link
+    products' M, c, J, endpoint and endpoint velocity to rounding, for two different chains at random states."""
+    chain = BatchChain.stack([PlanarChain.two_link_arm(), PlanarChain.uniform_rods([0.3, 0.35], density=4.0)])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, qd = rng.uniform(-np.pi, np.pi, (2, 2)), 5.0 * rng.standard_normal((2, 2))
+        for fast, general in zip(chain.dynamics(q, qd), chain._dynamics(q, qd)):
+            np.testing.assert_allclose(fast, general, rtol=1e-12, atol=1e-12)
+
+
 def test_three_link_passive_energy():
     chain = BatchChain.stack([PlanarChain.uniform_rods([0.4, 0.3, 0.2])])
     q, qd = np.array([[0.2, 0.7, -0.4]]), np.array([[1.0, -2.0, 3.0]])
