@@ -33,7 +33,10 @@ not the scores' long-run covariance: the products C_z(l) are known exactly. The 
 weights (a taper would shrink the true autocovariances of coloured noise within L; a longer L costs
 little, because C_z(l) dies out with the instruments' memory). Its tests take t quantiles with the residuals' equivalent number of
 independent samples less the regressors, nu = n / (1 + 2 sum_(l=1..L) rho(l)^2) - p (Bartlett 1946's
-variance of an autocovariance), the smaller of the rows'.
+variance of an autocovariance), the smaller of the rows'. When that df is below n / 4, the residuals' spectral
+lines (sinusoids: a periodic drift) are fitted and taken out first (`without_lines`): a line's
+autocorrelation stays near +/- 1 at every lag and took the df to 1, although the variance it adds is
+known almost exactly; each line costs 2 df.
 Prewhitened HAC of the scores covered K and M 0.97-0.99 under 5 and 1 Hz coloured force noise
 (SE 1.1-1.4 times the SD; the scores oscillate in the perturbation band, and a VAR(1) misreads them).
 
@@ -51,7 +54,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE"]
+__all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE",
+           "without_lines"]
 
 #: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
 MAX_VAR_EIGENVALUE = 0.97
@@ -97,11 +101,66 @@ def newey_west_direct(x: NDArray[np.float64], e: NDArray[np.float64], lags: int 
 
 
 class HacResult(NamedTuple):
-    """The long-run covariance S of the scores, the Bartlett bandwidth b (samples) and the equivalent df."""
+    """The long-run covariance S of the scores, the Bartlett bandwidth b (samples), the equivalent df, and the
+    number of spectral lines taken out of the residuals for that df (`conditional_hac`)."""
 
     meat: NDArray[np.float64]
     bandwidth: float
     df: float
+    lines: int = 0
+
+
+#: The df of `conditional_hac` looks for spectral lines in the residuals when it is below this fraction of n
+LINE_CHECK_DF = 0.25
+#: A spectral line: a local maximum of the residuals' Hann-tapered periodogram at least `LINE_RATIO` times the
+#: median of the bins 4 to `LINE_WINDOW` away on either side (the main lobe of a sinusoid is within 2 bins). A
+#: continuous Gaussian spectrum's bin exceeds 100 times such a median with probability about exp(-69); a steep
+#: one, 80 dB a decade, changes by less than 7 times across the window at bin 100
+LINE_RATIO = 100.0
+LINE_GAP, LINE_WINDOW = 4, 12
+MAX_LINES = 8
+
+
+def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
+    """e (n, k) less the sinusoids at its spectral lines (up to `MAX_LINES`), and how many were taken out.
+
+    Each line's frequency is the one within a bin of the periodogram's peak whose cosine and sine, fitted to
+    every column by least squares, explain the most of the residuals (the peak's bin alone left a tenth of a
+    1.5 N line's amplitude); the fit is subtracted and the periodogram taken again.
+    """
+    from scipy import optimize  # loaded when a df is checked for lines
+
+    n = e.shape[0]
+    out = np.array(e, dtype=float)
+    taper = np.hanning(n)[:, None]
+    steps = np.arange(n)
+
+    def basis(bins: float) -> NDArray[np.float64]:
+        w = 2.0 * np.pi * bins / n
+        return np.column_stack([np.cos(w * steps), np.sin(w * steps)])
+
+    def unexplained(bins: float) -> float:
+        x = basis(bins)
+        return float(np.sum((out - x @ np.linalg.lstsq(x, out, rcond=None)[0]) ** 2))
+
+    for count in range(MAX_LINES):
+        power = np.abs(np.fft.rfft(out * taper, axis=0)) ** 2  # (f, k)
+        if power.shape[0] < 2 * LINE_WINDOW + 1:
+            return out, count
+        windows = np.lib.stride_tricks.sliding_window_view(power, 2 * LINE_WINDOW + 1, axis=0)  # (f', k, w)
+        side = np.concatenate([windows[..., : LINE_WINDOW - LINE_GAP + 1], windows[..., LINE_WINDOW + LINE_GAP :]], axis=-1)
+        centre = windows[..., LINE_WINDOW]
+        peak = (centre >= windows[..., LINE_WINDOW - 1]) & (centre >= windows[..., LINE_WINDOW + 1])
+        ratio = np.where(peak, centre / np.maximum(np.median(side, axis=-1), np.finfo(float).tiny), 0.0)
+        row, col = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        if not ratio[row, col] >= LINE_RATIO:
+            return out, count
+        b = row + LINE_WINDOW
+        best = optimize.minimize_scalar(unexplained, bounds=(b - 1.0, b + 1.0), method="bounded",
+                                        options={"xatol": 1e-4}).x
+        x = basis(float(best))
+        out -= x @ np.linalg.lstsq(x, out, rcond=None)[0]
+    return out, MAX_LINES
 
 
 def _bartlett_moving(g: NDArray[np.float64], width: int) -> NDArray[np.float64]:
@@ -229,7 +288,18 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
     rho2 = sum(((np.diag(g) / sd**2) ** 2 for g in gammas[1 : lags + 1]), np.zeros(k))
     meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))  # clip the (small) negative part
     df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p, 1.0))
-    return HacResult(meat=meat, bandwidth=float(lags), df=df)
+    lines = 0
+    if df < LINE_CHECK_DF * n:
+        # A sinusoid in the residuals (a periodic drift) keeps their autocorrelation near +/- 1 at every lag, and
+        # Bartlett's df, a Gaussian continuous spectrum's, falls to 1; but a line of fixed amplitude adds to the
+        # variance a term known almost exactly (the meat keeps it). The df is then that of the residuals less
+        # their lines (a narrowband random drift, wider than 2 bins, is not a line and keeps its small df).
+        clean, lines = without_lines(e)
+        if lines:  # Bartlett's sum over the same L lags, on the residuals less their lines
+            var = np.maximum(np.mean(clean * clean, axis=0), np.finfo(float).tiny)
+            rho2 = np.sum((_autocovariances(clean, lags) / var) ** 2, axis=0)
+            df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p - 2 * lines, 1.0))
+    return HacResult(meat=meat, bandwidth=float(lags), df=df, lines=lines)
 
 
 def _autocovariances(e: NDArray[np.float64], lags: int) -> NDArray[np.float64]:

@@ -436,7 +436,9 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                     cov_s = cov_s + var_se[axis] ** 2 * np.outer(d_theta, d_theta)
             kind = "conditional on the regressors, with the encoder noise's own term"
         cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
-                    f"at {rate / step:g} Hz; t with {df:.0f} df)")
+                    f"at {rate / step:g} Hz; t with {df:.0f} df"
+                    + (f", those of the residuals less {hac.lines} spectral line{'s' * (hac.lines > 1)})" if hac.lines
+                       else ")"))
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:
