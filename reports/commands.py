@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -254,6 +255,10 @@ def _cmd_report(args) -> int:
         raise UsageError("--group-by: expected a metadata key such as condition, got an empty one")
     if args.scheduler is not None and not _looks_like_address(args.scheduler):
         raise UsageError(f"--scheduler: expected a Dask scheduler address such as tcp://host:8786, got {args.scheduler!r}")
+    missing = [p for p in args.recordings if not Path(p).exists()]
+    if missing:  # refused before anything is made: a report of recordings that are not there says nothing
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise UsageError(f"{shown(missing[0])}: no such file or folder{more}")
     reader = {k: v for k, v in _reader_kwargs(args).items() if v is not None}
     parse_units(args.units)  # checked once here, not once per recording
     from protocols.formats.tf import parse_pose_frame  # scipy.spatial: only a batch checks it up front
@@ -270,8 +275,9 @@ def _cmd_report(args) -> int:
     print(f"{args.out}: {n - result.n_failed} of {n} recordings fitted, {result.n_flagged} flagged, "
           f"{result.n_failed} failed; results.csv, results.parquet, groups.csv, report.html")
     for r in result.rows:
-        if r.get("error"):
-            print(one_line(f"springlike: error: {shown(r['file'])}: {r['error']}"), file=sys.stderr)
+        if r.get("error"):  # the table's error names the class; the line says what happened
+            message = re.sub(r"^(?:Recording|Schedule|Subject|Design|Output|Springlike)Error: ", "", r["error"])
+            print(one_line(f"springlike: error: {shown(r['file'])}: {message}"), file=sys.stderr)
     if result.n_warned:
         print(f"springlike: warning: {result.n_warned} of {n} recordings had warnings; see the warnings column",
               file=sys.stderr)

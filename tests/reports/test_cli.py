@@ -132,6 +132,20 @@ def test_bad_usage_one_line_exit_2(tmp_path, monkeypatch, capsys, argv, match):
     _one_line_error(capsys, match)
 
 
+def test_report_of_a_recording_that_is_not_there_is_refused_before_anything_is_made(tmp_path, monkeypatch, capsys):
+    """One missing path among the recordings: one line naming it, exit 2, and no report folder (it used to write a
+    report of one failed row, and its line read 'RecordingError: no such file'). A file that is there but cannot be
+    read is still the batch's failed row, its line without the class's name."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.csv").write_text("not,a\nrecording\n")
+    assert main(["report", "bad.csv", "nope.csv", "nope2.csv", "--out", "rep"]) == 2
+    _one_line_error(capsys, "nope.csv: no such file or folder (and 1 more)")
+    assert not (tmp_path / "rep").exists()
+    assert main(["report", "bad.csv", "--out", "rep"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("springlike: error: bad.csv: ") and "Error:" not in err[0], err
+
+
 def test_bad_subject_json(tmp_path, capsys):
     subject = tmp_path / "s.json"
     subject.write_text(json.dumps({"type": "linear", "K": [[1, 2], [3]], "B": [[0, 0], [0, 0]]}))
