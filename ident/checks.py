@@ -6,7 +6,9 @@ nothing: a least-squares fit would still return numbers (K = 0 from a zero
 force). The noise floor of a channel is its white-noise level estimated from
 first differences, 1.4826 MAD(diff x) / sqrt(2), which slow (perturbation-band)
 content barely touches at logging rates; a channel "varies" when its standard
-deviation exceeds `MIN_EXCESS` times that floor.
+deviation exceeds `MIN_EXCESS` times that floor. A force as rough as its own first differences still
+carries a response when the position's motion explains most of it (`MIN_MOTION_SHARE`): the inertial
+force of an acceleration flat to the Nyquist frequency is such a force.
 
 The position must also move in every one of its d dimensions: along the minor
 axis of its covariance ellipse (ellipsoid in 3-D) its SD must exceed
@@ -23,7 +25,7 @@ import numpy as np
 from protocols.errors import DesignError
 from protocols.recording import Recording
 
-__all__ = ["check_excitation", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
+__all__ = ["check_excitation", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_MOTION_SHARE", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
            "SIGN_SE"]
 
 #: A channel varies when its SD exceeds this multiple of its first-difference noise floor.
@@ -52,6 +54,26 @@ def _floor(z: np.ndarray) -> np.ndarray:
     return 1.4826 * np.median(np.abs(diffs), axis=0) / np.sqrt(2.0)
 
 
+#: ... unless the position's motion explains at least this share of the force's variance: a force as rough as its
+#: first differences can still be the response, an inertial one to an acceleration flat to the Nyquist frequency
+MIN_MOTION_SHARE = 0.5
+
+
+def _motion_share(recording: Recording) -> float:
+    """The share of the force's variance that least squares on the position and its first and second differences
+    explains (pooled over the force's rows; about 3 d / n for a force of noise alone); the commanded position's,
+    when there is one (free of encoder noise, whose differences hide the rough part of the motion)."""
+    pos = recording.position if recording.commanded is None else recording.commanded
+    x = pos - pos.mean(axis=0)
+    f = (recording.force - recording.force.mean(axis=0))[1:-1]
+    design = np.column_stack([x[1:-1], x[2:] - x[:-2], x[2:] - 2.0 * x[1:-1] + x[:-2]])
+    total = float(np.sum(f * f))
+    if total == 0.0:
+        return 0.0
+    resid = f - design @ np.linalg.lstsq(design, f, rcond=None)[0]
+    return 1.0 - float(np.sum(resid * resid)) / total
+
+
 def check_excitation(recording: Recording) -> None:
     """Raise DesignError (one line, naming the file) if the force or the position carries no response."""
     src = recording.source
@@ -64,7 +86,7 @@ def check_excitation(recording: Recording) -> None:
             raise DesignError(f"{src}: the {name} {what} over the whole recording ({', '.join(f'{v:.6g}' for v in z[0])} "
                               f"{unit}); there is no response to fit")
         floor = _floor(z)
-        if np.all(sd <= MIN_EXCESS * floor):
+        if np.all(sd <= MIN_EXCESS * floor) and not (name == "force" and _motion_share(recording) >= MIN_MOTION_SHARE):
             verb = "varies" if name == "force" else "moves"
             raise DesignError(f"{src}: the {name} never {verb} beyond its own noise (SD {float(sd.max()):.3g} {unit} "
                               f"against a noise floor of {float(floor.max()):.3g} {unit}); there is no response to fit")

@@ -66,3 +66,31 @@ def test_the_noise_floor_of_a_long_record_is_the_whole_records():
     np.testing.assert_allclose(_floor(z), whole, rtol=0.01)
     short = z[:200_000]  # under the threshold: the whole record, exactly
     np.testing.assert_array_equal(_floor(short), 1.4826 * np.median(np.abs(np.diff(short, axis=0)), axis=0) / np.sqrt(2.0))
+
+
+def test_a_force_as_rough_as_its_differences_is_a_response_when_the_motion_explains_it():
+    """The inertial force of an acceleration flat to 500 Hz (displacement roll-off 1 / f^2 above 10 Hz, 2 mm RMS)
+    is as rough as its own first differences, so its noise floor (from them) is its SD; it used to be refused
+    as 'never varies beyond its own noise'. The commanded motion explains 95 % of it (a force of noise alone:
+    3e-4), and it is fitted: the dynamic fit's K within 4 SE of the truth; irf and frf do not refuse it."""
+    from ident import fit_frf, fit_irf
+    from ident.checks import MIN_MOTION_SHARE, _motion_share
+
+    rng = np.random.default_rng(1)
+    m = 20_000
+    f = np.fft.rfftfreq(m, 1e-3)
+    coef = (rng.standard_normal((f.size, 2)) + 1j * rng.standard_normal((f.size, 2))) / np.sqrt(1 + (f / 10) ** 4)[:, None]
+    coef[0] = 0.0
+    d, v, a = (np.fft.irfft(coef * (2j * np.pi * f[:, None]) ** k, m, axis=0) for k in range(3))
+    scale = 0.002 / d.std()
+    Bm, Mm = np.eye(2) * 5.0, np.eye(2)
+    force = -scale * (d @ K.T + v @ Bm.T + a @ Mm.T) + 0.2 * rng.standard_normal((m, 2))
+    rec = Recording(t=np.arange(m) * 1e-3, position=scale * d + 20e-6 * rng.standard_normal((m, 2)), force=force,
+                    commanded=scale * d, metadata={"source": "rough.csv"})
+    assert _motion_share(rec) >= MIN_MOTION_SHARE
+    noise = Recording(t=rec.t, position=rec.position, force=0.1 * rng.standard_normal((m, 2)), commanded=rec.commanded)
+    assert _motion_share(noise) < 0.01
+    fit = fit_dynamic(rec)
+    assert np.all(np.abs(fit.K - K) < 4 * fit.K_se), (fit.K, fit.K_se)
+    fit_irf(rec)
+    fit_frf(rec)
