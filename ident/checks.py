@@ -74,13 +74,22 @@ def _motion_share(recording: Recording) -> float:
     return 1.0 - float(np.sum(resid * resid)) / total
 
 
+def _covariance(z: np.ndarray) -> np.ndarray:
+    """The columns' covariance (divisor n) by matrix products: numpy's reductions down the rows of a narrow
+    array cost 24 ms for `std` on 600,000 x 2, these 8."""
+    n = z.shape[0]
+    c = z - np.ones(n) @ z / n
+    return c.T @ c / n
+
+
 def check_excitation(recording: Recording) -> None:
     """Raise DesignError (one line, naming the file) if the force or the position carries no response."""
     src = recording.source
     joint = recording.coordinates == "joint"
     for name, z, unit in (("force", recording.force, "N m" if joint else "N"),
                           ("position", recording.position, "rad" if joint else "m")):
-        sd = z.std(axis=0)
+        cov = _covariance(z)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         if not np.any(sd > 0):
             what = "is constant" if name == "force" else "never moves"
             raise DesignError(f"{src}: the {name} {what} over the whole recording ({', '.join(f'{v:.6g}' for v in z[0])} "
@@ -93,8 +102,7 @@ def check_excitation(recording: Recording) -> None:
     dof = recording.dof
     if dof == 1:
         return
-    d = recording.position - recording.position.mean(axis=0)
-    evals, evecs = np.linalg.eigh(d.T @ d / d.shape[0])
+    evals, evecs = np.linalg.eigh(cov)  # the position's, the loop's last channel
     sds = np.sqrt(np.maximum(evals, 0.0))
     minor, major = sds[0], sds[-1]
     floor = float(_floor((recording.position @ evecs[:, 0])[:, None])[0])

@@ -5,7 +5,7 @@ baseline solves the same regression, F on (1, d, d', d'') at the full 1 kHz
 (600,000 rows), with ``numpy.linalg.lstsq``, the derivatives handed to it for
 free. springlike's `fit_dynamic` does everything from the raw log: the
 zero-phase filter of position and force, the derivatives, the solve and the
-Newey-West covariance. Prints both times (best of 5) and the ratio (target <= 2).
+Newey-West covariance. Prints both times (best of 5) and the ratio (target <= 1.5, issue 28).
 
     python tests/benchmarks/bench_dynamic_fit.py [--minutes 10]
 """
@@ -47,7 +47,7 @@ def main() -> None:
     print(f"{rec.n_samples} samples ({args.minutes:g} min at 1 kHz); K = {np.round(fit.K, 1).tolist()} N/m")
     print(f"numpy.linalg.lstsq on the design ({design.shape[0]} x {design.shape[1]}, 2 right-hand sides): {t_lstsq * 1e3:8.1f} ms")
     print(f"springlike fit_dynamic (filter, derivatives, solve, HAC):                  {t_fit * 1e3:8.1f} ms")
-    print(f"ratio: {t_fit / t_lstsq:.2f} (target <= 2)")
+    print(f"ratio: {t_fit / t_lstsq:.2f} (target <= 1.5, issue 28)")
 
 
 if __name__ == "__main__":
