@@ -115,6 +115,21 @@ def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     return np.where(empty, 0.0, val)
 
 
+def _t_pdf(q: NDArray, nu: NDArray) -> NDArray:
+    """Student's t density at q for df nu (inf: the normal's)."""
+    finite = np.isfinite(nu)
+    v = np.where(finite, nu, 1.0)
+    log_t = (special.gammaln((v + 1) / 2) - special.gammaln(v / 2) - 0.5 * np.log(v * np.pi)
+             - (v + 1) / 2 * np.log1p(q * q / v))
+    return np.where(finite, np.exp(log_t), np.exp(-0.5 * q * q) / np.sqrt(2 * np.pi))
+
+
+def _t_sf(q: NDArray, nu: NDArray) -> NDArray:
+    """Student's t upper tail at q for df nu (inf: the normal's)."""
+    finite = np.isfinite(nu)
+    return np.where(finite, special.stdtr(np.where(finite, nu, 1.0), -q), special.ndtr(-q))
+
+
 def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
     """P(lead w^2 + 2 half w + const > 0) for w standard normal, elementwise over `half` and `const`."""
     disc = half * half - lead * const
@@ -245,10 +260,17 @@ class ExactReference:
             df = self._start_df[js]
             ok = np.isfinite(df) & (df > 0)
             start[ok] = -special.stdtrit(df[ok], alpha / 2.0)
-        p0, p1 = np.log(start), np.log(start) - 0.05
+        p0 = np.log(start)
         every = np.arange(len(js))
         with np.errstate(all="ignore"):
-            q0, q1 = f(every, p0), f(every, p1)
+            q0 = f(every, p0)
+            # the second point a Newton step on the starting t's own tail slope, d log sf / d log q = -q pdf / sf
+            # (the exact tail is near it, so the secant starts close: a tail evaluation fewer than from p0 - 0.05)
+            nu = np.full(len(js), np.inf) if self._start_df is None else np.where(ok, df, np.inf)
+            slope = -start * _t_pdf(start, nu) / _t_sf(start, nu)
+            p1 = np.where(np.isfinite(slope) & (slope < 0), p0 - q0 / slope, p0 - 0.05)
+            p1 = np.where(np.abs(p1 - p0) > 1e-12, p1, p0 - 0.05)
+            q1 = f(every, p1)
             swap = np.abs(q1) < np.abs(q0)
             p0, p1 = np.where(swap, p1, p0), np.where(swap, p0, p1)
             q0, q1 = np.where(swap, q1, q0), np.where(swap, q0, q1)

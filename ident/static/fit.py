@@ -311,7 +311,8 @@ class StaticFit:
             return None, (0.0, 0.0)
         if self.reference is not None and self.curl_se > 0:
             p = self.reference.sf(d * d, self.curl / self.curl_se)
-            half = self.reference.critical(d * d, alpha) * self.curl_se
+            # with the entries' critical values, found together (`critical_many`): the intervals then cost nothing
+            half = self.reference.critical_many(range(d * d + 1), alpha)[d * d] * self.curl_se
             return p, (self.curl - half, self.curl + half)
         return t_test(self.curl, self.curl_se, self.curl_df, alpha=alpha)
 
@@ -327,7 +328,7 @@ class StaticFit:
         else:
             p = float(f_sf(w_obs / 3.0, 3, max(self.df_resid, 1)))
         if self.reference is not None:
-            crit = np.array([self.reference.critical(9 + j, alpha) for j in range(3)])
+            crit = self.reference.critical_many(range(12), alpha)[9:]
         else:
             crit = t_ppf(1 - alpha / 2, np.asarray(self.curl_df, dtype=float))
         return p, np.column_stack([curl - crit * se, curl + crit * se])
