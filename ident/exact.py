@@ -115,6 +115,16 @@ def ratio_tails(g: NDArray, a: NDArray, q: NDArray) -> NDArray:
     return np.where(empty, 0.0, val)
 
 
+def _newton_second(p0: NDArray, q0: NDArray, start: NDArray, nu: NDArray) -> NDArray:
+    """The secant's second point in log q: a Newton step from p0 = log(start), where log sf - log alpha is q0, on
+    the starting t's own tail slope d log sf / d log q = -q pdf / sf (the exact tail is near that t's, so the
+    secant starts close: a tail evaluation fewer than from p0 - 0.05, which it falls back to)."""
+    with np.errstate(all="ignore"):
+        slope = -start * _t_pdf(start, nu) / _t_sf(start, nu)
+        p1 = np.where(np.isfinite(slope) & (slope < 0) & np.isfinite(q0), p0 - q0 / slope, p0 - 0.05)
+    return np.where(np.abs(p1 - p0) > 1e-12, p1, p0 - 0.05)
+
+
 def _t_pdf(q: NDArray, nu: NDArray) -> NDArray:
     """Student's t density at q for df nu (inf: the normal's)."""
     finite = np.isfinite(nu)
@@ -199,13 +209,16 @@ class ExactReference:
         target = np.log(alpha)
         f = lambda x: np.log(max(self.sf(j, np.exp(x)), 1e-300)) - target  # noqa: E731
         start = 1.2 * float(-special.ndtri(alpha / 2.0))  # the normal's upper alpha/2 point
+        nu = np.inf
         if self._start_df is not None and np.isfinite(self._start_df[j]) and self._start_df[j] > 0:
             start = float(-special.stdtrit(self._start_df[j], alpha / 2.0))
+            nu = float(self._start_df[j])
         x0 = np.log(start)
+        x1 = float(_newton_second(np.array([x0]), np.array([f(x0)]), np.array([start]), np.array([nu]))[0])
         try:
             from scipy import optimize  # loaded when an interval is inverted
 
-            sol = optimize.root_scalar(f, x0=x0, x1=x0 - 0.05, method="secant", xtol=1e-6, maxiter=30)
+            sol = optimize.root_scalar(f, x0=x0, x1=x1, method="secant", xtol=1e-6, maxiter=30)
             if sol.converged and np.isfinite(sol.root):
                 return float(np.exp(sol.root))
         except (ValueError, OverflowError, FloatingPointError):
@@ -264,12 +277,8 @@ class ExactReference:
         every = np.arange(len(js))
         with np.errstate(all="ignore"):
             q0 = f(every, p0)
-            # the second point a Newton step on the starting t's own tail slope, d log sf / d log q = -q pdf / sf
-            # (the exact tail is near it, so the secant starts close: a tail evaluation fewer than from p0 - 0.05)
             nu = np.full(len(js), np.inf) if self._start_df is None else np.where(ok, df, np.inf)
-            slope = -start * _t_pdf(start, nu) / _t_sf(start, nu)
-            p1 = np.where(np.isfinite(slope) & (slope < 0), p0 - q0 / slope, p0 - 0.05)
-            p1 = np.where(np.abs(p1 - p0) > 1e-12, p1, p0 - 0.05)
+            p1 = _newton_second(p0, q0, start, nu)
             q1 = f(every, p1)
             swap = np.abs(q1) < np.abs(q0)
             p0, p1 = np.where(swap, p1, p0), np.where(swap, p0, p1)
