@@ -126,19 +126,25 @@ def _sym_basis(dof: int) -> tuple[NDArray, ...]:
     return tuple(out)
 
 
+_PAIR_INDEX = {dof: tuple(np.array(ix) for ix in zip(*_sym_pairs(dof))) for dof in (1, 2, 3)}  # (rows, columns)
+
+
 def _sym_matrix(theta: NDArray, dof: int) -> NDArray:
+    rows, cols = _PAIR_INDEX[dof]
     m = np.zeros((dof, dof))
-    for value, (r, c) in zip(theta, _sym_pairs(dof)):
-        m[r, c] = m[c, r] = value
+    m[rows, cols] = m[cols, rows] = theta[: rows.size]
     return m
 
 
 def _psd(theta: NDArray, dof: int = 2) -> NDArray:
     """theta (Sigma's free entries, v) with Sigma's eigenvalues floored at 1e-6 of its largest and v >= 0."""
     lam, vec = np.linalg.eigh(_sym_matrix(theta, dof))
-    lam = np.clip(lam, 1e-6 * max(lam.max(), np.finfo(float).tiny), None)
+    lam = np.clip(lam, 1e-6 * max(lam[-1], np.finfo(float).tiny), None)  # eigh's eigenvalues ascend
     s = (vec * lam) @ vec.T
-    return np.array([*(s[r, c] for r, c in _sym_pairs(dof)), max(theta[-1], 0.0)])
+    out = np.empty(_PAIR_INDEX[dof][0].size + 1)
+    out[:-1] = s[_PAIR_INDEX[dof]]
+    out[-1] = max(theta[-1], 0.0)
+    return out
 
 
 def _moments(q: NDArray, gg: NDArray, obs: NDArray) -> NDArray:
@@ -172,13 +178,15 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
     parts = np.array([np.kron(np.eye(m), e) for e in _sym_basis(dof)] + [w @ w.T])  # (k, N, N), one array:
     # the scoring step's traces and forms are then batched products, not k^2 numpy calls (10 of a fit's 18 ms)
 
+    flat = parts.reshape(parts.shape[0], -1)  # V = theta @ flat, one product (np.tensordot's, without its checks)
+
     def evaluate(theta):
         try:
-            chol = np.linalg.cholesky(np.tensordot(theta, parts, axes=1))
+            chol = np.linalg.cholesky((theta @ flat).reshape(parts.shape[1:]))
         except np.linalg.LinAlgError:
             return -np.inf, None
         half = np.linalg.solve(chol, z)
-        return -np.sum(np.log(np.diag(chol))) - 0.5 * half @ half, chol
+        return -np.log(chol.diagonal()).sum() - 0.5 * half @ half, chol
 
     theta = start
     loglik, chol = evaluate(theta)
