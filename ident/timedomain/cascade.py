@@ -347,7 +347,11 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
         """The profile log-likelihood at phi; `var`, when given, is phi's whitened, scaled reflex columns."""
         if var is None:
             var = white(reflex_columns(phi, profile_src)) / scale[n_int:]
-        gram = np.block([[ff, fixed.T @ var], [var.T @ fixed, var.T @ var]])
+        gram = np.empty((n_int + var.shape[1],) * 2)  # [[ff, F'V], [V'F, V'V]] (np.block's checks cost more)
+        gram[:n_int, :n_int] = ff
+        gram[:n_int, n_int:] = fixed.T @ var
+        gram[n_int:, :n_int] = var.T @ fixed
+        gram[n_int:, n_int:] = var.T @ var
         xty = np.vstack([fy, var.T @ y])
         try:
             theta_ = np.linalg.solve(gram, xty)
