@@ -14,26 +14,29 @@ from protocols import Recording
 from tests.ident.spectra import K, M, record
 
 
-def _drifting(seed: int, amplitude: float = 1.5) -> Recording:
-    """The generator's stochastic-spectrum record with `amplitude` N of 1 Hz drift on each force row."""
-    rec = record("stochastic", seed, duration=20.0)
+def _drifting(seed: int, amplitude: float = 1.5, spectrum: str = "stochastic") -> Recording:
+    """The generator's record of one spectrum with `amplitude` N of 1 Hz drift on each force row."""
+    rec = record(spectrum, seed, duration=20.0)
     phase = np.random.default_rng([777, seed]).uniform(0.0, 2.0 * np.pi, 2)
     drift = amplitude * np.sin(2.0 * np.pi * 1.0 * rec.t[:, None] + phase)
     return Recording(t=rec.t, position=rec.position, force=rec.force + drift, commanded=rec.commanded,
                      metadata=rec.metadata)
 
 
-def test_a_periodic_drift_keeps_the_df_and_the_intervals_cover():
-    """40 records with 1.5 N of 1 Hz drift (0.2 N white noise), instrumented: every record's df at least 20 and
-    their median at least 100, K's and M's pooled z RMS within [0.85, 1.15] and the t intervals' pooled coverage
-    within [0.93, 0.99]. Measured here: df from 45, median 195, RMS 1.07, coverage 0.959; over seeds 0-99 and
-    1000-1099: df minimum 45 and 34, median 197 and 201, entries' z RMS 0.98-1.01 and 0.92-0.97, coverage 0.972
-    and 0.984. Before, the df was 1 on every record (coverage 0.993-1.0). Without the lines' handling this test
+@pytest.mark.parametrize("spectrum", ["stochastic", "butterworth"])
+def test_a_periodic_drift_keeps_the_df_and_the_intervals_cover(spectrum):
+    """40 records with 1.5 N of 1 Hz drift (0.2 N white noise), instrumented, on two spectra: every record's df at
+    least 20 and their median at least 100, K's and M's pooled z RMS within [0.85, 1.15] and the t intervals'
+    pooled coverage within [0.93, 0.99]. Over seeds 0-99 and 1000-1099, stochastic: df minimum 45 and 34, median
+    197 and 201, entries' z RMS 0.98-1.01 and 0.92-0.97, coverage 0.972 and 0.984; Butterworth: df minimum 308
+    and 329, median 936-1037, entries' z RMS 0.75-1.12 (Kxy and Mxy 0.75-0.85), coverage 0.972 and 0.975 (0.945-0.948
+    without the drift). So the intervals are a little conservative under the drift (the issue asks 0.95 +/- 0.015).
+    Before, the df was 1 on every stochastic record (coverage 0.993-1.0). Without the lines' handling this test
     fails (df 1); with the peak's bin as the line's frequency, the remnant is found as 4-8 more "lines" and the
     df is 10-18: it fails too."""
     z, inside, dfs = [], [], []
     for seed in range(40):
-        fit = fit_dynamic(_drifting(seed))
+        fit = fit_dynamic(_drifting(seed, spectrum=spectrum))
         assert "less 1 spectral line" in fit.cov_type, fit.cov_type
         zs = np.r_[((fit.K - K) / fit.K_se).ravel(), ((fit.M - M) / fit.M_se).ravel()]
         z.append(zs)
