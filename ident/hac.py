@@ -293,7 +293,8 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         # A sinusoid in the residuals (a periodic drift) keeps their autocorrelation near +/- 1 at every lag, and
         # Bartlett's df, a Gaussian continuous spectrum's, falls to 1; but a line of fixed amplitude adds to the
         # variance a term known almost exactly (the meat keeps it). The df is then that of the residuals less
-        # their lines (a narrowband random drift, wider than 2 bins, is not a line and keeps its small df).
+        # their lines. (A narrowband random drift is found as a line only in part, and its df stays too small:
+        # docs/validation.md, "The dynamic fit under 1 Hz drift".)
         clean, lines = without_lines(e)
         if lines:  # Bartlett's sum over the same L lags, on the residuals less their lines
             var = np.maximum(np.mean(clean * clean, axis=0), np.finfo(float).tiny)
