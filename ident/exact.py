@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import special
 
+from .inference import t_sf
 from .robust import _adjustments, _per_epoch, _sym_power, _weighted
 
 __all__ = ["ExactReference", "ratio_tail", "ratio_tails", "P_FLOOR"]
@@ -120,7 +121,7 @@ def _newton_second(p0: NDArray, q0: NDArray, start: NDArray, nu: NDArray) -> NDA
     the starting t's own tail slope d log sf / d log q = -q pdf / sf (the exact tail is near that t's, so the
     secant starts close: a tail evaluation fewer than from p0 - 0.05, which it falls back to)."""
     with np.errstate(all="ignore"):
-        slope = -start * _t_pdf(start, nu) / _t_sf(start, nu)
+        slope = -start * _t_pdf(start, nu) / t_sf(start, nu)
         p1 = np.where(np.isfinite(slope) & (slope < 0) & np.isfinite(q0), p0 - q0 / slope, p0 - 0.05)
     return np.where(np.abs(p1 - p0) > 1e-12, p1, p0 - 0.05)
 
@@ -132,12 +133,6 @@ def _t_pdf(q: NDArray, nu: NDArray) -> NDArray:
     log_t = (special.gammaln((v + 1) / 2) - special.gammaln(v / 2) - 0.5 * np.log(v * np.pi)
              - (v + 1) / 2 * np.log1p(q * q / v))
     return np.where(finite, np.exp(log_t), np.exp(-0.5 * q * q) / np.sqrt(2 * np.pi))
-
-
-def _t_sf(q: NDArray, nu: NDArray) -> NDArray:
-    """Student's t upper tail at q for df nu (inf: the normal's)."""
-    finite = np.isfinite(nu)
-    return np.where(finite, special.stdtr(np.where(finite, nu, 1.0), -q), special.ndtr(-q))
 
 
 def _outside_probability(lead: float, half: NDArray, const: NDArray) -> NDArray:
@@ -208,13 +203,9 @@ class ExactReference:
         # secant in (log q, log sf), nearly linear for t-like tails, from the normal quantile; brentq if it strays
         target = np.log(alpha)
         f = lambda x: np.log(max(self.sf(j, np.exp(x)), 1e-300)) - target  # noqa: E731
-        start = 1.2 * float(-special.ndtri(alpha / 2.0))  # the normal's upper alpha/2 point
-        nu = np.inf
-        if self._start_df is not None and np.isfinite(self._start_df[j]) and self._start_df[j] > 0:
-            start = float(-special.stdtrit(self._start_df[j], alpha / 2.0))
-            nu = float(self._start_df[j])
-        x0 = np.log(start)
-        x1 = float(_newton_second(np.array([x0]), np.array([f(x0)]), np.array([start]), np.array([nu]))[0])
+        start, nu = self._starts([j], alpha)
+        x0 = float(np.log(start[0]))
+        x1 = float(_newton_second(np.array([x0]), np.array([f(x0)]), start, nu)[0])
         try:
             from scipy import optimize  # loaded when an interval is inverted
 
@@ -255,6 +246,18 @@ class ExactReference:
                 self._critical_cache[(j, alpha)] = q if np.isfinite(q) else self._critical_uncached(j, alpha)
         return np.array([self._critical_cache[(j, alpha)] for j in js])
 
+    def _starts(self, js: list[int], alpha: float) -> tuple[NDArray, NDArray]:
+        """Where the secants start, and the t df of that start: t at Bell-McCaffrey's df where it is given,
+        else 1.2 times the normal's point (df inf)."""
+        start = np.full(len(js), 1.2 * float(-special.ndtri(alpha / 2.0)))
+        nu = np.full(len(js), np.inf)
+        if self._start_df is not None:
+            df = self._start_df[js]
+            ok = np.isfinite(df) & (df > 0)
+            start[ok] = -special.stdtrit(df[ok], alpha / 2.0)
+            nu[ok] = df[ok]
+        return start, nu
+
     def _critical_batch(self, js: list[int], alpha: float, xtol: float = 1e-6, maxiter: int = 30) -> NDArray:
         """The secant of `_critical_uncached` (scipy's, in lockstep over `js`); nan where it does not converge."""
         width = max(self._forms[j][0].size for j in js)
@@ -268,16 +271,11 @@ class ExactReference:
             sf = np.maximum(ratio_tails(g[rows], a[rows], np.exp(x)), P_FLOOR)
             return np.log(np.maximum(sf, 1e-300)) - target
 
-        start = np.full(len(js), 1.2 * float(-special.ndtri(alpha / 2.0)))
-        if self._start_df is not None:
-            df = self._start_df[js]
-            ok = np.isfinite(df) & (df > 0)
-            start[ok] = -special.stdtrit(df[ok], alpha / 2.0)
+        start, nu = self._starts(js, alpha)
         p0 = np.log(start)
         every = np.arange(len(js))
         with np.errstate(all="ignore"):
             q0 = f(every, p0)
-            nu = np.full(len(js), np.inf) if self._start_df is None else np.where(ok, df, np.inf)
             p1 = _newton_second(p0, q0, start, nu)
             q1 = f(every, p1)
             swap = np.abs(q1) < np.abs(q0)

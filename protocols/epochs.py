@@ -180,7 +180,6 @@ def epochs_from_labels(
         hold = holds[np.searchsorted(holds, first) : np.searchsorted(holds, last, side="right")]
         if hold.size == 0:
             raise RecordingError(f"epoch {k} (from t = {t[first]:.3f} s) has no 'hold' samples")
-        idx = (first, last)
         direction = amplitude = unit = None
         if d_all is not None:
             d = d_all[hold].mean(axis=0)
@@ -190,10 +189,10 @@ def epochs_from_labels(
         out.append(
             Epoch(
                 index=int(k),
-                onset=float(t[idx[0]]),
+                onset=float(t[first]),
                 hold_start=float(t[hold[0]]),
                 hold_end=float(t[hold[-1]]),
-                end=float(t[idx[-1]]),
+                end=float(t[last]),
                 direction_deg=direction,
                 amplitude=amplitude,
                 direction=unit,

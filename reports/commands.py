@@ -276,7 +276,7 @@ def _cmd_report(args) -> int:
           f"{result.n_failed} failed; results.csv, results.parquet, groups.csv, report.html")
     for r in result.rows:
         if r.get("error"):  # the table's error names the class; the line says what happened
-            message = re.sub(r"^(?:Recording|Schedule|Subject|Design|Output|Springlike)Error: ", "", r["error"])
+            message = re.sub(r"^\w*Error: ", "", r["error"])  # any class's (an internal error keeps its words)
             print(one_line(f"springlike: error: {shown(r['file'])}: {message}"), file=sys.stderr)
     if result.n_warned:
         print(f"springlike: warning: {result.n_warned} of {n} recordings had warnings; see the warnings column",
