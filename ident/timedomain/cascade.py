@@ -364,18 +364,23 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     Xi_s = design(first, raw=True)[:, :n_int] / scale[:n_int]
     Xi_gram = np.linalg.cholesky(Xi_s.T @ Xi_s)
 
-    def innovation(phi) -> float:
-        """The share of the first reflex regressors' variance (the delayed displacement; the low-passed velocity
-        for the low-pass reflex) that the intrinsic columns leave unexplained; the same whichever terms are
-        fitted: it is the protocol's power to separate the pathways (normal equations on the scaled, fixed
-        intrinsic columns)."""
-        Xr = _shift(reflex_series(rv_in, phi[1], phi[2], True), idx, phi[0]) if lowpass else _shift(xf, idx, phi[0])
+    def unexplained(Xr: NDArray) -> NDArray:
+        """Each column's share of variance that the intrinsic columns leave unexplained (normal equations on the
+        scaled, fixed intrinsic columns)."""
         Xr = Xr - Xr.mean(axis=0)
         proj = np.linalg.solve(Xi_gram, Xi_s.T @ Xr)  # the explained part's coordinates, ||.||^2 = explained SS
         total = np.sum(Xr * Xr, axis=0)
-        return float(np.min((total - np.sum(proj * proj, axis=0)) / total))
+        return (total - np.sum(proj * proj, axis=0)) / total
+
+    def innovation(phi) -> float:
+        """The share of the first reflex regressors' variance (the delayed displacement; the low-passed velocity
+        for the low-pass reflex) that the intrinsic columns leave unexplained; the same whichever terms are
+        fitted: it is the protocol's power to separate the pathways."""
+        Xr = _shift(reflex_series(rv_in, phi[1], phi[2], True), idx, phi[0]) if lowpass else _shift(xf, idx, phi[0])
+        return float(np.min(unexplained(Xr)))
 
     shapes = [(c, z_) for c in LOWPASS_CORNERS_HZ for z_ in LOWPASS_DAMPINGS] if lowpass else [()]
+
     def at_lags(series: NDArray) -> NDArray:
         """series (n, c) at samples idx - L for every grid lag L, side by side: (rows, lags x c), lag-major (for
         whole lags `_shift` is this gather)."""
@@ -400,11 +405,8 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     share_at = np.empty(lags.size)  # `innovation` at each lag and its best shape, a shape's lags in one solve
     for j in np.unique(best):
         s_ = shapes[j]
-        Xr = at_lags(reflex_series(rv_in, s_[0], s_[1], True) if lowpass else xf)
-        Xr = Xr - Xr.mean(axis=0)
-        proj = np.linalg.solve(Xi_gram, Xi_s.T @ Xr)
-        total = np.sum(Xr * Xr, axis=0)
-        share = ((total - np.sum(proj * proj, axis=0)) / total).reshape(lags.size, -1).min(axis=1)
+        share = unexplained(at_lags(reflex_series(rv_in, s_[0], s_[1], True) if lowpass else xf))
+        share = share.reshape(lags.size, -1).min(axis=1)
         share_at[best == j] = share[best == j]
     separable = share_at >= MIN_REFLEX_INNOVATION
     if not separable.any():
