@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE",
-           "without_lines"]
+           "without_lines", "spectral_lines", "line_basis"]
 
 #: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
 MAX_VAR_EIGENVALUE = 0.97
@@ -102,12 +102,13 @@ def newey_west_direct(x: NDArray[np.float64], e: NDArray[np.float64], lags: int 
 
 class HacResult(NamedTuple):
     """The long-run covariance S of the scores, the Bartlett bandwidth b (samples), the equivalent df, and the
-    number of spectral lines taken out of the residuals for that df (`conditional_hac`)."""
+    number of spectral lines taken out of the residuals for that df and their frequencies (`conditional_hac`)."""
 
     meat: NDArray[np.float64]
     bandwidth: float
     df: float
     lines: int = 0
+    line_bins: tuple[float, ...] = ()  # their frequencies, in bins of the n samples (cycles per n samples)
 
 
 #: The df of `conditional_hac` looks for spectral lines in the residuals when it is below this fraction of n
@@ -122,7 +123,20 @@ MAX_LINES = 8
 
 
 def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
-    """e (n, k) less the sinusoids at its spectral lines (up to `MAX_LINES`), and how many were taken out.
+    """e (n, k) less the sinusoids at its spectral lines (up to `MAX_LINES`), and how many were taken out."""
+    clean, bins = spectral_lines(e)
+    return clean, len(bins)
+
+
+def line_basis(bins, n: int) -> NDArray[np.float64]:
+    """The cosines and sines (n, 2 len(bins)) at these frequencies, in cycles per n samples."""
+    w = 2.0 * np.pi * np.asarray(bins, dtype=float) / n
+    phase = np.arange(n)[:, None] * w[None, :]
+    return np.hstack([np.cos(phase), np.sin(phase)])
+
+
+def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[float, ...]]:
+    """e (n, k) less the sinusoids at its spectral lines (up to `MAX_LINES`), and their frequencies (in bins).
 
     Each line's frequency is the one within a bin of the periodogram's peak whose cosine and sine, fitted to
     every column by least squares, explain the most of the residuals (the peak's bin alone left a tenth of a
@@ -135,6 +149,8 @@ def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
     taper = np.hanning(n)[:, None]
     steps = np.arange(n)
 
+    found: list[float] = []
+
     def basis(bins: float) -> NDArray[np.float64]:
         w = 2.0 * np.pi * bins / n
         return np.column_stack([np.cos(w * steps), np.sin(w * steps)])
@@ -143,10 +159,10 @@ def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
         x = basis(bins)
         return float(np.sum((out - x @ np.linalg.lstsq(x, out, rcond=None)[0]) ** 2))
 
-    for count in range(MAX_LINES):
+    for _ in range(MAX_LINES):
         power = np.abs(np.fft.rfft(out * taper, axis=0)) ** 2  # (f, k)
         if power.shape[0] < 2 * LINE_WINDOW + 1:
-            return out, count
+            break
         windows = np.lib.stride_tricks.sliding_window_view(power, 2 * LINE_WINDOW + 1, axis=0)  # (f', k, w)
         side = np.concatenate([windows[..., : LINE_WINDOW - LINE_GAP + 1], windows[..., LINE_WINDOW + LINE_GAP :]], axis=-1)
         centre = windows[..., LINE_WINDOW]
@@ -154,13 +170,14 @@ def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
         ratio = np.where(peak, centre / np.maximum(np.median(side, axis=-1), np.finfo(float).tiny), 0.0)
         row, col = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         if not ratio[row, col] >= LINE_RATIO:
-            return out, count
+            break
         b = row + LINE_WINDOW
         best = optimize.minimize_scalar(unexplained, bounds=(b - 1.0, b + 1.0), method="bounded",
                                         options={"xatol": 1e-4}).x
+        found.append(float(best))
         x = basis(float(best))
         out -= x @ np.linalg.lstsq(x, out, rcond=None)[0]
-    return out, MAX_LINES
+    return out, tuple(found)
 
 
 def _bartlett_moving(g: NDArray[np.float64], width: int) -> NDArray[np.float64]:
@@ -293,14 +310,16 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         # A sinusoid in the residuals (a periodic drift) keeps their autocorrelation near +/- 1 at every lag, and
         # Bartlett's df, a Gaussian continuous spectrum's, falls to 1; but a line of fixed amplitude adds to the
         # variance a term known almost exactly (the meat keeps it). The df is then that of the residuals less
-        # their lines. (A narrowband random drift is found as a line only in part, and its df stays too small:
-        # docs/validation.md, "The dynamic fit under 1 Hz drift".)
-        clean, lines = without_lines(e)
+        # their lines, whose frequencies are returned: the dynamic fit refits with them as nuisance regressors
+        # (a line's share of the error is bounded, and left in, the intervals over-covered). A narrowband
+        # random drift is found as lines only in part: docs/validation.md, "The dynamic fit under 1 Hz drift".
+        clean, bins = spectral_lines(e)
+        lines = len(bins)
         if lines:  # Bartlett's sum over the same L lags, on the residuals less their lines
             var = np.maximum(np.mean(clean * clean, axis=0), np.finfo(float).tiny)
             rho2 = np.sum((_autocovariances(clean, lags) / var) ** 2, axis=0)
             df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p - 2 * lines, 1.0))
-    return HacResult(meat=meat, bandwidth=float(lags), df=df, lines=lines)
+    return HacResult(meat=meat, bandwidth=float(lags), df=df, lines=lines, line_bins=bins if lines else ())
 
 
 def _autocovariances(e: NDArray[np.float64], lags: int) -> NDArray[np.float64]:

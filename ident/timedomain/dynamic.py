@@ -56,7 +56,7 @@ from protocols.recording import AXES, Recording
 
 from ..lag import shift_force, warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
-from ..hac import _bartlett_moving, conditional_hac
+from ..hac import _bartlett_moving, conditional_hac, line_basis
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
 from ..inference import curl_covariance, curl_test, fit_json
@@ -122,6 +122,9 @@ class DynamicFit:
         Filter corner (Hz) and the force-position delay used (s).
     n_samples : int
         Samples in the regression (after trimming and thinning).
+    drift_lines_hz : tuple of float
+        Frequencies of the spectral lines found in the residuals (a periodic force drift), fitted as
+        nuisance cosines and sines; empty when there were none.
     """
 
     params: NDArray[np.float64]
@@ -139,6 +142,7 @@ class DynamicFit:
     df: float = float("inf")  # degrees of freedom of the t tests and intervals
     instrument: str = "none"  # 'command' (IV) or 'none'
     encoder_noise_m: tuple[float, ...] | None = None  # estimated and corrected for (instrument 'none')
+    drift_lines_hz: tuple[float, ...] = ()  # spectral lines of the residuals fitted as nuisance (periodic drift)
 
     method = "dynamic"
 
@@ -256,6 +260,7 @@ class DynamicFit:
             "B_se": self.B_se.tolist(), "M_se": self.M_se.tolist(), "cov_type": self.cov_type,
             **({"curl_df": self.df} if self.dof > 1 else {"df": self.df}), "instrument": self.instrument,
             "encoder_noise_m": None if self.encoder_noise_m is None else list(self.encoder_noise_m),
+            "drift_lines_hz": list(self.drift_lines_hz),
             "variant": self.variant, "cutoff_hz": self.cutoff, "delay_s": self.delay, "n_samples": self.n_samples,
         }
 
@@ -361,6 +366,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
                              f"thinning to {rate / step:g} Hz; the dynamic fit needs at least {MIN_SAMPLES} "
                              f"(about {need:.1f} s at a {cutoff:g} Hz cutoff)")
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
+    force = y  # y loses a drift's lines below; the residuals keep them
+    drift_hz: tuple[float, ...] = ()
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
     d = x.shape[1]
@@ -421,6 +428,24 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         # without it, on the measured kinematics, which share the encoder noise with the residuals: then its
         # fourth-moment term and the estimated noise level's uncertainty are added
         hac = conditional_hac(inst, resid_s)
+        if hac.lines:
+            # a periodic drift left lines in the residuals: they are fitted as nuisance regressors (in the
+            # instruments too), by partialling their cosines and sines out of every column (Frisch-Waugh-Lovell:
+            # the same K, B, M and sandwich as the longer regression). Left in, a line's error is bounded and
+            # the intervals over-covered (0.97-0.98, docs/validation.md)
+            drift_hz = tuple(b * rate / step / idx.size for b in hac.line_bins)
+            nb = line_basis(hac.line_bins, idx.size)
+            xs, y, inst = _partialled(nb, xs, y, inst if use_iv else None)
+            inst = inst if use_iv else xs
+            gram = xs.T @ xs
+            cross = inst.T @ xs if use_iv else gram - correction
+            theta_s = np.linalg.solve(cross, inst.T @ y)
+            resid_s = y - xs @ theta_s
+            inv_cross = np.linalg.inv(cross)
+            bread = np.kron(np.eye(d), inv_cross)
+            lines = hac.lines
+            hac = conditional_hac(inst, resid_s)
+            hac = hac._replace(df=max(hac.df - 2.0 * lines, 1.0), lines=lines)
         df = hac.df
         if use_iv:
             cov_s = bread @ hac.meat @ bread.T
@@ -437,8 +462,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             kind = "conditional on the regressors, with the encoder noise's own term"
         cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
                     f"at {rate / step:g} Hz; t with {df:.0f} df"
-                    + (f", those of the residuals less {hac.lines} spectral line{'s' * (hac.lines > 1)})" if hac.lines
-                       else ")"))
+                    + (f"; {hac.lines} spectral line{'s' * (hac.lines > 1)} of drift in the force, at "
+                       f"{', '.join(f'{h:.3g}' for h in drift_hz)} Hz, fitted as nuisance)" if hac.lines else ")"))
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:
@@ -463,16 +488,23 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     unscale = np.kron(np.eye(d), np.diag(1.0 / scale))
     cov = unscale @ cov_s @ unscale
     # the intercept was fitted at the mean position; report F0 there (the model's d is x - mean x)
-    resid = y - cols @ theta
+    resid = force - cols @ theta
     n_epochs = len(recording.epochs) if recording.phase is not None else 0
     fit = DynamicFit(params=theta, cov=cov, residuals=resid, variant=variant, cov_type=cov_type, cutoff=float(cutoff),
                       delay=lag / rate, n_samples=int(idx.size), condition_number=cond, source=recording.source,
                       metadata=dict(recording.metadata), n_epochs=n_epochs, df=df,
                       instrument="command" if use_iv else "none",
-                      encoder_noise_m=None if noise_sd is None else tuple(float(v) for v in noise_sd))
+                      encoder_noise_m=None if noise_sd is None else tuple(float(v) for v in noise_sd),
+                      drift_lines_hz=drift_hz)
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, recording.source)
     warn_if_force_lags(recording, cutoff=cutoff, method="dynamic", delay=lag / rate)
     return fit
+
+
+def _partialled(basis, *columns):
+    """Each array of `columns` (None passes through) less its least-squares fit on `basis`."""
+    q, _ = np.linalg.qr(basis)
+    return tuple(None if c is None else c - q @ (q.T @ c) for c in columns)
 
 
 def _constrained(gram, xty, scale, symmetric_mass):

@@ -1,8 +1,11 @@
 """Issue 30, item 3: the dynamic fit under a periodic force drift. Its SEs held, but the df of its t intervals,
 Bartlett's n / (1 + 2 sum rho^2) - p over the residuals' autocorrelations, fell to 1 on every record (a
 sinusoid's autocorrelation stays near +/- 1 over the hundreds of lags the HAC then takes), so the intervals
-were +/- 12.7 SE. The df is now that of the residuals less their spectral lines (`ident.hac.without_lines`).
-The records are the independent generator's (tests/ident/spectra.py)."""
+were +/- 12.7 SE. Taking the residuals' spectral lines out for the df only (`ident.hac.without_lines`) left the
+intervals conservative (0.972-0.984): a line's share of the error is bounded, the t ratio lighter-tailed than
+normal. The lines are now fitted as nuisance cosines and sines (`DynamicFit.drift_lines_hz`). The records are
+the independent generator's (tests/ident/spectra.py).
+"""
 
 import numpy as np
 import pytest
@@ -24,34 +27,43 @@ def _drifting(seed: int, amplitude: float = 1.5, spectrum: str = "stochastic") -
 
 
 @pytest.mark.parametrize("spectrum", ["stochastic", "butterworth"])
-def test_a_periodic_drift_keeps_the_df_and_the_intervals_cover(spectrum):
-    """40 records with 1.5 N of 1 Hz drift (0.2 N white noise), instrumented, on two spectra: every record's df at
-    least 20 and their median at least 100, K's and M's pooled z RMS within [0.85, 1.15] and the t intervals'
-    pooled coverage within [0.93, 0.99]. Over seeds 0-99 and 1000-1099, stochastic: df minimum 45 and 34, median
-    197 and 201, entries' z RMS 0.98-1.01 and 0.92-0.97, coverage 0.972 and 0.984; Butterworth: df minimum 308
-    and 329, median 936-1037, entries' z RMS 0.75-1.12 (Kxy and Mxy 0.75-0.85), coverage 0.972 and 0.975 (0.945-0.948
-    without the drift). So the intervals are a little conservative under the drift (the issue asks 0.95 +/- 0.015).
-    Before, the df was 1 on every stochastic record (coverage 0.993-1.0). Without the lines' handling this test
-    fails (df 1); with the peak's bin as the line's frequency, the remnant is found as 4-8 more "lines" and the
-    df is 10-18: it fails too."""
+def test_a_periodic_drift_is_fitted_and_the_intervals_cover(spectrum):
+    """100 records with 1.5 N of 1 Hz drift (0.2 N white noise), instrumented, on two spectra: the drift is found
+    at 1 Hz on every record, every df is at least 100, K's and M's pooled z RMS is within [0.9, 1.1] and the t
+    intervals' pooled coverage within the issue's 0.95 +/- 0.015. Measured: 0.950 (stochastic) and 0.944
+    (Butterworth), 0.955 and 0.949 on seeds 1000-1099; the df 268-311 at the least. With the lines taken out for
+    the df only, the coverage was 0.972-0.984 (df 34-45 at the least) and this test fails; with no line handling
+    the df was 1. (40 records cannot tell the two apart: 0.931 and 0.953 against 0.959 and 0.966.)"""
     z, inside, dfs = [], [], []
-    for seed in range(40):
+    for seed in range(100):
         fit = fit_dynamic(_drifting(seed, spectrum=spectrum))
-        assert "less 1 spectral line" in fit.cov_type, fit.cov_type
+        assert len(fit.drift_lines_hz) == 1 and abs(fit.drift_lines_hz[0] - 1.0) < 0.01, fit.drift_lines_hz
+        assert "1 spectral line of drift in the force, at 1 Hz, fitted as nuisance" in fit.cov_type, fit.cov_type
         zs = np.r_[((fit.K - K) / fit.K_se).ravel(), ((fit.M - M) / fit.M_se).ravel()]
         z.append(zs)
         inside.append(np.abs(zs) <= stats.t.ppf(0.975, fit.df))
         dfs.append(fit.df)
-    assert min(dfs) >= 20 and np.median(dfs) >= 100, (min(dfs), np.median(dfs))
+    assert min(dfs) >= 100, min(dfs)
     rms = np.sqrt(np.mean(np.square(z)))
-    assert 0.85 <= rms <= 1.15, rms
-    assert 0.93 <= np.mean(inside) <= 0.99, np.mean(inside)
+    assert 0.9 <= rms <= 1.1, rms
+    assert 0.935 <= np.mean(inside) <= 0.965, np.mean(inside)
+
+
+def test_the_drift_costs_little_precision():
+    """Fitted as nuisance, 1.5 N of 1 Hz drift leaves the SEs of K and M within 15 % of the same records' without
+    it (12 records; measured median ratio 1.02-1.04 per entry). Left in the residuals, it made them 35-66 times
+    larger."""
+    ratios = []
+    for seed in range(12):
+        with_drift, without = fit_dynamic(_drifting(seed)), fit_dynamic(record("stochastic", seed, duration=20.0))
+        ratios.append(np.r_[(with_drift.K_se / without.K_se).ravel(), (with_drift.M_se / without.M_se).ravel()])
+    assert np.all(np.median(ratios, axis=0) <= 1.15), np.median(ratios, axis=0)
 
 
 def test_without_the_drift_the_df_is_unchanged():
     """No line, no change: the df is Bartlett's on the residuals themselves (no line is looked for above n / 4)."""
     fit = fit_dynamic(record("stochastic", 3, duration=20.0))
-    assert "spectral line" not in fit.cov_type and fit.df > 500
+    assert "spectral line" not in fit.cov_type and fit.drift_lines_hz == () and fit.df > 500
 
 
 def test_lines_are_found_and_continuous_spectra_are_not_lines():
@@ -75,4 +87,5 @@ def test_lines_are_found_and_continuous_spectra_are_not_lines():
 @pytest.mark.parametrize("amplitude", [0.5, 3.0])
 def test_the_line_is_found_at_other_amplitudes(amplitude):
     fit = fit_dynamic(_drifting(7, amplitude))
-    assert "less 1 spectral line" in fit.cov_type and fit.df >= 20, (fit.cov_type, fit.df)
+    assert len(fit.drift_lines_hz) == 1 and abs(fit.drift_lines_hz[0] - 1.0) < 0.01 and fit.df >= 100, \
+        (fit.cov_type, fit.df)
