@@ -34,23 +34,31 @@ r = sqrt(Var^ F_(1 - alpha)(2, 2 (n_d - q))); `impedance_lo` / `_hi` are
 between force and command (an approximation; the instrument's efficiency
 enters through it).
 
-Parametric fit: each element Z_ik = K_ik + jw B_ik - w^2 M_ik over the band
-(`band`, Hz) by weighted least squares on the real and imaginary parts
-(weights 2 / Var), on every third frequency of the band (n_b bins), where
-Hann-windowed bins are practically uncorrelated (correlation 2/3 at one bin,
-1/6 at two, 0 at three). K and M come from the real parts and B from the
-imaginary ones. The errors are not the circular ones the bands assume: on the
-diagonal the real parts carry 1.1-1.2 and the imaginary parts 0.6 of Var/2
-(measured over 30-40 records, with force or with encoder noise alone; the
-window's leakage, random with the input spectrum's local slope, is in phase
-with -w^2 M there). K's and M's covariance is (X^T W X)^-1, with the bands'
-df (`param_df`, the curl test's); B's is scaled by the imaginary parts'
-weighted residual variance, s^2 = sum w r^2 / (n_b - 1), with n_b - 1 df
-(`B_df`): with Var alone the diagonal B's SEs were 1.4-1.6 times its
-errors' SD. (Scaling the real parts too gave K's diagonal an RMS standardised
-error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let the direct closed-loop
-fit's misfit hide its bias in its own SE.) The elements are fitted one at a
-time, so Cov(vec K) is taken diagonal (K_se^2): across rows that is exact for
+Parametric fit over the band (`band`, Hz), on every third frequency (n_b bins),
+where Hann-windowed bins are practically uncorrelated (correlation 2/3 at one
+bin, 1/6 at two, 0 at three). The window's leakage is modelled exactly: within a
+segment F = -(K d + B v + M a), and for a window w vanishing at its ends,
+integration by parts gives V_w = jw D_w - D_w' and A_w = (jw)^2 D_w - 2 jw D_w' +
+D_w'' (D_w' the displacement's segment under the window's time derivative), so
+the raw estimate is Z^ = Z - (B + 2 jw M) P1^T + M P2^T with P_k = G_rd^-1 G_rd(k),
+G_rd(k) the reference against the displacement under the k-th derivative of the
+window. That is linear in K, B, M; each force row's 3d parameters are fitted to
+its d elements by weighted least squares on the real and imaginary parts
+(weights 2 / Var). Without noise the fit is exact (to 1e-6; the first-order
+smoothing correction it replaces left 0.1-0.9 %, and more for a rough input
+spectrum: on one Butterworth record Byx was 0.16 N s/m off without noise, and 8.8
+SE off at 1 N). Var for the fit is then the fitted model's own residual force
+power, leakage terms included (twice; the nonparametric Z^'s residual holds the
+leakage and made the SEs 1.15-30 times larger than they need be: 20 times for K
+at 0.02 N, 2.6 times at 0.2 N). K's and M's covariance is the fit's
+(X^T W X)^-1, with the bands' df (`param_df`, the curl test's); B's is scaled by
+the imaginary parts' weighted residual variance, s^2 = sum w r^2 / (n_b - 1),
+with n_b - 1 df (`B_df`), which the diagonal B's non-circular errors needed
+(with Var alone its SEs were 1.2-1.3 times its errors' SD on stochastic(), and
+1.4-1.6 before the exact leakage terms). (Scaling the real parts too gave K's
+diagonal an RMS standardised error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let
+the direct closed-loop fit's misfit hide its bias in its own SE.) The rows are fitted one at a
+time and each entry's SE is its own, so Cov(vec K) is taken diagonal (K_se^2): across rows that is exact for
 force noise independent between axes; within a row it leaves out the
 correlation that [G_dd^-1]_kl gives the estimates, near zero for inputs
 independent between axes. Each of the curl's entries pairs two rows (Kyx - Kxy;
@@ -79,19 +87,11 @@ from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
 from .kbm import KbmFitMixin, curl_cov_of
 
-__all__ = ["FrfFit", "fit_frf", "welch_dof", "window_moment", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
+__all__ = ["FrfFit", "fit_frf", "welch_dof", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
 
 FRF_INSTRUMENTS = ("auto", "command", "none")
 #: 'lines': a multisine's excited lines (`ident.frequency.lines`); 'welch': averaged segments; 'auto': lines for a multisine.
 FRF_SPECTRA = ("auto", "welch", "lines")
-
-
-def window_moment(window: NDArray, fs: float) -> float:
-    """Second moment (Hz^2) of the spectral window |W(f)|^2 of a segment window: int f^2 |W|^2 / int |W|^2."""
-    pad = 64 * window.size
-    spec = np.abs(np.fft.fft(window, pad)) ** 2
-    f = np.fft.fftfreq(pad, 1.0 / fs)
-    return float(np.sum(f**2 * spec) / np.sum(spec))
 
 
 def welch_dof(window: NDArray, step: int, n_segments: int) -> float:
@@ -214,12 +214,17 @@ class FrfFit(KbmFitMixin):
 _SEGMENT_BLOCK = 32
 
 
-def _cross_spectra(x, fs: float, nperseg: int, noverlap: int, window: str):
+def _cross_spectra(x, fs: float, nperseg: int, noverlap: int, window: str, detrend: str = "constant",
+                   moments: slice | None = None):
     """Every cross-spectrum of the columns of x (n, c), or of a list of (n, c_k) arrays taken side by side (no
     copy of them all is made): (frequencies, G (n_f, c, c)), G[f, j, i] = scipy.signal.csd(x_j, x_i)'s
-    one-sided density (Welch: linear detrending, the window, mean over segments). Each channel's segments are
-    transformed once, a block of segments at a time, where a csd call per pair transforms both of its channels
-    again."""
+    one-sided density (Welch: each segment detrended as `detrend` says, the window, mean over segments). Each
+    channel's segments are transformed once, a block of segments at a time, where a csd call per pair transforms
+    both of its channels again.
+
+    `moments`: the columns whose segments are also transformed under the window's first and second time
+    derivatives w', w'' (1/s, 1/s^2), appended as further channels: G is then (n_f, c + 2 m, c + 2 m), the
+    channels x under w, then those m under w', then under w'' (`fit_frf`'s leakage terms)."""
     parts = [np.asarray(a) for a in (x if isinstance(x, (list, tuple)) else [x])]
     parts = [a[:, None] if a.ndim == 1 else a for a in parts]
     c = sum(a.shape[1] for a in parts)
@@ -232,11 +237,20 @@ def _cross_spectra(x, fs: float, nperseg: int, noverlap: int, window: str):
     if nperseg % 2 == 0:
         weight[-1] = 1.0
     scale = weight / (fs * np.sum(win**2) * n_seg)
+    if moments is not None:
+        # the periodic window's derivatives, exact for a trigonometric polynomial such as the Hann window
+        omega = 2j * np.pi * np.fft.rfftfreq(nperseg, 1.0 / fs)
+        w1, w2 = (np.fft.irfft(omega**k * np.fft.rfft(win), nperseg) for k in (1, 2))
+        c += 2 * len(range(c)[moments])
     total = np.zeros((weight.size, c, c), dtype=complex)
     for lo in range(0, n_seg, _SEGMENT_BLOCK):
-        block = np.concatenate([v[lo:lo + _SEGMENT_BLOCK] for v in views], axis=1)
-        spec = np.fft.rfft(signal.detrend(block, type="linear", axis=-1) * win, axis=-1)
-        total += np.einsum("sjf,sif->fji", spec.conj(), spec)
+        block = signal.detrend(np.concatenate([v[lo:lo + _SEGMENT_BLOCK] for v in views], axis=1), type=detrend,
+                               axis=-1)
+        spec = np.fft.rfft(block * win, axis=-1)
+        if moments is not None:
+            spec = np.concatenate([spec] + [np.fft.rfft(block[:, moments] * wk, axis=-1) for wk in (w1, w2)], axis=1)
+        per_f = np.ascontiguousarray(spec.transpose(2, 0, 1))  # (f, s, c): a product per bin, 3.5x einsum's speed
+        total += np.matmul(per_f.conj().transpose(0, 2, 1), per_f)
     return np.fft.rfftfreq(nperseg, 1.0 / fs), total * scale[:, None, None]
 
 
@@ -299,13 +313,23 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     channels = [recording.position, recording.force] + ([recording.commanded] if use == "command" else [])
     d = recording.position.shape[1]
     pos, frc, cmd = slice(0, d), slice(d, 2 * d), slice(2 * d, 3 * d)
-    freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window)  # displacement, force, command: d each
+    win = signal.get_window(window, nperseg)
+    if not abs(win[0]) <= 1e-9 * np.max(np.abs(win)):
+        raise DesignError(f"invalid value for the 'window' parameter: the frf's leakage terms need a window that "
+                          f"vanishes at its ends (hann, blackman, tukey), but {window!r} does not")
+    # displacement, force, command: d each; G1, G2 the reference channels against the displacement's segments
+    # under the window's derivatives
+    freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window, moments=pos)
+    c = len(channels) * d
+    dw1, dw2 = slice(c, c + d), slice(c + d, c + 2 * d)
     G_dd, G_df, G_ff = G[:, pos, pos], G[:, pos, frc], G[:, frc, frc]
     keep = freqs > 0
+    ref_rows = cmd if use == "command" else pos
+    G1, G2 = G[keep, ref_rows, dw1], G[keep, ref_rows, dw2]
     freqs, G_dd, G_df, G_ff = freqs[keep], G_dd[keep], G_df[keep], G_ff[keep]
     step = nperseg - noverlap
     n_seg = 1 + (n - nperseg) // step
-    n_d = welch_dof(signal.get_window(window, nperseg), step, n_seg)
+    n_d = welch_dof(win, step, n_seg)
     if use == "command":
         G_rd, G_rf, G_rr = G[keep, cmd, pos], G[keep, cmd, frc], G[keep, cmd, cmd]
         Zt = -np.linalg.solve(G_rd, G_rf)
@@ -335,32 +359,61 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     in_band = np.flatnonzero((freqs >= lo_hz) & (freqs <= hi_hz))[::3]
     if in_band.size < 3:
         raise DesignError(f"the band {lo_hz:g}-{hi_hz:g} Hz holds {in_band.size} independent bins; at least 3 are needed")
-    # the spectral window (second moment m2, Hz^2) smooths Z: to first order the estimate at f is
-    # Z + m2 (Z''/2 + Z' rho), rho = d ln G_in / df the input spectrum's log-slope; for Z = K + jwB - w^2 M
-    # that is still linear in K, B, M, so the smoothed model is fitted (unmodelled, the -(2 pi)^2 m2 M and
-    # the roll-off terms biased K by -2 SE and M by -1 SE at 60 s with 4 s Hann segments)
-    m2 = window_moment(signal.get_window(window, nperseg), fs)
-    g_in = np.log(np.maximum(np.einsum("fkk->f", ref).real, 1e-300))
-    rho = np.convolve(np.gradient(g_in, freqs), np.ones(5) / 5, mode="same")[in_band]
+    # Leakage, exactly: within a segment F = -(K d + B v + M a), and for a window vanishing at its ends the
+    # windowed transforms obey V_w = jw D_w - D_w' and A_w = (jw)^2 D_w - 2 jw D_w' + D_w'' (by parts), so
+    # Z^ = Z - (B + 2 jw M) P1^T + M P2^T with P_k = G_rd^-1 G_rd(k), G_rd(k) the reference against the
+    # displacement under the window's k-th derivative. The mean of each segment is removed (a line would
+    # break the identity); below 2 bins the mean's own leakage is left. Each force row's 3d parameters are fitted
+    # jointly to its d elements on the real and imaginary parts (weights 2 / Var)
+    solve_ref = G_rd if use == "command" else G_dd
+    P1 = np.linalg.solve(solve_ref[in_band], G1[in_band])  # (n_b, d, d): [k, l]
+    P2 = np.linalg.solve(solve_ref[in_band], G2[in_band])
     f_b = freqs[in_band]
-    two_pi = 2 * np.pi
-    X = np.zeros((2 * f_b.size, 3))
-    X[: f_b.size, 0] = 1.0
-    X[f_b.size :, 1] = two_pi * f_b + two_pi * m2 * rho
-    X[: f_b.size, 2] = -(two_pi**2) * (f_b**2 + m2 + 2 * m2 * f_b * rho)
-    est = np.zeros((3, d, d))
-    cov = np.zeros((3, 3, d, d))
-    for i in range(d):
-        for k in range(d):
-            y = np.concatenate([Z[in_band, i, k].real, Z[in_band, i, k].imag])
-            wt = np.tile(2.0 / np.maximum(var[in_band, i, k], 1e-300), 2)
+    jw = (2j * np.pi * f_b)[:, None, None]
+    eye = np.eye(d)[None]
+    # regressors of Z^_ik on (K_il, B_il, M_il) over l: (n_b, k, l) each
+    reg = [np.broadcast_to(eye, P1.shape).astype(complex), jw * eye - P1, jw**2 * eye - 2 * jw * P1 + P2]
+    design = np.concatenate(reg, axis=2)  # (n_b, k, 3d): columns K_i., B_i., M_i.
+    X = np.concatenate([design.real, design.imag], axis=0).reshape(-1, 3 * d)  # rows (part, f, k)
+    imag_rows = np.zeros((2, f_b.size, d), dtype=bool)
+    imag_rows[1] = True
+    imag_rows = imag_rows.reshape(-1)
+    ext = G[keep][in_band]  # (n_b, c + 2d, c + 2d)
+
+    def fitted(var_b):
+        est = np.zeros((3, d, d))
+        cov = np.zeros((3, 3, d, d))
+        for i in range(d):
+            zi = Z[in_band, i, :]  # (n_b, k)
+            y = np.concatenate([zi.real, zi.imag], axis=0).reshape(-1)
+            wt = np.tile(2.0 / np.maximum(var_b[:, i, :], 1e-300), (2, 1)).reshape(-1)
             xtw = X.T * wt
-            c = np.linalg.inv(xtw @ X)
-            est[:, i, k] = c @ (xtw @ y)
-            # B (the imaginary parts alone): its variance scaled by the parts' weighted residual variance
-            r_im = (wt * (y - X @ est[:, i, k]) ** 2)[f_b.size :]
-            scale = np.array([1.0, np.sqrt(r_im.sum() / (f_b.size - 1)), 1.0])
-            cov[:, :, i, k] = c * np.outer(scale, scale)
+            inv = np.linalg.inv(xtw @ X)
+            theta = inv @ (xtw @ y)
+            est[:, i, :] = theta.reshape(3, d)
+            r2 = wt * (y - X @ theta) ** 2
+            for k in range(d):
+                # B (the imaginary parts alone): its variance scaled by element (i, k)'s imaginary parts'
+                # weighted residual variance
+                mine = imag_rows & (np.arange(y.size) % d == k)
+                scale = np.array([1.0, np.sqrt(r2[mine].sum() / (f_b.size - 1)), 1.0])
+                sub = np.ix_([k, d + k, 2 * d + k], [k, d + k, 2 * d + k])
+                cov[:, :, i, k] = inv[sub] * np.outer(scale, scale)
+        return est, cov
+
+    # The residual force power that sets the weights and SEs is first the nonparametric estimate's, which
+    # holds the leakage the identity models; then the fitted model's own, leakage terms included: the
+    # segments' F_i + sum_k [Z_ik D_k - (B_ik + 2 jw M_ik) D'_k + M_ik D''_k] (twice)
+    est, cov = fitted(var[in_band])
+    for _ in range(2):
+        Kf, Bf, Mf = est
+        u = np.zeros((f_b.size, d, c + 2 * d), dtype=complex)
+        u[:, :, frc] = np.eye(d)
+        u[:, :, pos] = Kf + jw * Bf + jw**2 * Mf
+        u[:, :, dw1] = -(Bf + 2 * jw * Mf)
+        u[:, :, dw2] = Mf
+        power_b = np.maximum(np.einsum("fij,fjl,fil->fi", u.conj(), ext, u).real, 0.0)
+        est, cov = fitted(power_b[:, :, None] * np.einsum("fkk->fk", gain[in_band])[:, None, :] / (n_d - q))
     K, B, M = est
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
     curl_cov = curl_cov_of(np.diag(cov[0, 0].reshape(-1)))  # elements fitted one at a time (module docstring)

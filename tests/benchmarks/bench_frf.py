@@ -1,7 +1,7 @@
 """The frequency response of a 10-minute 1 kHz recording: `fit_frf` against a hand-written csd loop.
 
 Baseline: `scipy.signal.csd` called once per input-output pair (the four of displacement x, y against force
-x, y; 4 s Hann segments, 50 % overlap, linear detrending), which is the least any 2x2 Welch estimate needs.
+x, y; 4 s Hann segments, 50 % overlap, mean removed), which is the least any 2x2 Welch estimate needs.
 `fit_frf` does everything from the recording: the displacement, force and command spectra (the command as
 instrument), coherence, bands and the parametric K, B, M fit. Printed: the best of 5 times, their ratio
 (target <= 1.5x) and each one's peak traced memory (tracemalloc) against the recording's arrays.
@@ -48,7 +48,7 @@ def main() -> None:
     def baseline():
         d = rec.position - rec.position.mean(axis=0)
         return [signal.csd(d[:, k], rec.force[:, i], fs=rec.rate, nperseg=nperseg, noverlap=nperseg // 2,
-                           window="hann", detrend="linear")[1] for k in range(2) for i in range(2)]
+                           window="hann", detrend="constant")[1] for k in range(2) for i in range(2)]
 
     def ours():
         return fit_frf(rec)

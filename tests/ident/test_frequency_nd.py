@@ -78,7 +78,7 @@ def test_one_coordinate_coherence_is_the_ordinary_coherence():
 
     rec = _subject(1, Noise(1.0, 20e-6)).simulate(_schedule(1, "welch", 3, 60.0), seed=4)
     fit = fit_frf(rec, instrument="none")
-    f, coh = signal.coherence(rec.position[:, 0], rec.force[:, 0], fs=rec.rate, nperseg=4000, detrend="linear")
+    f, coh = signal.coherence(rec.position[:, 0], rec.force[:, 0], fs=rec.rate, nperseg=4000, detrend="constant")
     np.testing.assert_allclose(fit.frequencies_hz, f[1:])
     np.testing.assert_allclose(fit.coherence[:, 0], coh[1:], atol=1e-10)
 

@@ -6,7 +6,7 @@ import pytest
 from scipy import signal, stats
 
 from ident import fit_frf
-from ident.frequency.frf import welch_dof, window_moment
+from ident.frequency.frf import welch_dof
 from protocols import DesignError, RecordingError, stochastic
 from synthetic import LinearSubject, Noise
 
@@ -29,39 +29,55 @@ def _true_z(f):
 
 
 def test_window_constants():
-    """Hann: second moment of |W|^2 is 1/(3 T^2) (T the segment); 50 % overlap keeps ~95 % of the averages."""
+    """Hann: 50 % overlap keeps ~95 % of the averages."""
     w = signal.get_window("hann", 4000)
-    assert window_moment(w, 1000.0) == pytest.approx(1 / (3 * 4.0**2), rel=1e-6)
     # Hann's 50 % overlap correlation is 1/6 (Harris 1978); Welch's variance factor adds 2 (1 - 1/K) (1/6)^2
     assert welch_dof(w, 2000, 29) == pytest.approx(29 / (1 + 2 * (28 / 29) / 36), rel=1e-3)
 
 
+@pytest.mark.parametrize("detrend", ["constant", "linear"])
 @pytest.mark.parametrize("nperseg, noverlap", [(1000, 500), (999, 300), (256, 0)])
-def test_cross_spectra_are_scipy_csd(nperseg, noverlap):
+def test_cross_spectra_are_scipy_csd(nperseg, noverlap, detrend):
     """Every pair of `_cross_spectra` equals scipy.signal.csd's (one call per pair) to 1e-13, odd and even
-    segment lengths, with and without overlap, more segments than one block."""
+    segment lengths, with and without overlap, more segments than one block; the channels under the window's
+    derivatives are csd's of the same detrended segments under w' and w'' (a Hann window's, written out)."""
     from ident.frequency.frf import _SEGMENT_BLOCK, _cross_spectra
 
     rng = np.random.default_rng(0)
     x = rng.standard_normal((40011, 3)).cumsum(axis=0) * 0.01 + rng.standard_normal((40011, 3))
-    f, G = _cross_spectra(x, 1000.0, nperseg, noverlap, "hann")
-    assert (40011 - nperseg) // (nperseg - noverlap) + 1 > _SEGMENT_BLOCK
+    f, G = _cross_spectra(x, 1000.0, nperseg, noverlap, "hann", detrend=detrend, moments=slice(1, 3))
+    assert (40011 - nperseg) // (nperseg - noverlap) + 1 > _SEGMENT_BLOCK and G.shape[1:] == (7, 7)
     for j in range(3):
         for i in range(3):
             ff, ref = signal.csd(x[:, j], x[:, i], fs=1000.0, nperseg=nperseg, noverlap=noverlap, window="hann",
-                                 detrend="linear")
+                                 detrend=detrend)
             np.testing.assert_allclose(f, ff)
             np.testing.assert_allclose(G[:, j, i], ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    # w' and w'' of the periodic Hann window 0.5 - 0.5 cos(2 pi t / N), per second at 1 kHz
+    t = np.arange(nperseg)
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * t / nperseg)
+    w1 = np.pi * 1000.0 / nperseg * np.sin(2 * np.pi * t / nperseg)
+    w2 = 2 * (np.pi * 1000.0 / nperseg) ** 2 * np.cos(2 * np.pi * t / nperseg)
+    step = nperseg - noverlap
+    segs = signal.detrend(np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=0)[::step], type=detrend, axis=-1)
+    scale = 1.0 / (1000.0 * np.sum(w**2) * segs.shape[0])
+    for k, wk in ((3, w1), (5, w2)):
+        for l in (1, 2):
+            ref = np.einsum("sf,sf->f", np.fft.rfft(segs[:, 0] * w, axis=-1).conj(), np.fft.rfft(segs[:, l] * wk, axis=-1))
+            ref[1:-1 if nperseg % 2 == 0 else None] *= 2
+            got = G[:, 0, k + l - 1]
+            np.testing.assert_allclose(got, ref * scale, rtol=0, atol=1e-10 * np.abs(ref * scale).max())  # w1, w2 by FFT here
 
 
 def test_noise_free_recovery_and_the_sign_convention():
-    """Z = K + jwB - w^2 M: without noise the fitted K, B, M are within 1 % (the first-order smoothing
-    correction leaves 0.1-0.9 %), and the raw Z within 2 % of its largest value at 1-8 Hz (it carries the
-    window's smoothing bias, 1.5 % at most here, which the parametric fit models)."""
+    """Z = K + jwB - w^2 M: without noise the fitted K, B, M are within 1e-5 of their largest entry (measured
+    7e-7, 5e-7, 6e-8: the window's leakage is modelled exactly; the first-order smoothing correction before left
+    0.1-0.9 %), and the raw Z within 2 % of its largest value at 1-8 Hz (it carries the window's smoothing bias,
+    1.5 % at most here, which the parametric fit models)."""
     fit = fit_frf(_open_loop(0, noise=Noise(0.0, 0.0)))
-    assert np.max(np.abs(fit.K - K)) < 0.01 * np.abs(K).max()
-    assert np.max(np.abs(fit.B - B)) < 0.015 * np.abs(B).max()
-    assert np.max(np.abs(fit.M - M)) < 0.005 * np.abs(M).max()
+    assert np.max(np.abs(fit.K - K)) < 1e-5 * np.abs(K).max()
+    assert np.max(np.abs(fit.B - B)) < 1e-5 * np.abs(B).max()
+    assert np.max(np.abs(fit.M - M)) < 1e-5 * np.abs(M).max()
     sel = (fit.frequencies_hz >= 1.0) & (fit.frequencies_hz <= 8.0)
     rel = np.abs(fit.impedance[sel] - _true_z(fit.frequencies_hz[sel])) / np.abs(_true_z(fit.frequencies_hz[sel])).max()
     assert rel.max() < 0.02
@@ -127,15 +143,19 @@ def test_the_command_as_instrument_removes_the_closed_loop_bias(seed):
 
 
 def test_compliant_servo_target_the_direct_bias_exceeds_3_se_and_the_instrumented_stays_under_1():
-    """Issue 12's target: behind a 3 kN/m servo with 0.5 N of the hand's force noise, 24 records of 300 s
-    (at 60 s the direct bias is 2 SE, too little to tell apart): the direct estimate's Kxx and Kyy are more
-    than 3 SE low on average (measured -3.5 and -3.3), the instrumented K's mean standardised error is
-    under 1 in every entry (within 0.3) and its RMS within 0.75-1.3."""
+    """Issue 12's target: behind a 3 kN/m servo with 0.5 N of the hand's force noise, records of 300 s (at 60 s
+    the direct bias is 2 SE, too little to tell apart): over 24 records the direct estimate's Kxx and Kyy are more
+    than 3 SE low on average; over 72 the instrumented K's mean standardised error is under 1 in every entry and
+    its RMS within 0.75-1.3 (measured: means within 0.25, RMS 0.82-1.19; on seeds 8-31 alone Kxx's RMS is 1.44,
+    on 32-55 1.13 and on 56-79 0.95, so 24 records were too few to hold the band; the estimator before the exact
+    leakage terms had 1.26, 1.07 and 1.45 there, with Kxx's mean -0.64 to -0.77 on the last 48)."""
     z_direct, z_iv = [], []
-    for seed in range(8, 32):
+    for seed in range(8, 80):
         rec = closed_loop.recording(seed, noise_n=0.5, duration=300.0)
-        direct, iv = fit_frf(rec, instrument="none"), fit_frf(rec, instrument="command")
-        z_direct.append((direct.K - K) / direct.K_se)
+        if seed < 32:
+            direct = fit_frf(rec, instrument="none")
+            z_direct.append((direct.K - K) / direct.K_se)
+        iv = fit_frf(rec, instrument="command")
         z_iv.append((iv.K - K) / iv.K_se)
     bias_direct, bias_iv = np.mean(z_direct, axis=0), np.mean(z_iv, axis=0)
     assert bias_direct[0, 0] < -3 and bias_direct[1, 1] < -3, bias_direct
