@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE",
-           "without_lines", "spectral_lines", "line_basis"]
+           "without_lines", "spectral_lines", "line_basis", "partialled"]
 
 #: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
 MAX_VAR_EIGENVALUE = 0.97
@@ -133,6 +133,13 @@ def line_basis(bins, n: int) -> NDArray[np.float64]:
     w = 2.0 * np.pi * np.asarray(bins, dtype=float) / n
     phase = np.arange(n)[:, None] * w[None, :]
     return np.hstack([np.cos(phase), np.sin(phase)])
+
+
+def partialled(basis: NDArray[np.float64], *columns):
+    """Each array of `columns` (None passes through) less its least-squares fit on `basis` (n, q): a nuisance
+    regressor partialled out (Frisch-Waugh-Lovell: the longer regression's estimate and residuals)."""
+    q, _ = np.linalg.qr(basis)
+    return tuple(None if c is None else c - q @ (q.T @ c) for c in columns)
 
 
 def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[float, ...]]:

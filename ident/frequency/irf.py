@@ -68,7 +68,7 @@ from protocols.recording import Recording
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..lag import warn_if_force_lags
 from ..kinematics import SIGNAL_BAND_SNR, _differences, instrument_band, signal_band
-from ..hac import conditional_hac
+from ..hac import conditional_hac, line_basis, partialled
 from ..text import units_of
 from .kbm import KbmFitMixin, curl_cov_of
 
@@ -95,6 +95,7 @@ class IrfFit(KbmFitMixin):
     n_samples: int
     metadata: dict[str, Any] = field(default_factory=dict)
     instrument: str = "none"
+    drift_lines_hz: tuple[float, ...] = ()  # spectral lines of the residuals fitted as nuisance (periodic drift)
 
     method = "irf"
 
@@ -112,7 +113,7 @@ class IrfFit(KbmFitMixin):
                 "cov_type": self._cov_text(),
                 "instrument": self.instrument,
                 "lags_s": self.lags_s.tolist(), "irf": self.h.tolist(), "irf_lo": lo.tolist(), "irf_hi": hi.tolist(),
-                "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate}
+                "rank": self.rank, "vaf": self.vaf, "rate_hz": self.rate, "drift_lines_hz": list(self.drift_lines_hz)}
 
     def minus_calibration(self, empty: "IrfFit") -> "IrfFit":
         """This fit minus an empty-handle calibration's (`ident.robot.subtract_calibration`)."""
@@ -146,9 +147,12 @@ class IrfFit(KbmFitMixin):
         return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
 
     def _cov_text(self) -> str:
-        return (f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
-                "conditional on them" if self.instrument == "command" else
-                f"pseudo-inverse (rank {self.rank} by MDL), HAC conditional on the design")
+        lines = self.drift_lines_hz
+        return ((f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
+                 "conditional on them" if self.instrument == "command" else
+                 f"pseudo-inverse (rank {self.rank} by MDL), HAC conditional on the design")
+                + (f"; {len(lines)} spectral line{'s' * (len(lines) > 1)} of drift in the force, at "
+                   f"{', '.join(f'{h:.3g}' for h in lines)} Hz, fitted as nuisance" if lines else ""))
 
 
 def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):
@@ -264,16 +268,33 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     y_c = y - y.mean(axis=0)
     scale = np.sqrt(np.mean(X**2, axis=0))
     Xs = X / scale
+    Zs = None
     if use_iv:
         c = both[:, 2 * nd : 3 * nd] - both[:, 2 * nd : 3 * nd].mean(axis=0)
         c_lag = np.column_stack([c[n_lag - lag : n_lag - lag + m, k] for k in range(nd) for lag in lags])
-        coef, cov, resid, hac, r = _iv_solution(Xs, (c_lag - c_lag.mean(axis=0)) / scale, y_c, scale)
-    else:
+        Zs = (c_lag - c_lag.mean(axis=0)) / scale
+
+    def solved(Xs, Zs, y_c):
+        if Zs is not None:
+            return _iv_solution(Xs, Zs, y_c, scale)
         U, s, Vt = np.linalg.svd(Xs, full_matrices=False)
         proj = U.T @ y_c  # (p, d)
         rss = np.sum(y_c**2) - np.cumsum(np.sum(proj**2, axis=1))
         r = mdl_rank(rss, nd * m)
-        coef, cov, resid, hac = _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r)
+        return _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, r) + (r,)
+
+    coef, cov, _, hac, r = solved(Xs, Zs, y_c)
+    drift_hz: tuple[float, ...] = ()
+    if hac.lines:
+        # a periodic drift's lines, fitted as nuisance regressors by partialling their cosines and sines out of
+        # the design, the instruments and the force (Frisch-Waugh-Lovell), as the dynamic fit does; left in,
+        # they made the SEs 43 times those without the drift
+        drift_hz = tuple(b * fs / m for b in hac.line_bins)
+        # with the constant: the columns are centred, and a line's cosine over a fractional number of cycles is not
+        basis = np.column_stack([np.ones(m), line_basis(hac.line_bins, m)])
+        coef, cov, _, hac, r = solved(*partialled(basis, Xs, Zs, y_c))
+        hac = hac._replace(df=max(hac.df - 2.0 * len(drift_hz), 1.0))
+    resid = y_c - Xs @ (coef * scale[:, None])  # the drift, if any, stays in the residuals
     dt = 1.0 / fs
     h = -(coef / dt).T.reshape(nd, nd, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
     h_var = (np.clip(np.diag(cov), 0.0, None) / dt**2).reshape(nd, nd, lags.size).transpose(2, 0, 1)
@@ -303,7 +324,8 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
     vaf = float(100.0 * (1.0 - np.sum(resid**2) / np.sum(y_c**2)))
     fit = IrfFit(lags_s=tau, h=h, h_se=np.sqrt(h_var), K=est["K"], K_se=se["K"], B=est["B"], B_se=se["B"],
                  M=est["M"], M_se=se["M"], curl_cov=curl_cov, df=hac.df, rank=r, vaf=vaf, rate=fs, source=src,
-                 n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none")
+                 n_samples=m, metadata=dict(recording.metadata), instrument="command" if use_iv else "none",
+                 drift_lines_hz=drift_hz)
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, src)
     warn_if_force_lags(recording, method="irf")
     return fit

@@ -56,7 +56,7 @@ from protocols.recording import AXES, Recording
 
 from ..lag import shift_force, warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
-from ..hac import _bartlett_moving, conditional_hac, line_basis
+from ..hac import _bartlett_moving, conditional_hac, line_basis, partialled
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
 from ..inference import curl_covariance, curl_test, fit_json
@@ -435,7 +435,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             # the intervals over-covered (0.97-0.98, docs/validation.md)
             drift_hz = tuple(b * rate / step / idx.size for b in hac.line_bins)
             nb = line_basis(hac.line_bins, idx.size)
-            xs, y, inst = _partialled(nb, xs, y, inst if use_iv else None)
+            xs, y, inst = partialled(nb, xs, y, inst if use_iv else None)
             inst = inst if use_iv else xs
             gram = xs.T @ xs
             cross = inst.T @ xs if use_iv else gram - correction
@@ -499,12 +499,6 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     warn_if_force_sign_inverted(fit.M, fit.M_se, fit.K, recording.metadata, recording.source)
     warn_if_force_lags(recording, cutoff=cutoff, method="dynamic", delay=lag / rate)
     return fit
-
-
-def _partialled(basis, *columns):
-    """Each array of `columns` (None passes through) less its least-squares fit on `basis`."""
-    q, _ = np.linalg.qr(basis)
-    return tuple(None if c is None else c - q @ (q.T @ c) for c in columns)
 
 
 def _constrained(gram, xty, scale, symmetric_mass):

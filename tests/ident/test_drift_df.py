@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import signal, stats
 
-from ident import fit_dynamic
+from ident import fit_dynamic, fit_irf
 from ident.hac import without_lines
 from protocols import Recording
 from tests.ident.spectra import K, M, record
@@ -89,3 +89,35 @@ def test_the_line_is_found_at_other_amplitudes(amplitude):
     fit = fit_dynamic(_drifting(7, amplitude))
     assert len(fit.drift_lines_hz) == 1 and abs(fit.drift_lines_hz[0] - 1.0) < 0.01 and fit.df >= 100, \
         (fit.cov_type, fit.df)
+
+
+@pytest.mark.parametrize("spectrum", ["stochastic", "butterworth"])
+def test_the_irf_fits_the_drift_too(spectrum):
+    """The instrumented IRF under the same drift, 40 records per spectrum: the line found at 1 Hz on every record,
+    the K and M t intervals' pooled coverage within [0.93, 0.97] and their z RMS within [0.9, 1.1] (60 records:
+    0.952 and 0.954, against 0.954 and 0.960 on the same records without the drift), and on the first 8 records
+    the SEs within 25 % of the drift-free ones (measured median ratio 1.02 and 1.01; left in the residuals, the
+    drift made them 43 times larger, while the intervals still covered 0.942)."""
+    z, inside, ratios = [], [], []
+    for seed in range(40):
+        fit = fit_irf(_drifting(seed, spectrum=spectrum))
+        assert len(fit.drift_lines_hz) >= 1 and abs(fit.drift_lines_hz[0] - 1.0) < 0.01, fit.drift_lines_hz
+        zs = np.r_[((fit.K - K) / fit.K_se).ravel(), ((fit.M - M) / fit.M_se).ravel()]
+        z.append(zs)
+        inside.append(np.abs(zs) <= stats.t.ppf(0.975, fit.df))
+        if seed < 8:
+            clean = fit_irf(record(spectrum, seed, duration=20.0))
+            ratios.append(np.r_[(fit.K_se / clean.K_se).ravel(), (fit.M_se / clean.M_se).ravel()])
+    assert np.median(ratios) <= 1.25, np.median(ratios)
+    rms = np.sqrt(np.mean(np.square(z)))
+    assert 0.9 <= rms <= 1.1, rms
+    assert 0.93 <= np.mean(inside) <= 0.97, np.mean(inside)
+
+
+def test_the_irf_keeps_its_df_on_a_multisine_under_drift():
+    """The partialled cosine over a fractional number of cycles is not centred; the IRF has no intercept, so the
+    constant is partialled with the lines. Without it the residuals took a mean, their autocorrelation never died
+    out, and the df of a multisine record under the drift fell to 15-20 (472 without the drift). Measured with
+    it: 118-470 on the first 8 records."""
+    dfs = [fit_irf(_drifting(seed, spectrum="multisine")).df for seed in range(8)]
+    assert min(dfs) >= 60 and np.median(dfs) >= 150, dfs
