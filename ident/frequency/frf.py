@@ -363,8 +363,8 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     # windowed transforms obey V_w = jw D_w - D_w' and A_w = (jw)^2 D_w - 2 jw D_w' + D_w'' (by parts), so
     # Z^ = Z - (B + 2 jw M) P1^T + M P2^T with P_k = G_rd^-1 G_rd(k), G_rd(k) the reference against the
     # displacement under the window's k-th derivative. The mean of each segment is removed (a line would
-    # break the identity); below 2 bins the mean's own leakage is left. Each force row's 3d parameters are fitted
-    # jointly to its d elements on the real and imaginary parts (weights 2 / Var)
+    # break the identity; with the mean, a band from the first bin is exact to 1e-6 too). Each force row's 3d
+    # parameters are fitted jointly to its d elements on the real and imaginary parts (weights 2 / Var)
     solve_ref = G_rd if use == "command" else G_dd
     P1 = np.linalg.solve(solve_ref[in_band], G1[in_band])  # (n_b, d, d): [k, l]
     P2 = np.linalg.solve(solve_ref[in_band], G2[in_band])
