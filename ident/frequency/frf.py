@@ -48,7 +48,7 @@ its d elements by weighted least squares on the real and imaginary parts
 smoothing correction it replaces left 0.1-0.9 %, and more for a rough input
 spectrum: on one Butterworth record Byx was 0.16 N s/m off without noise, and 8.8
 SE off at 1 N). Var for the fit is then the fitted model's own residual force
-power, leakage terms included (twice; the nonparametric Z^'s residual holds the
+power, leakage terms included, over n_d (twice; the nonparametric Z^'s residual holds the
 leakage and made the SEs 1.15-30 times larger than they need be: 20 times for K
 at 0.02 N, 2.6 times at 0.2 N). K's and M's covariance is the fit's
 (X^T W X)^-1, with the bands' df (`param_df`, the curl test's); B's is scaled by
@@ -413,7 +413,9 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
         u[:, :, dw1] = -(Bf + 2 * jw * Mf)
         u[:, :, dw2] = Mf
         power_b = np.maximum(np.einsum("fij,fjl,fil->fi", u.conj(), ext, u).real, 0.0)
-        est, cov = fitted(power_b[:, :, None] * np.einsum("fkk->fk", gain[in_band])[:, None, :] / (n_d - q))
+        # n_d, not the bands' n_d - q: nothing is fitted per bin to this residual (the nonparametric one is
+        # reduced by the q inputs fitted at each bin)
+        est, cov = fitted(power_b[:, :, None] * np.einsum("fkk->fk", gain[in_band])[:, None, :] / n_d)
     K, B, M = est
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
     curl_cov = curl_cov_of(np.diag(cov[0, 0].reshape(-1)))  # elements fitted one at a time (module docstring)

@@ -3,7 +3,7 @@ item 4: a review had Bxx's z RMS at 1.46 over 16 records at 1 N). 60 records of 
 stochastic() and on the 4th-order Butterworth spectrum, at 0.2 N and at 1 N of white force noise, with the
 command as instrument (the default).
 
-Measured, with the window's leakage modelled exactly: K and M means within +/- 0.17, pooled RMS 0.93-1.07; B's
+Measured, with the window's leakage modelled exactly: K and M means within +/- 0.18, pooled RMS 0.97-1.11; B's
 means within 0.27, pooled RMS 1.05-1.16 (B's SE has n_b - 1 = 12 df, whose t has RMS 1.10) and its t intervals
 cover 0.90-1.00 per entry. The review's 1.46 is not confirmed. On the generator's first noise stream one
 Butterworth record in 60 had Byx 8.8 SE off: 0.16 N s/m of it was leakage, there without noise, which the
