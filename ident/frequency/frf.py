@@ -87,11 +87,14 @@ from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
 from .kbm import KbmFitMixin, curl_cov_of
 
-__all__ = ["FrfFit", "fit_frf", "welch_dof", "FRF_INSTRUMENTS", "FRF_SPECTRA"]
+__all__ = ["FrfFit", "fit_frf", "welch_dof", "FRF_INSTRUMENTS", "FRF_SPECTRA", "LEAKAGE_WINDOWS"]
 
 FRF_INSTRUMENTS = ("auto", "command", "none")
 #: 'lines': a multisine's excited lines (`ident.frequency.lines`); 'welch': averaged segments; 'auto': lines for a multisine.
 FRF_SPECTRA = ("auto", "welch", "lines")
+#: Windows for which the leakage identity is exact: cosine sums (their derivatives, by FFT, exact) that vanish at
+#: both ends (the boundary terms of the integration by parts)
+LEAKAGE_WINDOWS = ("hann", "blackman")
 
 
 def welch_dof(window: NDArray, step: int, n_segments: int) -> float:
@@ -313,10 +316,11 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     channels = [recording.position, recording.force] + ([recording.commanded] if use == "command" else [])
     d = recording.position.shape[1]
     pos, frc, cmd = slice(0, d), slice(d, 2 * d), slice(2 * d, 3 * d)
+    if window not in LEAKAGE_WINDOWS:
+        raise DesignError(f"invalid value for the 'window' parameter: the frf's exact leakage terms need a window "
+                          f"that is a cosine sum vanishing at its ends ({', '.join(LEAKAGE_WINDOWS)}), but got "
+                          f"{window!r}")
     win = signal.get_window(window, nperseg)
-    if not abs(win[0]) <= 1e-9 * np.max(np.abs(win)):
-        raise DesignError(f"invalid value for the 'window' parameter: the frf's leakage terms need a window that "
-                          f"vanishes at its ends (hann, blackman, tukey), but {window!r} does not")
     # displacement, force, command: d each; G1, G2 the reference channels against the displacement's segments
     # under the window's derivatives
     freqs, G = _cross_spectra(channels, fs, nperseg, noverlap, window, moments=pos)

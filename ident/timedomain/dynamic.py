@@ -368,6 +368,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
     force = y  # y loses a drift's lines below; the residuals keep them
     drift_hz: tuple[float, ...] = ()
+    further = 0
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
     d = x.shape[1]
@@ -428,7 +429,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         # without it, on the measured kinematics, which share the encoder noise with the residuals: then its
         # fourth-moment term and the estimated noise level's uncertainty are added
         hac = conditional_hac(inst, resid_s)
-        if hac.lines:
+        if hac.lines and np.all(np.diff(idx) == step):  # (a sinusoid is one in the samples' index only if
+            # they are evenly spaced; with --phases the lines are taken out of the df alone)
             # a periodic drift left lines in the residuals: they are fitted as nuisance regressors (in the
             # instruments too), by partialling their cosines and sines out of every column (Frisch-Waugh-Lovell:
             # the same K, B, M and sandwich as the longer regression). Left in, a line's error is bounded and
@@ -445,6 +447,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             bread = np.kron(np.eye(d), inv_cross)
             lines = hac.lines
             hac = conditional_hac(inst, resid_s)
+            further = hac.lines  # found in what is left, taken out of the df only
             hac = hac._replace(df=max(hac.df - 2.0 * lines, 1.0), lines=lines)
         df = hac.df
         if use_iv:
@@ -462,8 +465,10 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             kind = "conditional on the regressors, with the encoder noise's own term"
         cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
                     f"at {rate / step:g} Hz; t with {df:.0f} df"
-                    + (f"; {hac.lines} spectral line{'s' * (hac.lines > 1)} of drift in the force, at "
-                       f"{', '.join(f'{h:.3g}' for h in drift_hz)} Hz, fitted as nuisance)" if hac.lines else ")"))
+                    + (f"; {len(drift_hz)} spectral line{'s' * (len(drift_hz) > 1)} of drift in the force, at "
+                       f"{', '.join(f'{h:.3g}' for h in drift_hz)} Hz, fitted as nuisance" if drift_hz else "")
+                    + (f"; the df that of the residuals less {hac.lines if not drift_hz else further} spectral "
+                       "line(s)" if (hac.lines and not drift_hz) or further else "") + ")")
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:

@@ -234,3 +234,16 @@ def test_the_closed_loop_simulator_equals_scipy_lsim():
     U = rng.standard_normal((t.size, 4)) * [0.002, 0.002, 1.0, 1.0]
     _, y, _ = signal.lsim((A, Bu, np.eye(4), np.zeros((4, 4))), U, t)
     np.testing.assert_allclose(closed_loop.lsim_modal(A, Bu, U, 1e-3), y, rtol=0, atol=1e-9 * np.abs(y).max())
+
+
+def test_the_leakage_windows_are_exact_and_others_are_refused():
+    """The leakage identity needs a cosine-sum window vanishing at its ends: Blackman's noise-free K, B, M are
+    within 1e-5 as Hann's are (measured 5e-7); Hamming (not zero at its ends) and Tukey (not a cosine sum) are
+    refused with one line, not fitted with a wrong identity."""
+    rec = _open_loop(0, noise=Noise(0.0, 0.0))
+    fit = fit_frf(rec, window="blackman")
+    for name, truth in (("K", K), ("B", B), ("M", M)):
+        assert np.abs(getattr(fit, name) - truth).max() < 1e-5 * np.abs(truth).max(), name
+    for window in ("hamming", "tukey"):
+        with pytest.raises(DesignError, match="cosine sum vanishing at its ends"):
+            fit_frf(rec, window=window)
