@@ -48,18 +48,18 @@ its d elements by weighted least squares on the real and imaginary parts
 smoothing correction it replaces left 0.1-0.9 %, and more for a rough input
 spectrum: on one Butterworth record Byx was 0.16 N s/m off without noise, and 8.8
 SE off at 1 N). Var for the fit is then the fitted model's own residual force
-power, leakage terms included, over n_d (twice; the nonparametric Z^'s residual holds the
-leakage and made the SEs 1.15-30 times larger than they need be: 20 times for K
-at 0.02 N, 2.6 times at 0.2 N). K's and M's covariance is the fit's
+power, leakage terms included, over n_d (twice; the nonparametric Z^'s
+residual holds the leakage and made the SEs 1.15-30 times larger than they need
+be: 20 times for K at 0.02 N, 2.6 times at 0.2 N). K's and M's covariance is the fit's
 (X^T W X)^-1, with the bands' df (`param_df`, the curl test's); B's is scaled by
 the imaginary parts' weighted residual variance, s^2 = sum w r^2 / (n_b - 1),
 with n_b - 1 df (`B_df`), which the diagonal B's non-circular errors needed
 (with Var alone its SEs were 1.2-1.3 times its errors' SD on stochastic(), and
 1.4-1.6 before the exact leakage terms). (Scaling the real parts too gave K's
 diagonal an RMS standardised error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let
-the direct closed-loop fit's misfit hide its bias in its own SE.) The rows are fitted one at a
-time and each entry's SE is its own, so Cov(vec K) is taken diagonal (K_se^2): across rows that is exact for
-force noise independent between axes; within a row it leaves out the
+the direct closed-loop fit's misfit hide its bias in its own SE.) The rows are
+fitted one at a time and each entry's SE is its own, so Cov(vec K) is taken
+diagonal (K_se^2): across rows that is exact for force noise independent between axes; within a row it leaves out the
 correlation that [G_dd^-1]_kl gives the estimates, near zero for inputs
 independent between axes. Each of the curl's entries pairs two rows (Kyx - Kxy;
 in space K32 - K23, K13 - K31, K21 - K12), so its variance is the two entries'

@@ -293,7 +293,7 @@ def fit_irf(recording: Recording, *, max_lag: float = 0.05, rate: float = 200.0,
         # with the constant: the columns are centred, and a line's cosine over a fractional number of cycles is not
         basis = np.column_stack([np.ones(m), line_basis(hac.line_bins, m)])
         coef, cov, _, hac, r = solved(*partialled(basis, Xs, Zs, y_c))
-        hac = hac._replace(df=max(hac.df - 2.0 * len(drift_hz), 1.0))
+        hac = hac._replace(df=max(hac.df - 2.0 * len(drift_hz) - 1.0, 1.0))  # and the constant
     resid = y_c - Xs @ (coef * scale[:, None])  # the drift, if any, stays in the residuals
     dt = 1.0 / fs
     h = -(coef / dt).T.reshape(nd, nd, lags.size).transpose(2, 0, 1)  # (n_lag, i, k); F_i = -sum h d dt
