@@ -84,6 +84,19 @@ def test_lines_are_found_and_continuous_spectra_are_not_lines():
             assert without_lines(series)[1] == 0
 
 
+def test_a_line_as_small_as_the_noise_is_found():
+    """The threshold's place from above: a sinusoid of amplitude 0.03 in white noise of SD 0.03 (its periodogram
+    peak some 400 times the median of its neighbours) is found in 50 of 50 draws at the threshold of 100, and in
+    none at 1000, so a threshold 10 times too high fails here; from below, the continuous spectra above hold no
+    line."""
+    rng = np.random.default_rng(5)
+    n = 1610
+    steps = np.arange(n)
+    for rep in range(50):
+        e = 0.03 * np.sin(2 * np.pi * 40.5 * steps / n + rep)[:, None] + 0.03 * rng.standard_normal((n, 2))
+        assert without_lines(e)[1] >= 1, rep
+
+
 @pytest.mark.parametrize("amplitude", [0.5, 3.0])
 def test_the_line_is_found_at_other_amplitudes(amplitude):
     fit = fit_dynamic(_drifting(7, amplitude))
