@@ -248,6 +248,10 @@ def hac_auto(scores: NDArray[np.float64], max_order: int = 1) -> HacResult:
     return HacResult(meat=meat, bandwidth=b, df=float(max(1.5 * n / np.ceil(b), 1.0)))
 
 
+#: Above this many lags the plain form's long-run sum is taken by FFT convolution (the general form's way)
+FFT_LAGS = 64
+
+
 def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int | None = None) -> HacResult:
     """Long-run covariance of the scores for noise e (n, k) independent of the instruments (module docstring);
     `bandwidth` is L.
@@ -271,19 +275,38 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         lags = int(min(max_lag, n - 1))
 
     gammas = [gamma0]  # Gamma_e(l), l = 0, 1, ...
-    if general:
-        # S = sum_t sum_r z_t,r w_t,r^T with w_t,r = sum_(|l| <= L) sum_r' G(l)[r, r'] z_(t-l),r' (G(l) =
-        # Gamma_e(l), G(-l) = its transpose): one FFT convolution per L tried, where the sum of products over
-        # lags cost L k n q^2 (the cascade's delay and the force-lag test spent most of their time there)
+    fft: dict = {}
+
+    def as_general() -> None:
+        """S = sum_t sum_r z_t,r w_t,r^T with w_t,r = sum_(|l| <= L) sum_r' G(l)[r, r'] z_(t-l),r' (G(l) =
+        Gamma_e(l), G(-l) = its transpose): one FFT convolution per L tried, where the sum of products over lags
+        cost L k n q^2 (the cascade's delay and the force-lag test spent most of their time there). The plain
+        form e_t (x) z_t comes here too once its lags pass FFT_LAGS (a drift's autocorrelation that does not die
+        out: about 8 s for a drifting 10-minute record), as the general one with each equation its own copy of
+        the instruments."""
+        nonlocal z, general
+        if not general:
+            wide = np.zeros((n, k, k * p))
+            for r in range(k):
+                wide[:, r, r * p : (r + 1) * p] = z
+            z, general = wide, True
         size = 1 << int(np.ceil(np.log2(n + max(top, lags) + 1)))
-        zf = np.fft.rfft(z, size, axis=0)  # (f, k, q)
-        flat = z.reshape(n * k, -1)
+        fft.update(size=size, zf=np.fft.rfft(z, size, axis=0), flat=z.reshape(n * k, -1))  # zf (f, k, q)
+
+    if general or lags > FFT_LAGS:
+        as_general()
     else:
         meat = np.kron(gamma0, z.T @ z)
 
     def long_run(lags: int) -> NDArray:
         """S to lag L; the plain form adds the lags not yet in `meat`."""
         nonlocal meat
+        if not general and lags > FFT_LAGS:
+            as_general()
+        if general and lags - len(gammas) >= FFT_LAGS:  # the lagged products of e at once, by FFT
+            spec = np.fft.rfft(e, fft["size"], axis=0)
+            cross = np.fft.irfft(spec[:, :, None] * spec[:, None, :].conj(), fft["size"], axis=0)  # [l, r, s]
+            gammas.extend(cross[len(gammas) : lags + 1] / n)
         for lag in range(len(gammas), lags + 1):
             g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
             gammas.append(g)
@@ -292,6 +315,7 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
                 meat = meat + block + block.T
         if not general:
             return meat
+        size, zf, flat = fft["size"], fft["zf"], fft["flat"]
         kernel = np.zeros((size, k, k))
         kernel[: lags + 1] = gammas[: lags + 1]
         if lags:
@@ -309,7 +333,8 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         if max_lag is not None or lags >= top or lam.min() >= -1e-8 * max(lam.max(), np.finfo(float).tiny):
             break
         lags = min(2 * lags, top)
-    rho2 = sum(((np.diag(g) / sd**2) ** 2 for g in gammas[1 : lags + 1]), np.zeros(k))
+    rho2 = np.sum((np.diagonal(np.asarray(gammas[1 : lags + 1]), axis1=1, axis2=2) / sd**2) ** 2, axis=0) if lags \
+        else np.zeros(k)
     meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / max(n - p, 1))  # clip the (small) negative part
     df = float(max(np.min(n / (1.0 + 2.0 * rho2)) - p, 1.0))
     lines = 0
