@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["newey_west", "newey_west_direct", "default_lags", "hac_auto", "conditional_hac", "HacResult", "MAX_VAR_EIGENVALUE",
-           "without_lines", "spectral_lines", "line_basis", "partialled"]
+           "without_lines", "spectral_lines", "line_basis", "partialled", "drift_text"]
 
 #: Largest modulus allowed for an eigenvalue of the prewhitening VAR(1) matrix (Andrews & Monahan 1992).
 MAX_VAR_EIGENVALUE = 0.97
@@ -154,17 +154,10 @@ def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[f
     n = e.shape[0]
     out = np.array(e, dtype=float)
     taper = np.hanning(n)[:, None]
-    steps = np.arange(n)
-
     found: list[float] = []
 
-    def basis(bins: float) -> NDArray[np.float64]:
-        w = 2.0 * np.pi * bins / n
-        return np.column_stack([np.cos(w * steps), np.sin(w * steps)])
-
     def unexplained(bins: float) -> float:
-        x = basis(bins)
-        return float(np.sum((out - x @ np.linalg.lstsq(x, out, rcond=None)[0]) ** 2))
+        return float(np.sum(partialled(line_basis((bins,), n), out)[0] ** 2))
 
     for _ in range(MAX_LINES):
         power = np.abs(np.fft.rfft(out * taper, axis=0)) ** 2  # (f, k)
@@ -182,9 +175,16 @@ def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[f
         best = optimize.minimize_scalar(unexplained, bounds=(b - 1.0, b + 1.0), method="bounded",
                                         options={"xatol": 1e-4}).x
         found.append(float(best))
-        x = basis(float(best))
-        out -= x @ np.linalg.lstsq(x, out, rcond=None)[0]
+        (out,) = partialled(line_basis((best,), n), out)
     return out, tuple(found)
+
+
+def drift_text(hz: tuple[float, ...]) -> str:
+    """The cov_type's words for the lines a fit took as nuisance ('' when none)."""
+    if not hz:
+        return ""
+    return (f"; {len(hz)} spectral line{'s' * (len(hz) > 1)} of drift in the force, at "
+            f"{', '.join(f'{h:.3g}' for h in hz)} Hz, fitted as nuisance")
 
 
 def _bartlett_moving(g: NDArray[np.float64], width: int) -> NDArray[np.float64]:

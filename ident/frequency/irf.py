@@ -68,7 +68,7 @@ from protocols.recording import Recording
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from ..lag import warn_if_force_lags
 from ..kinematics import SIGNAL_BAND_SNR, _differences, instrument_band, signal_band
-from ..hac import conditional_hac, line_basis, partialled
+from ..hac import conditional_hac, drift_text, line_basis, partialled
 from ..text import units_of
 from .kbm import KbmFitMixin, curl_cov_of
 
@@ -147,12 +147,10 @@ class IrfFit(KbmFitMixin):
         return "\n".join(lines + self._kbm_lines(alpha, min_ratio))
 
     def _cov_text(self) -> str:
-        lines = self.drift_lines_hz
         return ((f"instrumented by the command's principal directions (rank {self.rank} by MDL), HAC "
                  "conditional on them" if self.instrument == "command" else
                  f"pseudo-inverse (rank {self.rank} by MDL), HAC conditional on the design")
-                + (f"; {len(lines)} spectral line{'s' * (len(lines) > 1)} of drift in the force, at "
-                   f"{', '.join(f'{h:.3g}' for h in lines)} Hz, fitted as nuisance" if lines else ""))
+                + drift_text(self.drift_lines_hz))
 
 
 def _pinv_solution(U, s, Vt, proj, Xs, y_c, scale, rank: int):

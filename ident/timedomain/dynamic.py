@@ -56,7 +56,7 @@ from protocols.recording import AXES, Recording
 
 from ..lag import shift_force, warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
-from ..hac import _bartlett_moving, conditional_hac, line_basis, partialled
+from ..hac import _bartlett_moving, conditional_hac, drift_text, line_basis, partialled
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
 from ..inference import curl_covariance, curl_test, fit_json
@@ -368,7 +368,6 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
     xf, v, a, y = filtered_kinematics(t, x, f, cutoff=cutoff, at=idx)
     force = y  # y loses a drift's lines below; the residuals keep them
     drift_hz: tuple[float, ...] = ()
-    further = 0
     cols, scale = _scaled_design(xf, v, a)
     raw_gram = cols.T @ cols / cols.shape[0]  # second moments; row 0 holds the means
     d = x.shape[1]
@@ -445,10 +444,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             resid_s = y - xs @ theta_s
             inv_cross = np.linalg.inv(cross)
             bread = np.kron(np.eye(d), inv_cross)
-            lines = hac.lines
-            hac = conditional_hac(inst, resid_s)
-            further = hac.lines  # found in what is left, taken out of the df only
-            hac = hac._replace(df=max(hac.df - 2.0 * lines, 1.0), lines=lines)
+            hac = conditional_hac(inst, resid_s)  # its lines, if any, are those left: out of the df only
+            hac = hac._replace(df=max(hac.df - 2.0 * len(drift_hz), 1.0))
         df = hac.df
         if use_iv:
             cov_s = bread @ hac.meat @ bread.T
@@ -465,10 +462,8 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
             kind = "conditional on the regressors, with the encoder noise's own term"
         cov_type = (f"HAC ({kind}: flat-truncated kernel, residual autocovariances to {hac.bandwidth:.0f} lags "
                     f"at {rate / step:g} Hz; t with {df:.0f} df"
-                    + (f"; {len(drift_hz)} spectral line{'s' * (len(drift_hz) > 1)} of drift in the force, at "
-                       f"{', '.join(f'{h:.3g}' for h in drift_hz)} Hz, fitted as nuisance" if drift_hz else "")
-                    + (f"; the df that of the residuals less {hac.lines if not drift_hz else further} spectral "
-                       "line(s)" if (hac.lines and not drift_hz) or further else "") + ")")
+                    + drift_text(drift_hz)
+                    + (f"; the df that of the residuals less {hac.lines} spectral line(s)" if hac.lines else "") + ")")
     if use_iv:
         cov_type += "; instrument: commanded displacement"
     elif noise_sd is not None and noise_sd.max() > 0:
