@@ -47,23 +47,35 @@ class WaldReference:
         resid_maker, adj = _adjustments(dw, c, omega if cov == "robust" else None, dof)
         root = _sym_power(_per_epoch(omega, n), 0.5)
         rng = np.random.default_rng(seed)
+        q = contrasts.shape[0]
+        n_k = dof * dof
+        if cov == "robust":  # the contrasts of the sandwich (I (x) C) meat (I (x) C): L = contrasts (I (x) C)
+            lift = contrasts @ np.kron(np.eye(dof), c)
+        else:  # contrasts (Sigma (x) C) contrasts' = sum_rs Sigma_rs T_rs, T_rs = (A_q C A_p')_rs (A_q: row q as d x d)
+            a = contrasts.reshape(q, dof, dof)
+            lift = np.einsum("qri,ij,psj->rsqp", a, c, a).reshape(n_k, q * q) / max(n - dof, 1)
+        # the draws' products as matrix products over an axis of n epochs (numpy's einsum of these is unblocked)
+        to_k = -(c @ dw.T)
+        root_t = np.ascontiguousarray(root.transpose(0, 2, 1))
+        adj_t = np.ascontiguousarray(adj.transpose(0, 2, 1))
         w_draws = np.empty(draws)
         for lo in range(0, draws, 500):  # blocks of draws keep the memory at n * d^2 * 500 numbers
             b = min(500, draws - lo)
-            eps = np.einsum("irs,bis->bir", root, rng.standard_normal((b, n, dof)))  # weighted-regression errors
-            err = -np.einsum("kj,bjr->brk", c @ dw.T, eps).reshape(b, dof * dof)  # vec(K-hat - K), row-major
-            e = np.einsum("ij,bjr->bir", resid_maker, eps)
+            z = rng.standard_normal((b, n, dof)).transpose(1, 0, 2)  # (n, b, d)
+            eps = (z @ root_t).reshape(n, b * dof)  # weighted-regression errors, eps[i] = root_i z_i
+            err = (to_k @ eps).reshape(dof, b, dof).transpose(1, 2, 0).reshape(b, n_k)  # vec(K-hat - K), row-major
+            e = (resid_maker @ eps).reshape(n, b, dof)
             if cov == "robust":
-                g = (np.einsum("irs,bis->bir", adj, e)[:, :, :, None] * dw[None, :, None, :]).reshape(b, n, dof * dof)
-                meat = np.einsum("bni,bnj->bij", g, g)
-                bread = np.kron(np.eye(dof), c)
-                cov_k = bread @ meat @ bread
+                u = (e @ adj_t).transpose(1, 0, 2)  # (b, n, d): A_i e_i
+                g = (u[:, :, :, None] * dw[None, :, None, :]).reshape(b * n, n_k) @ lift.T  # (b n, q)
+                g = g.reshape(b, n, q)
+                cv = g.transpose(0, 2, 1) @ g
             else:
-                sigma = np.einsum("bir,bis->brs", e, e) / max(n - dof, 1)
-                cov_k = np.einsum("brs,ij->brisj", sigma, c).reshape(b, dof * dof, dof * dof)
+                et = e.transpose(1, 0, 2)
+                sigma = (et.transpose(0, 2, 1) @ et).reshape(b, n_k)
+                cv = (sigma @ lift).reshape(b, q, q)
             cvec = err @ contrasts.T
-            cv = contrasts @ cov_k @ contrasts.T
-            w_draws[lo : lo + b] = np.einsum("bi,bij,bj->b", cvec, np.linalg.pinv(cv), cvec)
+            w_draws[lo : lo + b] = np.einsum("bi,bij,bj->b", cvec, np.linalg.pinv(cv, hermitian=True), cvec)
         self.draws = np.sort(w_draws)
 
     def sf(self, w_obs: float) -> float:
