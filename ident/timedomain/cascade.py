@@ -396,7 +396,28 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
             series = np.column_stack(([xf_] if keep_pos else []) + ([rv_] if keep_vel else []))
         width = series.shape[1]
         var = white(at_lags(series)) / np.tile(scale[n_int:], lags.size)
-        return [loglik((float(L),) + s_, var[:, i * width : (i + 1) * width]) for i, L in enumerate(lags)]
+        return lag_logliks(var.reshape(rows, lags.size, width), s_)
+
+    def lag_logliks(var: NDArray, s_) -> list[float]:
+        """`loglik` at every lag from their reflex columns var (rows, lags, width), the lags' normal equations
+        stacked and solved together (the same numbers as one lag at a time, to rounding)."""
+        n_lags, width = var.shape[1:]
+        p = n_int + width
+        gram = np.empty((n_lags, p, p))
+        gram[:, :n_int, :n_int] = ff
+        gram[:, :n_int, n_int:] = (fixed.T @ var.reshape(rows, -1)).reshape(n_int, n_lags, width).transpose(1, 0, 2)
+        gram[:, n_int:, :n_int] = gram[:, :n_int, n_int:].transpose(0, 2, 1)
+        by_lag = np.ascontiguousarray(var.transpose(1, 2, 0))  # (lags, width, rows)
+        gram[:, n_int:, n_int:] = by_lag @ by_lag.transpose(0, 2, 1)
+        xty = np.empty((n_lags, p, y.shape[1]))
+        xty[:, :n_int] = fy
+        xty[:, n_int:] = (var.reshape(rows, -1).T @ y).reshape(n_lags, width, -1)
+        try:
+            theta_ = np.linalg.solve(gram, xty)
+        except np.linalg.LinAlgError:  # a singular lag: each on its own, that one -inf
+            return [loglik((float(L),) + s_, var[:, i]) for i, L in enumerate(lags)]
+        sign, logdet = np.linalg.slogdet((yy - theta_.transpose(0, 2, 1) @ xty) / rows)
+        return np.where(sign > 0, -0.5 * rows * logdet, -np.inf).tolist()
 
     grid = np.array([shape_row(s_) for s_ in shapes]).T  # (lags, shapes)
     logliks = grid.max(axis=1)
