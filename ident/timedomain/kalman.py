@@ -115,35 +115,32 @@ def _logdet(S: NDArray) -> NDArray:
 
 def _loglik(z, H, q_var, R, x0, p0):
     b, n = q_var.shape
-    d = z.shape[1]
+    m, d = z.shape
     x = np.broadcast_to(x0, (b, n)).copy()
     P = np.broadcast_to(p0, (b, n, n)).copy()
     Q = np.zeros((b, n, n))
     Q[:, np.arange(n), np.arange(n)] = q_var
-    ll = np.zeros(b)
     Ht = np.ascontiguousarray(np.transpose(H, (0, 2, 1)))  # (m, n, d)
+    # the innovations and their covariances are kept, and the likelihood's terms formed after the loop in a
+    # few whole-array calls: the loop's cost is the number of numpy calls per step, not their size
+    S_all = np.empty((m, b, d, d))
+    e_all = np.empty((m, b, d))
     plane = d == 2
     # H is shared by the b models: a product with it is one (b n, n) @ (n, d) matrix product, not b small ones
     # (numpy's batched matmul of tiny matrices costs a BLAS call each)
-    for k in range(z.shape[0]):
+    for k in range(m):
         P += Q
         PH = (P.reshape(b * n, n) @ Ht[k]).reshape(b, n, d)
         HP = H[k] @ P  # not (P H')': P drifts from symmetry, and in space that moved the likelihood by 0.05
-        S = H[k] @ PH + R
-        e = (z[k] - x @ Ht[k])[:, :, None]  # (b, d, 1)
-        if plane:  # the 2x2 inverse, log det and quadratic form in closed form: the generic calls cost more
-            s00, s01, s10, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
-            det = s00 * s11 - s01 * s10
-            Si = np.empty_like(S)
-            Si[:, 0, 0], Si[:, 0, 1], Si[:, 1, 0], Si[:, 1, 1] = s11 / det, -s01 / det, -s10 / det, s00 / det
-            e0, e1 = e[:, 0, 0], e[:, 1, 0]
-            quad = (s11 * e0 * e0 - (s01 + s10) * e0 * e1 + s00 * e1 * e1) / det
-            ll -= 0.5 * (np.log(det) + quad)
+        S = np.matmul(H[k], PH, out=S_all[k])
+        S += R
+        e = np.subtract(z[k], x @ Ht[k], out=e_all[k])
+        if plane:  # the 2x2 inverse as the adjugate over the determinant: the generic call costs more
+            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+            G = (PH @ (S[:, ::-1, ::-1] * _ADJUGATE_SIGNS)) / det[:, None, None]  # (b, n, d)
         else:
-            Si = np.linalg.inv(S)
-            ll -= 0.5 * (_logdet(S) + (np.transpose(e, (0, 2, 1)) @ Si @ e)[:, 0, 0])
-        G = PH @ Si  # (b, n, d)
-        x += (G @ e)[:, :, 0]
+            G = PH @ np.linalg.inv(S)
+        x += (G @ e[:, :, None])[:, :, 0]
         # Joseph form: P = (I - G H) P (I - G H)' + G R G', which stays positive definite when one
         # update shrinks P by orders of magnitude (the short form lost it at the optimum in our tests)
         # A P A' with A = I - G H, without forming A: (A P) = P - G (H P), (A P) A' = (A P) - ((A P) H') G',
@@ -151,7 +148,19 @@ def _loglik(z, H, q_var, R, x0, p0):
         AP = P - G @ HP
         W = G @ R - (AP.reshape(b * n, n) @ Ht[k]).reshape(b, n, d)
         P = AP + W @ G.transpose(0, 2, 1).copy()
-    return ll - 0.5 * z.shape[1] * z.shape[0] * np.log(2 * np.pi)
+    S_all, e_all = S_all.reshape(m * b, d, d), e_all.reshape(m * b, d)
+    if plane:  # log det S and e' S^-1 e in closed form
+        s00, s01, s10, s11 = S_all[:, 0, 0], S_all[:, 0, 1], S_all[:, 1, 0], S_all[:, 1, 1]
+        det = s00 * s11 - s01 * s10
+        e0, e1 = e_all[:, 0], e_all[:, 1]
+        terms = np.log(det) + (s11 * e0 * e0 - (s01 + s10) * e0 * e1 + s00 * e1 * e1) / det
+    else:
+        quad = np.einsum("ki,ki->k", e_all, np.linalg.solve(S_all, e_all[:, :, None])[:, :, 0])
+        terms = _logdet(S_all) + quad
+    return -0.5 * terms.reshape(m, b).sum(axis=0) - 0.5 * d * m * np.log(2 * np.pi)
+
+
+_ADJUGATE_SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])
 
 
 def _local_residuals(z: NDArray, H: NDArray, window: int) -> NDArray:
