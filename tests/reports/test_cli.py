@@ -216,7 +216,9 @@ def test_fit_mcap_reader_options_and_errors(tmp_path, capsys):
 
 def test_synth_arm_subject_and_population(tmp_path, capsys):
     sched = tmp_path / "short.csv"
-    assert main(["protocol", "ramp-hold", "--directions", "4", "--repetitions", "1", "-o", str(sched)]) == 0
+    # short holds and rests: the arm simulator's cost is the protocol's length (three simulations below)
+    assert main(["protocol", "ramp-hold", "--directions", "4", "--repetitions", "1", "--rest", "0.2", "--hold", "0.4",
+                 "--ramp", "0.1", "--return-time", "0.1", "--baseline", "0.2", "-o", str(sched)]) == 0
     arm = tmp_path / "arm.json"
     arm.write_text(json.dumps({"type": "arm", "name": "A1", "reflex": {"position_gain": [[0, 3], [0, 0]]}}))
     rec = tmp_path / "arm.mcap"

@@ -45,8 +45,8 @@ def _run(argv, cwd, *, terminal: bool) -> tuple[int, str]:
 
 @pytest.mark.parametrize("terminal", [True, False], ids=["terminal", "pipe"])
 def test_population_and_report_show_progress_on_a_terminal_only(tmp_path, terminal):
-    # a short ramp-and-hold (4 directions x 2) so that the two simulations and fits take seconds
-    status, err = _run(["protocol", "ramp-hold", "--directions", "4", "--repetitions", "2", "--rest", "0.2",
+    # a short ramp-and-hold (4 directions, 3.4 s) so that the two simulations and fits take seconds
+    status, err = _run(["protocol", "ramp-hold", "--directions", "4", "--repetitions", "1", "--rest", "0.2",
                         "--hold", "0.4", "--ramp", "0.1", "--return-time", "0.1", "--baseline", "0.2", "-o", "short.csv"],
                        tmp_path, terminal=False)
     assert status == 0, err
