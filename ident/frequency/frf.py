@@ -47,17 +47,16 @@ its d elements by weighted least squares on the real and imaginary parts
 (weights 2 / Var). Without noise the fit is exact (to 1e-6; the first-order
 smoothing correction it replaces left 0.1-0.9 %, and more for a rough input
 spectrum: on one Butterworth record Byx was 0.16 N s/m off without noise, and 8.8
-SE off at 1 N). Var for the fit is then the fitted model's own residual force
-power, leakage terms included, over n_d (twice; the nonparametric Z^'s
-residual holds the leakage and made the SEs 1.15-30 times larger than they need
-be: 20 times for K at 0.02 N, 2.6 times at 0.2 N). K's and M's covariance is the fit's
-(X^T W X)^-1, with the bands' df (`param_df`, the curl test's); B's is scaled by
-the imaginary parts' weighted residual variance, s^2 = sum w r^2 / (n_b - 1),
-with n_b - 1 df (`B_df`), which the diagonal B's non-circular errors needed
-(with Var alone its SEs were 1.2-1.3 times its errors' SD on stochastic(), and
-1.4-1.6 before the exact leakage terms). (Scaling the real parts too gave K's
-diagonal an RMS standardised error of 1.2-1.4 against t(n_b - 2)'s 1.1, and let
-the direct closed-loop fit's misfit hide its bias in its own SE.) The rows are
+SE off at 1 N). Var for the fit is then the residual power of the force with the
+fitted leakage terms taken out, y_i = F_i - (B_ik + 2 jw M_ik) D'_k + M_ik D''_k, on
+the displacement at each bin by that bin's own estimate (least squares, or the
+instrument's), over n_d - q (twice): it holds neither the leakage (the
+nonparametric Z^'s residual does, and made the SEs 1.15-30 times larger than they
+need be) nor the bin's own error (the fitted model's residual does: a bin that erred
+got less weight, and B's SE, then scaled by its imaginary parts' residual variance,
+came out small: coverage 0.910-0.925 for a joint on the review's generator, 0.943 now).
+K's, B's and M's covariance is the fit's (X^T W X)^-1, with the bands' df
+(`param_df`, the curl test's; `B_df` is the same). The rows are
 fitted one at a time and each entry's SE is its own, so Cov(vec K) is taken
 diagonal (K_se^2): across rows that is exact for force noise independent between axes; within a row it leaves out the
 correlation that [G_dd^-1]_kl gives the estimates, near zero for inputs
@@ -126,7 +125,7 @@ class FrfFit(KbmFitMixin):
     vaf: float
     n_averages: float
     metadata: dict[str, Any] = field(default_factory=dict)
-    B_df: float = float("inf")  # df of B's SEs (n_b - 1; module docstring)
+    B_df: float = float("inf")  # df of B's SEs (Welch: `param_df`; module docstring)
     spectrum: str = "welch"  # or "lines": a multisine's excited lines (`ident.frequency.lines`)
 
     method = "frf"
@@ -379,9 +378,6 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     reg = [np.broadcast_to(eye, P1.shape).astype(complex), jw * eye - P1, jw**2 * eye - 2 * jw * P1 + P2]
     design = np.concatenate(reg, axis=2)  # (n_b, k, 3d): columns K_i., B_i., M_i.
     X = np.concatenate([design.real, design.imag], axis=0).reshape(-1, 3 * d)  # rows (part, f, k)
-    imag_rows = np.zeros((2, f_b.size, d), dtype=bool)
-    imag_rows[1] = True
-    imag_rows = imag_rows.reshape(-1)
     ext = G[keep][in_band]  # (n_b, c + 2d, c + 2d)
 
     def fitted(var_b):
@@ -395,38 +391,37 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
             inv = np.linalg.inv(xtw @ X)
             theta = inv @ (xtw @ y)
             est[:, i, :] = theta.reshape(3, d)
-            r2 = wt * (y - X @ theta) ** 2
             for k in range(d):
-                # B (the imaginary parts alone): its variance scaled by element (i, k)'s imaginary parts'
-                # weighted residual variance
-                mine = imag_rows & (np.arange(y.size) % d == k)
-                scale = np.array([1.0, np.sqrt(r2[mine].sum() / (f_b.size - 1)), 1.0])
                 sub = np.ix_([k, d + k, 2 * d + k], [k, d + k, 2 * d + k])
-                cov[:, :, i, k] = inv[sub] * np.outer(scale, scale)
+                cov[:, :, i, k] = inv[sub]
         return est, cov
 
     # The residual force power that sets the weights and SEs is first the nonparametric estimate's, which
-    # holds the leakage the identity models; then the fitted model's own, leakage terms included: the
-    # segments' F_i + sum_k [Z_ik D_k - (B_ik + 2 jw M_ik) D'_k + M_ik D''_k] (twice)
+    # holds the leakage the identity models; then that of the force with the fitted leakage terms taken out,
+    # y_i = F_i - (B_ik + 2 jw M_ik) D'_k + M_ik D''_k, on the displacement at each bin by the bin's own
+    # estimate (least squares, or the instrument's), with the nonparametric one's n_d - q df (twice). Not the
+    # fitted model's residual F_i + Z_fit D + ...: that holds the bin's own error in Z^, so a bin that erred
+    # got less weight and the residual variance that scales B's SE came out small (1-D, 15 segments: Bxx's
+    # z RMS 1.32 against t(12)'s 1.10, coverage 0.910)
     est, cov = fitted(var[in_band])
     for _ in range(2):
         Kf, Bf, Mf = est
         u = np.zeros((f_b.size, d, c + 2 * d), dtype=complex)
         u[:, :, frc] = np.eye(d)
-        u[:, :, pos] = Kf + jw * Bf + jw**2 * Mf
         u[:, :, dw1] = -(Bf + 2 * jw * Mf)
         u[:, :, dw2] = Mf
+        # E[R_k* y_i] = sum_l ext[R_k, l] u_il, and y_i's coefficients on D at the bin b_i = E[R* D]^-1 E[R* y_i]
+        ry = np.einsum("fkl,fil->fki", ext[:, ref_rows, :], u)
+        u[:, :, pos] = -np.transpose(np.linalg.solve(solve_ref[in_band], ry), (0, 2, 1))
         power_b = np.maximum(np.einsum("fij,fjl,fil->fi", u.conj(), ext, u).real, 0.0)
-        # n_d, not the bands' n_d - q: nothing is fitted per bin to this residual (the nonparametric one is
-        # reduced by the q inputs fitted at each bin)
-        est, cov = fitted(power_b[:, :, None] * np.einsum("fkk->fk", gain[in_band])[:, None, :] / n_d)
+        est, cov = fitted(power_b[:, :, None] * np.einsum("fkk->fk", gain[in_band])[:, None, :] / (n_d - q))
     K, B, M = est
     se = np.sqrt(np.stack([cov[j, j] for j in range(3)]))
     curl_cov = curl_cov_of(np.diag(cov[0, 0].reshape(-1)))  # elements fitted one at a time (module docstring)
     vaf = _vaf(recording, K, B, M, cutoff=min(1.5 * hi_hz, 0.45 * fs))
     return _checked(FrfFit(frequencies_hz=freqs, impedance=Z, impedance_var=var, coherence=coh, dof=dof,
                   band_hz=(lo_hz, hi_hz), K=K, K_se=se[0], B=B, B_se=se[1], M=M, M_se=se[2], curl_cov=curl_cov,
-                  param_df=dof, B_df=float(f_b.size - 1), instrument=use, vaf=vaf, source=src,
+                  param_df=dof, B_df=dof, instrument=use, vaf=vaf, source=src,
                   n_averages=float(n_d),
                   metadata=dict(recording.metadata)), recording)
 

@@ -39,8 +39,9 @@ def _shaped(kind: str, m: int, rng: np.random.Generator):
 
 
 def record(kind: str, seed: int, *, duration: float = 20.0, force_rms: float = 0.2, position_rms: float = 20e-6,
-           rms: float = 0.002) -> Recording:
-    """One record of `duration` s at 1 kHz: 2 mm RMS per axis, `force_rms` N and `position_rms` m of white noise."""
+           rms: float = 0.002, dof: int = 2) -> Recording:
+    """One record of `duration` s at 1 kHz: 2 mm RMS per axis, `force_rms` N and `position_rms` m of white noise.
+    `dof` 1: a joint, the first axis alone (K[:1, :1], B[:1, :1], M[:1, :1]; the same draws)."""
     # a stream of its own: default_rng([seed, 0]) is default_rng(seed), the one stochastic(seed=seed) draws its
     # displacement from, and the noise would be correlated with the input
     rng = np.random.default_rng([NOISE_STREAM, SPECTRA.index(kind), seed])
@@ -53,7 +54,9 @@ def record(kind: str, seed: int, *, duration: float = 20.0, force_rms: float = 0
         d, v, a = _shaped(kind, m, rng)
         s = rms / d.std(axis=0)
         d, v, a = d * s, v * s, a * s
-    force = -(d @ K.T + v @ B.T + a @ M.T) + force_rms * rng.standard_normal((m, 2))
-    position = d + position_rms * rng.standard_normal((m, 2))
+    d, v, a = d[:, :dof], v[:, :dof], a[:, :dof]
+    k, b, mass = K[:dof, :dof], B[:dof, :dof], M[:dof, :dof]
+    force = -(d @ k.T + v @ b.T + a @ mass.T) + force_rms * rng.standard_normal((m, 2))[:, :dof]
+    position = d + position_rms * rng.standard_normal((m, 2))[:, :dof]
     return Recording(t=np.arange(m) / RATE, position=position, force=force, commanded=d.copy(),
                      metadata={"source": f"{kind}-{seed}.csv"})

@@ -94,10 +94,10 @@ def open_loop_fits():
 
 def test_parametric_standard_errors_are_calibrated(open_loop_fits):
     """30 records: the standardised errors of K and M have RMS 1 (0.85-1.2 over 120 entry-records)
-    and no bias; fitting every bin instead of every third (correlated bins) fails this. B's SEs, scaled
-    by the imaginary parts' residual variance, give the RMS of a t(B_df = 12), sqrt(12 / 10) = 1.1, within
-    0.85-1.35 on the diagonal too, and t intervals that cover 0.90-0.99; with the bands' variance alone
-    the diagonal B's RMS was 0.6-0.7 (the imaginary parts carry 0.6 of Var/2 there)."""
+    and no bias; fitting every bin instead of every third (correlated bins) fails this. B's too, within
+    0.85-1.35 on the diagonal as well, and its t intervals cover 0.90-0.99 (measured: RMS 1.10, diagonal 0.96,
+    coverage 0.958; K 1.10, M 1.05); with the nonparametric residual's variance as the weights (it holds the
+    leakage) the diagonal B's RMS was 0.6-0.7."""
     for name, truth in (("K", K), ("M", M)):
         z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in open_loop_fits])
         rms = np.sqrt(np.mean(z**2))
@@ -146,7 +146,7 @@ def test_compliant_servo_target_the_direct_bias_exceeds_3_se_and_the_instrumente
     """Issue 12's target: behind a 3 kN/m servo with 0.5 N of the hand's force noise, records of 300 s (at 60 s
     the direct bias is 2 SE, too little to tell apart): over 24 records the direct estimate's Kxx and Kyy are more
     than 3 SE low on average; over 72 the instrumented K's mean standardised error is under 1 in every entry and
-    its RMS within 0.75-1.3 (measured: means within 0.15, RMS 0.88-1.20; on seeds 8-31 alone Kxx's RMS was 1.44,
+    its RMS within 0.75-1.3 (measured: means within 0.15, RMS 0.87-1.20, the direct mean -3.15 and -3.18; on seeds 8-31 alone Kxx's RMS was 1.44,
     on 32-55 1.13 and on 56-79 0.95, so 24 records were too few to hold the band; the estimator before the exact
     leakage terms had 1.26, 1.07 and 1.45 there, with Kxx's mean -0.64 to -0.77 on the last 48)."""
     z_direct, z_iv = [], []

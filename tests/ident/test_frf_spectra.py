@@ -3,9 +3,9 @@ item 4: a review had Bxx's z RMS at 1.46 over 16 records at 1 N). 60 records of 
 stochastic() and on the 4th-order Butterworth spectrum, at 0.2 N and at 1 N of white force noise, with the
 command as instrument (the default).
 
-Measured, with the window's leakage modelled exactly: K and M means within +/- 0.18, pooled RMS 0.97-1.11; B's
-means within 0.27, pooled RMS 1.05-1.16 (B's SE has n_b - 1 = 12 df, whose t has RMS 1.10) and its t intervals
-cover 0.90-1.00 per entry. The review's 1.46 is not confirmed. On the generator's first noise stream one
+Measured, with the window's leakage modelled exactly and each bin's weight independent of its own error: K and
+M means within +/- 0.18, pooled RMS 0.96-1.10; B's means within 0.19, pooled RMS 0.96-1.05 and its intervals
+cover 0.92-1.00 per entry (0.94-0.97 pooled). The review's 1.46 is not confirmed. On the generator's first noise stream one
 Butterworth record in 60 had Byx 8.8 SE off: 0.16 N s/m of it was leakage, there without noise, which the
 first-order smoothing correction left (a rough input spectrum); it is now 4.5 SE, a t(12) tail.
 """
@@ -29,13 +29,30 @@ def test_frf_k_b_m_are_calibrated_at_two_noise_levels(spectrum, force_rms):
         z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
         assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (force_rms, name, z.mean(axis=0))
         assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (force_rms, name, np.sqrt(np.mean(z**2)))
-    z = np.array([(f.B - B) / f.B_se for f in fits])
-    assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (force_rms, z.mean(axis=0))
-    # t(12) has RMS 1.10: a normal-based SE without the t would show 1.10 too, so the intervals are tested at t
-    assert 0.9 <= np.sqrt(np.mean(z**2)) <= 1.3, (force_rms, np.sqrt(np.mean(z**2)))
+    _check_b(fits, B, force_rms)
+
+
+def _check_b(fits, truth, label):
+    """B's standardised errors: means within +/- 0.4, RMS 0.85-1.15 (as K's and M's), and its t intervals at
+    `B_df` cover 0.86-1.0 per entry and 0.92-0.98 pooled."""
+    z = np.array([(f.B - truth) / f.B_se for f in fits])
+    assert np.all(np.abs(z.mean(axis=0)) <= 0.4), (label, z.mean(axis=0))
+    assert 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (label, np.sqrt(np.mean(z**2)))
     q = np.array([stats.t.ppf(0.975, f.B_df) for f in fits])[:, None, None]
     cover = np.mean(np.abs(z) <= q, axis=0)
-    assert np.all((0.86 <= cover) & (cover <= 1.0)) and 0.92 <= cover.mean() <= 0.98, (force_rms, cover)
+    assert np.all((0.86 <= cover) & (cover <= 1.0)) and 0.92 <= cover.mean() <= 0.98, (label, cover)
+
+
+@pytest.mark.parametrize("spectrum", ["stochastic", "butterworth"])
+def test_frf_is_calibrated_for_a_joint(spectrum):
+    """One coordinate (the generator's first axis), 100 records of 60 s at 1 N. B's SE scaled by its imaginary
+    parts' residual variance (n_b - 1 = 12 df), as it was, covered 0.910-0.925 on the review's own 1-D generator;
+    from the weights alone, with weights independent of each bin's error, 0.943 (400 records)."""
+    fits = [fit_frf(record(spectrum, seed, duration=60.0, force_rms=1.0, dof=1)) for seed in range(100)]
+    for name, truth in (("K", K[:1, :1]), ("M", M[:1, :1])):
+        z = np.array([(getattr(f, name) - truth) / getattr(f, f"{name}_se") for f in fits])
+        assert abs(z.mean()) <= 0.3 and 0.85 <= np.sqrt(np.mean(z**2)) <= 1.15, (spectrum, name, z.mean())
+    _check_b(fits, B[:1, :1], spectrum)
 
 
 def test_a_rough_input_spectrum_leaks_nothing_into_k_b_m():
