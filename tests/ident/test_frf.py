@@ -146,8 +146,8 @@ def test_compliant_servo_target_the_direct_bias_exceeds_3_se_and_the_instrumente
     """Issue 12's target: behind a 3 kN/m servo with 0.5 N of the hand's force noise, records of 300 s (at 60 s
     the direct bias is 2 SE, too little to tell apart): over 24 records the direct estimate's Kxx and Kyy are more
     than 3 SE low on average; over 72 the instrumented K's mean standardised error is under 1 in every entry and
-    its RMS within 0.75-1.3 (measured: means within 0.15, RMS 0.87-1.20, the direct mean -3.15 and -3.18; on seeds 8-31 alone Kxx's RMS was 1.44,
-    on 32-55 1.13 and on 56-79 0.95, so 24 records were too few to hold the band; the estimator before the exact
+    its RMS within 0.75-1.3 (measured: means within 0.15, RMS 0.87-1.20, the direct mean -3.15 and -3.18; on seeds 8-31 alone Kxx's RMS is 1.45,
+    on 32-55 0.96 and on 56-79 1.15, so 24 records were too few to hold the band; the estimator before the exact
     leakage terms had 1.26, 1.07 and 1.45 there, with Kxx's mean -0.64 to -0.77 on the last 48)."""
     z_direct, z_iv = [], []
     for seed in range(8, 80):
