@@ -56,9 +56,12 @@ def _layout(duration: float, taper: float, baseline: float, rest: float, rate: f
     if n_taper < 2 or n_full < 2:
         raise ScheduleError("the perturbation and its taper must each last at least 2 samples")
     n = n_base + 2 * n_taper + n_full + n_rest
-    phase = np.array(["baseline"] * n_base + ["ramp"] * n_taper + ["hold"] * n_full + ["return"] * n_taper
-                     + ["rest"] * n_rest)
-    epoch = np.where(np.isin(phase, ["ramp", "hold", "return"]), 0, -1).astype(np.int64)
+    # the labels by repeating five names (a list of n strings turned into an array cost 50 ms for 300 s)
+    parts = [(name, c, e) for name, c, e in zip(("baseline", "ramp", "hold", "return", "rest"),
+                                                 (n_base, n_taper, n_full, n_taper, n_rest), (-1, 0, 0, 0, -1)) if c]
+    names, counts, epochs = zip(*parts)
+    phase = np.repeat(np.array(names), counts)
+    epoch = np.repeat(np.array(epochs, dtype=np.int64), counts)
     return n, n_base, n_taper, n_full, phase, epoch
 
 
