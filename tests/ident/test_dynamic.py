@@ -54,6 +54,24 @@ def test_noise_free_fit_is_unbiased():
     assert _rel(fit.K, K) < 0.002 and _rel(fit.B, B) < 0.005 and _rel(fit.M, M) < 0.002
 
 
+def test_intervals_and_curl_test_take_t_at_the_reported_df(multisine_rec):
+    """The intervals are estimate -/+ t(0.975, df) SE and the curl test's p the two-sided t tail at the same df:
+    with coloured noise the df is finite (the coverage tests cannot tell t from the normal there: where the df is
+    small enough for them to differ, the t over-covers; `docs/validation.md`)."""
+    from scipy import stats
+
+    fit = fit_dynamic(multisine_rec)
+    assert np.isfinite(fit.df) and 5 < fit.df < multisine_rec.n_samples
+    q = stats.t.ppf(0.975, fit.df)
+    ci = fit.conf_int(0.05)
+    for name in ("K", "B", "M"):
+        est, se = getattr(fit, name), getattr(fit, f"{name}_se")
+        np.testing.assert_allclose(ci[name][..., 1] - est, q * se, rtol=1e-12)
+        np.testing.assert_allclose(est - ci[name][..., 0], q * se, rtol=1e-12)
+    p, _ = fit.curl_test(0.05)
+    assert p == pytest.approx(2 * stats.t.sf(abs(fit.stiffness.curl / fit.curl_se), fit.df), rel=1e-9)
+
+
 def test_constrained_agrees_when_the_constraints_are_inactive(multisine_rec):
     a = fit_dynamic(multisine_rec)
     b = fit_dynamic(multisine_rec, variant="constrained", symmetric_mass=False)

@@ -88,3 +88,27 @@ def test_conditional_hac_per_equation_instruments_is_the_sum_over_lags(k, q, max
     lam, vec = np.linalg.eigh(meat)
     meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / (n - q // k))
     assert np.abs(got.meat - meat).max() <= 1e-12 * np.abs(meat).max()
+
+
+@pytest.mark.parametrize("phi", [(0.6, 0.3), (0.0, 0.5)])
+def test_conditional_hac_df_is_bartletts_from_statsmodels_autocorrelations(phi):
+    """The df the dynamic fit's t takes: n / (1 + 2 sum_(l <= L) rho_l^2) - p, the smaller of the equations', at the
+    lags L the HAC chose, with rho from statsmodels' acf (an independent computation). AR(1) residuals of
+    coefficients `phi` keep it above n / 4, where no spectral line is looked for. A normal reference in place
+    of the t (df = inf) or a df without the - p fails this."""
+    from statsmodels.tsa.stattools import acf
+
+    rng = np.random.default_rng(11)
+    n, p = 4000, 7
+    e = np.zeros((n, 2))
+    shocks = rng.standard_normal((n, 2))
+    for t in range(1, n):
+        e[t] = np.asarray(phi) * e[t - 1] + shocks[t]
+    e -= e.mean(axis=0)  # acf removes the mean; the fit's residuals have it removed by the intercept
+    z = np.column_stack([np.ones(n), rng.standard_normal((n, p - 1))])
+    hac = conditional_hac(z, e)
+    lags = int(hac.bandwidth)
+    assert lags >= 10
+    expected = min(n / (1.0 + 2.0 * np.sum(acf(e[:, r], nlags=lags, fft=True)[1:] ** 2)) for r in range(2)) - p
+    assert hac.lines == 0
+    assert hac.df == pytest.approx(expected, rel=1e-9)
