@@ -144,14 +144,15 @@ def _check(out, *, k_band=(0.8, 1.25), bm_band=(0.7, 1.45), curl_band=(0.8, 1.25
 
 
 def test_welch_standard_errors_are_calibrated_for_a_joint():
-    """80 records of 30 s (0.2 N m of torque noise): RMS of K's standardised errors 1.17 (B 1.15, near the RMS
-    of its t(B_df = 12), 1.1; M 1.10; 1.08, 1.11, 1.11 before the leakage terms were exact)."""
+    """80 records of 30 s (0.2 N m of torque noise): RMS of K's standardised errors 1.18 (B 1.08, M 1.10; 1.17,
+    1.15, 1.10 while B's SE was scaled by its 12-df residual variance; 1.08, 1.11, 1.11 before the leakage terms
+    were exact)."""
     _check(_study(1, "welch", range(80), 30.0))
 
 
 def test_welch_standard_errors_and_the_curl_covariance_are_calibrated_in_space():
-    """40 records of 30 s: RMS of the 9 K entries' standardised errors 1.03 (B 1.02, M 1.10), the curl's
-    components' 1.04 (0.85, 1.08, 1.15), W / 3 at the truth mean 1.08. Before the window's leakage was
+    """40 records of 30 s: RMS of the 9 K entries' standardised errors 1.04 (B 0.97, M 1.09), the curl's
+    components' 1.05 (0.85, 1.10, 1.16), W / 3 at the truth mean 1.09. Before the window's leakage was
     modelled exactly, the residual power counted it as noise and inflated the SEs of the row with the least
     force noise: the curl's RMS was 0.81 (0.70, 0.91, 0.79) and W / 3's mean 0.65; the bands stay as wide."""
     _check(_study(3, "welch", range(40), 30.0), curl_band=(0.6, 1.25), component_band=(0.55, 1.45),
