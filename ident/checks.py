@@ -25,7 +25,7 @@ import numpy as np
 from protocols.errors import DesignError
 from protocols.recording import Recording
 
-__all__ = ["check_excitation", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_MOTION_SHARE", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
+__all__ = ["check_excitation", "column_median", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_MOTION_SHARE", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
            "SIGN_SE"]
 
 #: A channel varies when its SD exceeds this multiple of its first-difference noise floor.
@@ -44,6 +44,20 @@ SIGN_SE = 5.0
 FLOOR_BLOCKS, FLOOR_BLOCK = 12, 10_000
 
 
+def column_median(a: np.ndarray) -> np.ndarray:
+    """The median down each column of a finite (n, k) array, equal to np.median(a, axis=0).
+
+    By one partition of the contiguous transpose: np.median down the rows of a narrow array took 8.5 ms on
+    120,000 x 4 (a 40-epoch recording's first differences), this 2.6 ms."""
+    rows = np.ascontiguousarray(a.T)
+    n = rows.shape[1]
+    half = n // 2
+    if n % 2:
+        return np.partition(rows, half, axis=1)[:, half]
+    part = np.partition(rows, [half - 1, half], axis=1)
+    return 0.5 * (part[:, half - 1] + part[:, half])
+
+
 def _floor(z: np.ndarray) -> np.ndarray:
     n = z.shape[0]
     if n > 2 * FLOOR_BLOCKS * FLOOR_BLOCK:
@@ -51,7 +65,7 @@ def _floor(z: np.ndarray) -> np.ndarray:
         diffs = np.concatenate([np.diff(z[s : s + FLOOR_BLOCK], axis=0) for s in starts])
     else:
         diffs = np.diff(z, axis=0)
-    return 1.4826 * np.median(np.abs(diffs), axis=0) / np.sqrt(2.0)
+    return 1.4826 * column_median(np.abs(diffs)) / np.sqrt(2.0)
 
 
 #: ... unless the position's motion explains at least this share of the force's variance: a force as rough as its

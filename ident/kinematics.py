@@ -10,6 +10,8 @@ from numpy.typing import NDArray
 
 from protocols.errors import DesignError, RecordingError
 
+from .checks import column_median
+
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
            "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE",
            "FOLLOW_TOLERANCE", "follows_command"]
@@ -186,6 +188,6 @@ def encoder_noise_sd(position: NDArray[np.float64]) -> NDArray[np.float64]:
     the fifth difference: about 1 nm for a 4 mm, 12 Hz signal at 1 kHz.
     """
     d5 = np.diff(position, n=5, axis=0)
-    return 1.4826 * np.median(np.abs(d5 - np.median(d5, axis=0)), axis=0) / np.sqrt(252.0)
+    return 1.4826 * column_median(np.abs(d5 - column_median(d5))) / np.sqrt(252.0)
 
 

@@ -48,7 +48,7 @@ from protocols.epochs import Epoch
 from protocols.errors import ConditioningWarning, DataWarning, DesignError, RecordingError
 from protocols.recording import Recording
 
-from ..checks import check_excitation
+from ..checks import check_excitation, column_median
 from ..inference import f_sf, satterthwaite_df, t_ppf, t_test
 from ..exact import ExactReference
 from ..robust import bm_df, cr2_cov, leverages, working_model
@@ -147,7 +147,7 @@ def epoch_means(recording: Recording, *, baseline_window: float = 0.2, hold_frac
     hold = (cs[h1] - cs[h0]) / (h1 - h0)[:, None]
     diff = hold - base
     # white-noise level of the samples from first differences (robust to slow trends), per channel
-    white = 1.4826 * np.median(np.abs(np.diff(data, axis=0)), axis=0) / np.sqrt(2.0)
+    white = 1.4826 * column_median(np.abs(np.diff(data, axis=0))) / np.sqrt(2.0)
     per_mean = white * np.sqrt(np.mean(1.0 / (h1 - h0) + 1.0 / (b1 - b0)))
     return EpochMeans(displacement=diff[:, :dof], force=diff[:, dof:], epochs=epochs,
                       baseline_window=float(baseline_window), hold_windows=hold_fraction * h_dur,

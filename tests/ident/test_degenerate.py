@@ -94,3 +94,13 @@ def test_a_force_as_rough_as_its_differences_is_a_response_when_the_motion_expla
     assert np.all(np.abs(fit.K - K) < 4 * fit.K_se), (fit.K, fit.K_se)
     fit_irf(rec)
     fit_frf(rec)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 10, 48_501])
+def test_column_median_is_numpys(n):
+    """The noise floors' median (one partition of the transpose) equals np.median down the columns, odd and even n."""
+    from ident.checks import column_median
+
+    a = np.random.default_rng(n).standard_normal((n, 4)) ** 3
+    a[: n // 3, 1] = 0.5  # ties
+    assert np.array_equal(column_median(a), np.median(a, axis=0))
