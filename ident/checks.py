@@ -25,7 +25,7 @@ import numpy as np
 from protocols.errors import DesignError
 from protocols.recording import Recording
 
-__all__ = ["check_excitation", "column_median", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_MOTION_SHARE", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
+__all__ = ["check_excitation", "centred", "column_median", "warn_if_force_sign_inverted", "MIN_EXCESS", "MIN_MOTION_SHARE", "MIN_PLANAR_EXCESS", "MIN_PLANAR_RATIO",
            "SIGN_SE"]
 
 #: A channel varies when its SD exceeds this multiple of its first-difference noise floor.
@@ -88,12 +88,17 @@ def _motion_share(recording: Recording) -> float:
     return 1.0 - float(np.sum(resid * resid)) / total
 
 
+def centred(z: np.ndarray) -> np.ndarray:
+    """z minus its column means, the means by a matrix product: numpy's reductions down the rows of a narrow
+    array cost 9 ms more on 600,000 x 2."""
+    return z - np.ones(z.shape[0]) @ z / z.shape[0]
+
+
 def _covariance(z: np.ndarray) -> np.ndarray:
     """The columns' covariance (divisor n) by matrix products: numpy's reductions down the rows of a narrow
     array cost 24 ms for `std` on 600,000 x 2, these 8."""
-    n = z.shape[0]
-    c = z - np.ones(n) @ z / n
-    return c.T @ c / n
+    c = centred(z)
+    return c.T @ c / z.shape[0]
 
 
 def check_excitation(recording: Recording) -> None:

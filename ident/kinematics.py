@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 
 from protocols.errors import DesignError, RecordingError
 
-from .checks import column_median
+from .checks import centred, column_median
 
 __all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
            "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE",
@@ -46,7 +46,7 @@ def instrument_band(command: NDArray[np.float64], rate: float) -> float:
     cutoff, 1.1-1.2 times at the command's band). So the instrumented fit filters at this band when it
     lies below --cutoff. A ramp-and-hold command's steps are broadband, and leave the cutoff alone.
     """
-    d = command - np.ones(command.shape[0]) @ command / command.shape[0]  # a matrix product: 9 ms less than .mean
+    d = centred(command)
     spec = np.fft.rfft(d, axis=0)
     power = np.sum(spec.real**2 + spec.imag**2, axis=1)
     f = np.fft.rfftfreq(d.shape[0], 1.0 / rate)

@@ -69,6 +69,7 @@ out (`ident.frequency.kbm.curl_cov_of`). `vaf`: variance of the force
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,7 +77,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal, stats
 
-from protocols.errors import DesignError, RecordingError
+from protocols.errors import DataWarning, DesignError, RecordingError
 from protocols.recording import AXES, Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
@@ -84,6 +85,7 @@ from ..lag import warn_if_force_lags
 from ..kinematics import filtered_kinematics
 from ..text import units_of
 from .lines import NOISE_BINS, fit_lines_kbm, line_impedance, multisine_lines
+from .periodic import detect_multisine
 from .kbm import KbmFitMixin, curl_cov_of
 
 __all__ = ["FrfFit", "fit_frf", "welch_dof", "FRF_INSTRUMENTS", "FRF_SPECTRA", "LEAKAGE_WINDOWS"]
@@ -158,7 +160,8 @@ class FrfFit(KbmFitMixin):
 
     def _cov_text(self) -> str:
         if self.spectrum == "lines":
-            return (f"the multisine's excited lines ({self.n_averages:.0f} periods); noise from the {NOISE_BINS} "
+            found = ", found in the data" if self.metadata.get("multisine_detected") else ""
+            return (f"the multisine's excited lines ({self.n_averages:.0f} periods{found}); noise from the {NOISE_BINS} "
                     "nearest non-excited bins; weighted LS on each column's own lines")
         return f"Welch bands, {self.n_averages:.1f} equivalent averages; weighted LS over every third bin"
 
@@ -293,14 +296,22 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
         raise RecordingError(f"{src}: --instrument command needs the commanded position (x_cmd, y_cmd or --schedule)")
     use = "command" if instrument == "command" or (instrument == "auto" and recording.commanded is not None) else "none"
     lines = None if spectrum == "welch" else multisine_lines(recording)
+    found, why = (None, "") if lines is not None else detect_multisine(recording)  # a file that lost the metadata
+    if spectrum != "welch":
+        lines = lines or found
     if spectrum == "lines" and lines is None:
-        raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines)")
+        raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines, "
+                          f"or its displacement repeats with each axis on its own lines){'; ' + why if why else ''}")
     if lines is not None:
         try:
             return _checked(_fit_lines(recording, lines, (lo_hz, hi_hz), use), recording)
         except RecordingError:
             if spectrum == "lines":
                 raise  # 'auto': a multisine that cannot be read at its lines (one period...) goes to Welch
+    if spectrum == "welch" and found is not None:  # measured: z RMS up to 1.36, at its lines 0.96-1.23
+        warnings.warn(f"{src}: the input is a multisine with each axis on its own lines; Welch's SEs of such an input "
+                      "were 10-35 % small (B's the most): fit it at its lines (--spectrum auto or lines)",
+                      DataWarning, stacklevel=2)
     fs = recording.rate
     nperseg = int(round(segment * fs))
     n = recording.t.size
@@ -445,7 +456,10 @@ def _fit_lines(recording: Recording, lines: dict, band: tuple[float, float], use
                   coherence=li["coherence"], dof=2.0 * NOISE_BINS, band_hz=band, K=K, K_se=K_se, B=B, B_se=B_se, M=M,
                   M_se=M_se, curl_cov=curl_cov_of(np.diag(K_se.reshape(-1) ** 2)), param_df=df, B_df=df,
                   instrument=use, vaf=vaf, source=src, n_averages=float(li["periods"]), spectrum="lines",
-                  metadata=dict(recording.metadata))
+                  metadata=dict(recording.metadata) if not lines.get("detected") else {
+                      **recording.metadata, "multisine_detected": {
+                          "period_s": lines["period"], "start_s": lines["start"],
+                          "frequencies_hz": {a: np.asarray(lines[a]).tolist() for a in lines["axes"]}}})
 
 
 def _vaf(recording: Recording, K, B, M, *, cutoff: float) -> float:

@@ -76,6 +76,9 @@ def _full_strength(recording: Recording, lines: dict, src: str) -> tuple[int, in
     if abs(n_per - lines["period"] * fs) > 1e-3 * n_per:
         raise RecordingError(f"{src}: the multisine's period ({lines['period']:g} s) is not a whole number of "
                              f"samples at {fs:g} Hz; use --spectrum welch")
+    if "window" in lines:  # found in the data (`ident.frequency.periodic`)
+        start, periods = lines["window"]
+        return int(start), n_per, int(periods)
     if recording.phase is not None and np.any(recording.phase == "hold"):
         hold = np.flatnonzero(recording.phase == "hold")
         breaks = np.flatnonzero(np.diff(hold) != 1)
