@@ -124,14 +124,19 @@ def test_dask_cluster_on_loopback(tmp_path, recordings):
     assert res.n_failed == 1
 
 
-def test_an_unreachable_scheduler_is_refused_before_anything_is_made(tmp_path, recordings, capsys):
+def test_an_unreachable_scheduler_is_refused_before_anything_is_made(tmp_path, recordings, capsys, monkeypatch):
     """Issue 24: `--scheduler tcp://127.0.0.1:1` (nobody listening) left progress.jsonl behind, so the next
-    run was refused as 'holds an earlier batch'."""
+    run was refused as 'holds an earlier batch'. (The wait for an answer is 0.5 s here, not the command's 5 s:
+    what is checked does not depend on it.)"""
     pytest.importorskip("dask.distributed")
+    import reports.batch as batch
+
+    monkeypatch.setattr(batch._connect, "__defaults__", (0.5,))
     out = tmp_path / "never"
     assert main(["report", str(recordings[0]), "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
     err = capsys.readouterr().err
-    assert "--scheduler tcp://127.0.0.1:1: no Dask scheduler answered" in err and len(err.strip().splitlines()) == 1
+    assert "--scheduler tcp://127.0.0.1:1: no Dask scheduler answered within 0.5 s" in err
+    assert len(err.strip().splitlines()) == 1
     assert not out.exists()
 
 
