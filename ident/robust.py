@@ -164,12 +164,46 @@ def _moments(q: NDArray, gg: NDArray, obs: NDArray) -> NDArray:
     return sol
 
 
-def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, iterations: int = 100) -> NDArray:
-    """(Sigma, v) by REML, Fisher scoring on the error contrasts z = N^T e (N: orthonormal basis of D's null space).
+def _cholesky_map(dof: int):
+    """theta (Sigma's free entries, v) as a function of phi (Sigma's lower Cholesky factor, row-major, and s with
+    v = s^2): theta(phi), its Jacobian (p, p) and the second derivatives of each theta_k (p, p, p), constants in phi
+    as theta is quadratic in it."""
+    pairs = _sym_pairs(dof)
+    lower = [(i, j) for i in range(dof) for j in range(i + 1)]
+    p = len(pairs) + 1
+    second = np.zeros((p, p, p))
+    for k, (r, c) in enumerate(pairs):  # Sigma_rc = sum_j L_rj L_cj
+        for a, (i, j) in enumerate(lower):
+            for b, (i2, j2) in enumerate(lower):
+                if j == j2:
+                    second[k, a, b] = (i == r and i2 == c) + (i == c and i2 == r)
+    second[-1, -1, -1] = 2.0
 
-    Cov(vec z) = I_(n-2) (x) Sigma + v W W^T, W's column j = N_j (x) K d_j; the covariance is linear in theta,
-    so a scoring step solves F theta = q, F_kl = tr(V^-1 V_k V^-1 V_l), q_k = z^T V^-1 V_k V^-1 z (Harville
-    1977). Steps are halved until the restricted likelihood rises (a full step can overshoot near v = 0).
+    def theta_of(phi: NDArray) -> tuple[NDArray, NDArray]:
+        # theta is quadratic in phi: theta_k = phi' S_k phi / 2, so its Jacobian is S_k phi
+        jac = second @ phi  # (p, p): row k is d theta_k / d phi
+        return 0.5 * jac @ phi, jac
+
+    return theta_of, second, lower
+
+
+def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, iterations: int = 100, *,
+          polish: bool = True) -> NDArray:
+    """(Sigma, v) by REML on the error contrasts z = N^T e (N: orthonormal basis of D's null space).
+
+    Cov(vec z) = I_(n-2) (x) Sigma + v W W^T, W's column j = N_j (x) K d_j, linear in theta = (Sigma's
+    entries, v): the restricted log-likelihood's gradient is (q - F theta) / 2 and its Hessian F / 2 - Q2, with
+    F_ab = tr(V^-1 V_a V^-1 V_b), q_a = y' V_a y and Q2_ab = y' V_a V^-1 V_b y for y = V^-1 z (Harville 1977).
+    Fisher scoring (theta = F^-1 q, steps halved until the likelihood rises, Sigma's eigenvalues floored at
+    1e-6 of its largest) brings theta near the maximum from afar; it converges linearly, and where the maximum
+    lies on Sigma's boundary (singular: the epochs' gain variability carries the residuals) it crawls along the
+    floor and stops short (at 8 epochs and CV 0.1, a Nelder-Mead search climbs from it on 16 of 30 fits; the
+    suite's test). So once its gain falls below 1e-6 of the likelihood's size, Newton's steps in phi = (Sigma's
+    Cholesky factor L, s), Sigma = L L' and v = s^2, where Sigma >= 0 and v >= 0 need no constraint, take it
+    to the maximum (halved until the likelihood rises; along the direction of upward curvature, doubled while it
+    rises, at a saddle; done when the predicted gain is below 1e-12 of the likelihood's size). The search
+    then climbs from 1 of those 30 fits (by 0.42, on a ridge where V is nearly singular). `polish` False: scoring
+    alone (the test's comparison).
     """
     n, m = null_basis.shape
     dof = resid.shape[1]
@@ -188,17 +222,23 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
         half = np.linalg.solve(chol, z)
         return -np.log(chol.diagonal()).sum() - 0.5 * half @ half, chol
 
-    theta = start
-    loglik, chol = evaluate(theta)
-    for _ in range(iterations):
-        if chol is None:
-            break
+    def derivatives(theta, chol):
+        """The restricted log-likelihood's gradient and Hessian in theta."""
         inv_chol = np.linalg.inv(chol)
         vinv = inv_chol.T @ inv_chol
         vp = vinv @ parts  # (k, N, N)
         y = vinv @ z
         f = np.einsum("aij,bji->ab", vp, vp)  # tr(V^-1 V_a V^-1 V_b)
-        target = np.linalg.lstsq(f, (parts @ y) @ y, rcond=None)[0]
+        py = parts @ y  # V_a y
+        return f, py @ y, py, vinv
+
+    theta = start
+    loglik, chol = evaluate(theta)
+    for _ in range(iterations):
+        if chol is None:
+            break
+        f, q, _, _ = derivatives(theta, chol)
+        target = np.linalg.lstsq(f, q, rcond=None)[0]
         for halving in range(30):
             trial = _psd(theta + 0.5**halving * (target - theta), dof)
             ll_trial, chol_trial = evaluate(trial)
@@ -208,9 +248,56 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
             break
         step = np.max(np.abs(trial - theta)) / max(np.max(np.abs(theta)), np.finfo(float).tiny)
         theta, gain, loglik, chol = trial, ll_trial - loglik, ll_trial, chol_trial
-        if step < 1e-7 or gain < 1e-10 * max(abs(loglik), 1.0):
+        if step < 1e-7 or gain < 1e-6 * max(abs(loglik), 1.0):
             break
-    return theta
+    if chol is None or not polish:
+        return theta
+    return _newton_polish(theta, loglik, chol, evaluate, derivatives, dof)
+
+
+def _newton_polish(theta, loglik, chol, evaluate, derivatives, dof: int, iterations: int = 30) -> NDArray:
+    """`_reml`'s last steps: Newton in (Sigma's Cholesky factor, sqrt v), from theta (Sigma positive definite)."""
+    theta_of, second, lower = _cholesky_map(dof)
+    rows, cols = np.array(lower).T
+    phi = np.concatenate([np.linalg.cholesky(_sym_matrix(theta, dof))[rows, cols], [np.sqrt(max(theta[-1], 0.0))]])
+    theta, jac = theta_of(phi)
+    for _ in range(iterations):
+        f, q, py, vinv = derivatives(theta, chol)
+        grad_t = 0.5 * (q - f @ theta)
+        grad = jac.T @ grad_t
+        neg = -(jac.T @ (0.5 * f - py @ vinv @ py.T) @ jac + np.tensordot(grad_t, second, 1))  # -Hessian in phi
+        curv, vecs = np.linalg.eigh(neg)
+        scale = max(float(np.abs(curv).max()), np.finfo(float).tiny)
+        if curv[0] < -1e-9 * scale:
+            # the likelihood curves up along vecs[:, 0]: a saddle, such as a Cholesky diagonal near 0 whose
+            # entry's gradient is positive (Sigma should leave its boundary) but whose own gradient is that
+            # times the small diagonal. Walk along it, doubling the step while the likelihood rises
+            direction = vecs[:, 0] * (1.0 if vecs[:, 0] @ grad >= 0 else -1.0)
+            size, best = 1e-3 * max(float(np.linalg.norm(phi)), np.finfo(float).tiny), None
+            for _doubling in range(60):
+                trial_theta, trial_jac = theta_of(phi + size * direction)
+                ll_trial, chol_trial = evaluate(trial_theta)
+                if not ll_trial > (loglik if best is None else best[0]):
+                    break
+                best = (ll_trial, chol_trial, trial_theta, trial_jac, phi + size * direction)
+                size *= 2.0
+            if best is not None:
+                loglik, chol, theta, jac, phi = best
+                continue
+            neg = (vecs * np.maximum(curv, 1e-9 * scale)) @ vecs.T  # no rise that way: Newton on the rest
+        step = np.linalg.solve(neg, grad)
+        predicted = float(grad @ step)
+        if not predicted > 1e-12 * max(abs(loglik), 1.0):
+            break
+        for halving in range(30):
+            trial_theta, trial_jac = theta_of(phi + 0.5**halving * step)
+            ll_trial, chol_trial = evaluate(trial_theta)
+            if ll_trial >= loglik:
+                break
+        else:
+            break
+        phi, theta, jac, loglik, chol = phi + 0.5**halving * step, trial_theta, trial_jac, ll_trial, chol_trial
+    return _psd(theta, dof)  # Sigma's eigenvalues floored at 1e-6 of its largest, as scoring keeps them
 
 
 def working_model(d: NDArray, resid: NDArray, k: NDArray) -> NDArray:

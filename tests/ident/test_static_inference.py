@@ -278,3 +278,65 @@ def test_bootstrap_ls_is_the_least_squares_fit_of_each_resample():
     idx = np.random.default_rng(2).integers(0, 12, (5, 12))
     for k, i in zip(kb, idx):
         np.testing.assert_allclose(k, np.linalg.lstsq(d[i], -f[i], rcond=None)[0].T, rtol=1e-9)
+
+
+def _restricted_loglik(d, resid, k, sigma, v):
+    """The restricted log-likelihood of the residuals under Omega_i = Sigma + v (K d_i)(K d_i)^T, written
+    independently of `ident.robust`: the error contrasts N^T e (N an orthonormal basis of D's left null space)
+    with their dense covariance."""
+    n, dof = d.shape
+    basis = np.linalg.svd(d, full_matrices=True)[0][:, dof:]  # (n, n - dof)
+    g = d @ k.T
+    cov_e = np.zeros((n * dof, n * dof))  # vec e, epoch-major
+    for i in range(n):
+        cov_e[i * dof:(i + 1) * dof, i * dof:(i + 1) * dof] = sigma + v * np.outer(g[i], g[i])
+    t = np.kron(basis.T, np.eye(dof))
+    zc, cov_z = t @ resid.ravel(), t @ cov_e @ t.T
+    sign, logdet = np.linalg.slogdet(cov_z)
+    return -0.5 * logdet - 0.5 * zc @ np.linalg.solve(cov_z, zc) if sign > 0 else -np.inf
+
+
+def test_the_working_model_is_a_maximum_of_the_restricted_likelihood(monkeypatch):
+    """The working model (Sigma, v) is a maximum of the restricted likelihood: on 30 fits at 8 epochs, stiffness
+    CV 0.1, a Nelder-Mead search (scipy) started from it in (Sigma's Cholesky factor, sqrt v) climbs more than
+    1e-4 on at most 1 (measured: 1, by 0.42, a ridge where V is nearly singular). Fisher scoring alone, projected
+    onto Sigma's boundary where these maxima lie (Sigma singular), stops short: the search climbs from it on
+    at least 10 (measured: 16), and the working model is never below it."""
+    import functools
+
+    from scipy import optimize
+
+    import ident.robust as robust
+
+    sched = cal.schedule(8)
+    fits = [fit_static(cal.recording("cv 0.1", 8, seed, sched=sched)) for seed in range(30)]
+
+    def climbs():
+        lls, gains = [], []
+        for fit in fits:
+            d, resid, k = fit.means.displacement, fit.residuals, fit.K
+            om = robust.working_model(d, resid, k)
+            g = d @ k.T
+            # Omega_i = Sigma + v g_i g_i^T: v and Sigma back from two epochs' difference and one epoch
+            dg = np.outer(g[0], g[0]) - np.outer(g[2], g[2])
+            v = float(np.sum((om[0] - om[2]) * dg) / np.sum(dg * dg))
+            sigma = om[0] - v * np.outer(g[0], g[0])
+            ours = _restricted_loglik(d, resid, k, sigma, v)
+
+            def minus(p):
+                lo = np.array([[p[0], 0.0], [p[1], p[2]]])
+                return -_restricted_loglik(d, resid, k, lo @ lo.T, p[3] ** 2)
+
+            lo = np.linalg.cholesky(sigma + 1e-12 * np.trace(sigma) * np.eye(2))
+            res = optimize.minimize(minus, [lo[0, 0], lo[1, 0], lo[1, 1], np.sqrt(v)], method="Nelder-Mead",
+                                    options={"xatol": 1e-9, "fatol": 1e-9, "maxfev": 2000})
+            lls.append(ours)
+            gains.append(-res.fun - ours)
+        return np.array(lls), np.array(gains)
+
+    ll, gain = climbs()
+    monkeypatch.setattr(robust, "_reml", functools.partial(robust._reml, polish=False))
+    ll_scoring, gain_scoring = climbs()
+    assert np.sum(gain > 1e-4) <= 1, np.round(gain, 5)
+    assert np.sum(gain_scoring > 1e-4) >= 10, np.round(gain_scoring, 5)
+    assert np.all(ll >= ll_scoring - 1e-9), np.min(ll - ll_scoring)
