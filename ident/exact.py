@@ -172,17 +172,19 @@ class ExactReference:
         omega = np.asarray(omega, dtype=float)
         resid_maker, adj = _adjustments(dw, c, omega, dof)
         root = _sym_power(_per_epoch(omega, n), 0.5)  # symmetric roots: any L with L L^T = Omega serves
+        cs = np.atleast_2d(np.asarray(contrasts, dtype=float)).reshape(-1, dof, dof)
+        # every contrast at once: their SVDs in one stacked call (a call per contrast was most of the cost)
+        u = np.einsum("ij,crj->cir", dw @ c, cs)  # (contrasts, n, d): u_i,r = d~_i^T C c_r
+        ell = -np.einsum("irs,cis->cir", root, u).reshape(cs.shape[0], n * dof)  # a = L^T l
+        a_i = np.einsum("isr,cis->cir", adj, u)
+        h = (resid_maker[None, :, :, None] * np.einsum("cir,jrs->cijs", a_i, root)).reshape(cs.shape[0], n, dof * n)
+        # G = H^T H = V diag(sv^2) V^T (H = B L); a's part outside V's span is a direction of G-eigenvalue 0
+        _, svs, vts = np.linalg.svd(h, full_matrices=False)
         forms = []
-        for contrast in np.atleast_2d(np.asarray(contrasts, dtype=float)):
-            u = dw @ c @ contrast.reshape(dof, dof).T  # (n, d)
-            ell = -np.einsum("irs,is->ir", root, u).ravel()  # a = L^T l
-            a_i = np.einsum("isr,is->ir", adj, u)
-            h = (resid_maker[:, :, None] * np.einsum("ir,jrs->ijs", a_i, root)).reshape(n, dof * n)  # H = B L
-            # G = H^T H = V diag(sv^2) V^T; a's part outside V's span is a direction of G-eigenvalue 0
-            _, sv, vt = np.linalg.svd(h, full_matrices=False)
+        for sv, vt, el in zip(svs, vts, ell):
             keep = sv > 1e-12 * max(sv[0], np.finfo(float).tiny)
-            coef = vt[keep] @ ell
-            rest = float(np.sqrt(max(ell @ ell - coef @ coef, 0.0)))
+            coef = vt[keep] @ el
+            rest = float(np.sqrt(max(el @ el - coef @ coef, 0.0)))
             forms.append((np.append(sv[keep] ** 2, 0.0), np.append(coef, rest)))
         self._setup(forms, start_df)
 
