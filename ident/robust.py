@@ -51,6 +51,8 @@ M_ik = sum_j (I - P)_ij (I - P)_kj a_i^T Omega_j a_k the Satterthwaite df is
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -164,6 +166,7 @@ def _moments(q: NDArray, gg: NDArray, obs: NDArray) -> NDArray:
     return sol
 
 
+@functools.cache
 def _cholesky_map(dof: int):
     """theta (Sigma's free entries, v) as a function of phi (Sigma's lower Cholesky factor, row-major, and s with
     v = s^2): theta(phi), its Jacobian (p, p) and the second derivatives of each theta_k (p, p, p), constants in phi
@@ -223,7 +226,7 @@ def _reml(null_basis: NDArray, resid: NDArray, g: NDArray, start: NDArray, itera
         return -np.log(chol.diagonal()).sum() - 0.5 * half @ half, chol
 
     def derivatives(theta, chol):
-        """The restricted log-likelihood's gradient and Hessian in theta."""
+        """The pieces of the restricted log-likelihood's gradient and Hessian in theta: F, q, V_a y and V^-1."""
         inv_chol = np.linalg.inv(chol)
         vinv = inv_chol.T @ inv_chol
         vp = vinv @ parts  # (k, N, N)
@@ -259,7 +262,10 @@ def _newton_polish(theta, loglik, chol, evaluate, derivatives, dof: int, iterati
     """`_reml`'s last steps: Newton in (Sigma's Cholesky factor, sqrt v), from theta (Sigma positive definite)."""
     theta_of, second, lower = _cholesky_map(dof)
     rows, cols = np.array(lower).T
-    phi = np.concatenate([np.linalg.cholesky(_sym_matrix(theta, dof))[rows, cols], [np.sqrt(max(theta[-1], 0.0))]])
+    try:  # scoring's Sigma is floored positive definite, unless it never moved from a start that is not
+        phi = np.concatenate([np.linalg.cholesky(_sym_matrix(theta, dof))[rows, cols], [np.sqrt(max(theta[-1], 0.0))]])
+    except np.linalg.LinAlgError:
+        return theta
     theta, jac = theta_of(phi)
     for _ in range(iterations):
         f, q, py, vinv = derivatives(theta, chol)

@@ -297,8 +297,8 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
     use = "command" if instrument == "command" or (instrument == "auto" and recording.commanded is not None) else "none"
     lines = None if spectrum == "welch" else multisine_lines(recording)
     found, why = (None, "") if lines is not None else detect_multisine(recording)  # a file that lost the metadata
-    if spectrum != "welch":
-        lines = lines or found
+    if spectrum != "welch" and lines is None:
+        lines = found
     if spectrum == "lines" and lines is None:
         raise DesignError(f"{src}: --spectrum lines needs a multisine recording (its protocol metadata names the lines, "
                           f"or its displacement repeats with each axis on its own lines){'; ' + why if why else ''}")
@@ -310,7 +310,7 @@ def fit_frf(recording: Recording, *, segment: float = 4.0, overlap: float = 0.5,
                 raise  # 'auto': a multisine that cannot be read at its lines (one period...) goes to Welch
     if spectrum == "welch" and found is not None:  # measured: z RMS up to 1.36, at its lines 0.96-1.23
         warnings.warn(f"{src}: the input is a multisine with each axis on its own lines; Welch's SEs of such an input "
-                      "were 10-35 % small (B's the most): fit it at its lines (--spectrum auto or lines)",
+                      "were up to a quarter small (B's z RMS 1.36): fit it at its lines (--spectrum auto or lines)",
                       DataWarning, stacklevel=2)
     fs = recording.rate
     nperseg = int(round(segment * fs))
