@@ -11,10 +11,10 @@ every axis on the same lines cannot be read column by column at its lines; Welch
 
 1. **The period.** The normalised autocorrelation r(L) = sum x_t . x_(t+L) / sqrt(sum x_t^2 sum x_(t+L)^2),
    over the overlap, on every sample 5 ms apart (one FFT), at lags of `MIN_PERIOD_S` to half the record:
-   its largest, if it is at least `COARSE_CORRELATION`, or the smallest whole fraction of that lag that
-   correlates nearly as well (the fundamental), refined to the sample at the full rate. A Gaussian
-   perturbation of 10 Hz band over 30 s has about 600 independent samples (its largest r is about 0.15); a
-   multisine's is below 1 only by its ramps and rests.
+   if its largest is at least `COARSE_CORRELATION`, the first lag that correlates within 0.1 of it, at its
+   local maximum (the fundamental: a period's multiples correlate as well), refined to the sample at the
+   full rate. A Gaussian perturbation of 10 Hz band over 30 s has about 600 independent samples (its
+   largest r is about 0.15); a multisine's is below 1 only by its ramps and rests.
 2. **That it repeats, and where.** The relative mismatch of the record and itself one period later,
    |x_(t+N) - x_t|^2 / (|x_t|^2 + |x_(t+N)|^2), averaged over a tenth of a period, is under `MAX_MISMATCH`
    (where the input is there at all: a logged command is exactly zero before the perturbation) over a run of
@@ -89,13 +89,12 @@ def _period(x: NDArray, rate: float) -> tuple[int, float] | None:
     best = int(np.argmax(r))
     if r[best] < COARSE_CORRELATION:
         return None
-    # the fundamental: a period's multiples correlate as well (a little less, over less overlap)
-    for m in range(6, 1, -1):
-        near = np.arange(int(lags[best] / m) - 1, int(lags[best] / m) + 2) - lo
-        near = near[(near >= 0) & (near < r.size)]
-        if near.size and r[near].max() >= max(COARSE_CORRELATION, r[best] - 0.1):
-            best = int(near[np.argmax(r[near])])
-            break
+    # the fundamental: a period's multiples correlate as well (a little less, over less overlap), so the first
+    # lag that correlates nearly as well as the best, at its local maximum
+    near = np.flatnonzero(r >= max(COARSE_CORRELATION, r[best] - 0.1))[0]
+    while near + 1 < r.size and r[near + 1] >= r[near]:
+        near += 1
+    best = int(near)
     centre = int(lags[best]) * q
     cand = np.arange(max(1, centre - 2 * q), min(n // 2, centre + 2 * q) + 1)
     rf = _lag_correlations(centred(x), cand)

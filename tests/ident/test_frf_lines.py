@@ -209,3 +209,11 @@ def test_no_perturbation_that_does_not_repeat_is_taken_for_periodic():
     assert fit_frf(shared).spectrum == "welch"
     with pytest.raises(DesignError, match="needs a multisine recording .*; it repeats every 20 s, but excites several"):
         fit_frf(shared, spectrum="lines")
+    # sines of 1, 2.5 and 4 Hz repeat every 2 s; 60 s hold 29 multiples of it that correlate as well (a first
+    # version took the best of them, 26 s)
+    from protocols import Recording
+
+    t = np.arange(60_000) / 1000.0
+    x = np.column_stack([np.sin(2 * np.pi * t) + np.sin(5 * np.pi * t + 1), np.cos(2 * np.pi * t) + np.sin(8 * np.pi * t)])
+    sines = Recording(t=t, position=0.002 * x, force=-0.002 * x @ K.T)
+    assert periodic_input(sines)[0] == 2000
