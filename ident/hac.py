@@ -128,10 +128,12 @@ def without_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], int]:
     return clean, len(bins)
 
 
-def line_basis(bins, n: int) -> NDArray[np.float64]:
-    """The cosines and sines (n, 2 len(bins)) at these frequencies, in cycles per n samples."""
+def line_basis(bins, n: int, positions: NDArray | None = None) -> NDArray[np.float64]:
+    """The cosines and sines (n, 2 len(bins)) at these frequencies, in cycles per n samples; with `positions`
+    (each sample's place on a regular grid of n, for samples kept from some phases only), at those places."""
     w = 2.0 * np.pi * np.asarray(bins, dtype=float) / n
-    phase = np.arange(n)[:, None] * w[None, :]
+    at = np.arange(n) if positions is None else np.asarray(positions, dtype=float)
+    phase = at[:, None] * w[None, :]
     return np.hstack([np.cos(phase), np.sin(phase)])
 
 
@@ -142,25 +144,38 @@ def partialled(basis: NDArray[np.float64], *columns):
     return tuple(None if c is None else c - q @ (q.T @ c) for c in columns)
 
 
-def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[float, ...]]:
+def spectral_lines(e: NDArray[np.float64], positions: NDArray | None = None) -> tuple[NDArray[np.float64], tuple[float, ...]]:
     """e (n, k) less the sinusoids at its spectral lines (up to `MAX_LINES`), and their frequencies (in bins).
 
     Each line's frequency is the one within a bin of the periodogram's peak whose cosine and sine, fitted to
     every column by least squares, explain the most of the residuals (the peak's bin alone left a tenth of a
-    1.5 N line's amplitude); the fit is subtracted and the periodogram taken again.
+    1.5 N line's amplitude); the fit is subtracted and the periodogram taken again. With `positions` (the
+    samples' places, rising, in sample intervals: samples kept from some phases only) the periodogram is that
+    of the regular grid with zeros where no sample was kept, and the frequencies are in bins of that grid; the
+    sidelobes the gaps give a line leave with it, as its sinusoid is fitted at the samples' own places, and the
+    median it is held against is taken once the candidate is out (the sidelobes of a line 0.25 Hz from it in
+    hold phases of 2.5 s in every 4 s hid 96 of 100 lines of 1.5 N).
     """
     from scipy import optimize  # loaded when a df is checked for lines
 
-    n = e.shape[0]
     out = np.array(e, dtype=float)
-    taper = np.hanning(n)[:, None]
+    slots = None if positions is None else np.round(np.asarray(positions, dtype=float)).astype(int)
+    n = out.shape[0] if slots is None else int(slots[-1]) + 1
+    taper = np.hanning(n)[:, None] if slots is None else np.hanning(n)[slots, None]
     found: list[float] = []
 
     def unexplained(bins: float) -> float:
-        return float(np.sum(partialled(line_basis((bins,), n), out)[0] ** 2))
+        return float(np.sum(partialled(line_basis((bins,), n, positions), out)[0] ** 2))
+
+    def gridded(x: NDArray) -> NDArray:
+        if slots is None:
+            return x
+        grid = np.zeros((n, x.shape[1]))
+        grid[slots] = x  # each sample at its nearest place (the fit below takes the exact ones)
+        return grid
 
     for _ in range(MAX_LINES):
-        power = np.abs(np.fft.rfft(out * taper, axis=0)) ** 2  # (f, k)
+        power = np.abs(np.fft.rfft(gridded(out * taper), axis=0)) ** 2  # (f, k)
         if power.shape[0] < 2 * LINE_WINDOW + 1:
             break
         windows = np.lib.stride_tricks.sliding_window_view(power, 2 * LINE_WINDOW + 1, axis=0)  # (f', k, w)
@@ -168,14 +183,23 @@ def spectral_lines(e: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[f
         centre = windows[..., LINE_WINDOW]
         peak = (centre >= windows[..., LINE_WINDOW - 1]) & (centre >= windows[..., LINE_WINDOW + 1])
         ratio = np.where(peak, centre / np.maximum(np.median(side, axis=-1), np.finfo(float).tiny), 0.0)
-        row, col = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-        if not ratio[row, col] >= LINE_RATIO:
+        # the candidate: the peak of highest ratio (in gaps, whose sidelobes dilute a line's ratio: of most power)
+        pick = ratio if slots is None else np.where(peak, centre, 0.0)
+        row, col = np.unravel_index(int(np.argmax(pick)), ratio.shape)
+        if slots is None and not ratio[row, col] >= LINE_RATIO:
             break
         b = row + LINE_WINDOW
         best = optimize.minimize_scalar(unexplained, bounds=(b - 1.0, b + 1.0), method="bounded",
                                         options={"xatol": 1e-4}).x
+        (clean,) = partialled(line_basis((best,), n, positions), out)
+        if slots is not None:  # the gaps spread a line into sidelobes, in the bins its median is taken over:
+            # that median is taken once the candidate line is out
+            after = np.abs(np.fft.rfft(gridded(clean * taper), axis=0)) ** 2
+            near = np.r_[row : row + LINE_WINDOW - LINE_GAP + 1, row + LINE_WINDOW + LINE_GAP : row + 2 * LINE_WINDOW + 1]
+            if not power[b, col] >= LINE_RATIO * max(float(np.median(after[near, col])), np.finfo(float).tiny):
+                break
         found.append(float(best))
-        (out,) = partialled(line_basis((best,), n), out)
+        out = clean
     return out, tuple(found)
 
 

@@ -56,7 +56,7 @@ from protocols.recording import AXES, Recording
 
 from ..lag import shift_force, warn_if_force_lags
 from ..checks import check_excitation, warn_if_force_sign_inverted
-from ..hac import _bartlett_moving, conditional_hac, drift_text, line_basis, partialled
+from ..hac import LINE_CHECK_DF, _bartlett_moving, conditional_hac, drift_text, line_basis, partialled, spectral_lines
 from ..kinematics import (MAX_NOISE_SHARE, encoder_noise_sd, encoder_noise_var_se, filtered_kinematics,
                           filtered_noise_gain, instrument_band)
 from ..inference import curl_covariance, curl_test, fit_json
@@ -428,14 +428,22 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         # without it, on the measured kinematics, which share the encoder noise with the residuals: then its
         # fourth-moment term and the estimated noise level's uncertainty are added
         hac = conditional_hac(inst, resid_s)
-        if hac.lines and np.all(np.diff(idx) == step):  # (a sinusoid is one in the samples' index only if
-            # they are evenly spaced; with --phases the lines are taken out of the df alone)
-            # a periodic drift left lines in the residuals: they are fitted as nuisance regressors (in the
-            # instruments too), by partialling their cosines and sines out of every column (Frisch-Waugh-Lovell:
-            # the same K, B, M and sandwich as the longer regression). Left in, a line's error is bounded and
-            # the intervals over-covered (0.97-0.98, docs/validation.md)
-            drift_hz = tuple(b * rate / step / idx.size for b in hac.line_bins)
-            nb = line_basis(hac.line_bins, idx.size)
+        # a periodic drift left lines in the residuals: they are fitted as nuisance regressors (in the
+        # instruments too), by partialling their cosines and sines out of every column (Frisch-Waugh-Lovell:
+        # the same K, B, M and sandwich as the longer regression). Left in, a line's error is bounded and
+        # the intervals over-covered (0.97-0.98, docs/validation.md). A sinusoid is one in the samples' index
+        # only if they are evenly spaced; samples kept from some phases (--phases) are searched and fitted at
+        # their own places, on the grid of the thinned rate (`spectral_lines`)
+        bins, grid, positions = hac.line_bins, idx.size, None
+        if np.any(np.diff(idx) != step) and hac.df < LINE_CHECK_DF * idx.size:
+            positions = (idx - idx[0]) / step
+            grid = int(np.round(positions[-1])) + 1
+            bins = spectral_lines(resid_s, positions)[1]
+        elif np.any(np.diff(idx) != step):
+            bins = ()
+        if bins:
+            drift_hz = tuple(b * rate / step / grid for b in bins)
+            nb = line_basis(bins, grid, positions)
             xs, y, inst = partialled(nb, xs, y, inst if use_iv else None)
             inst = inst if use_iv else xs
             gram = xs.T @ xs

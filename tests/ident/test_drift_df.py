@@ -134,3 +134,44 @@ def test_the_irf_keeps_its_df_on_a_multisine_under_drift():
     it: 118-470 on the first 8 records."""
     dfs = [fit_irf(_drifting(seed, spectrum="multisine")).df for seed in range(8)]
     assert min(dfs) >= 60 and np.median(dfs) >= 150, dfs
+
+
+def _in_holds(rec: Recording, amplitude: float, seed: int) -> Recording:
+    """The record with `amplitude` N of 1 Hz drift on each force row and phase labels of a 4 s cycle (ramp 0.25 s,
+    hold 2.5 s, return 0.25 s, rest 1 s), for a fit of the holds alone (`phases=("hold",)`)."""
+    c = rec.t % 4.0
+    phase = np.where(c < 0.25, "ramp", np.where(c < 2.75, "hold", np.where(c < 3.0, "return", "rest")))
+    ph = np.random.default_rng([777, seed]).uniform(0.0, 2.0 * np.pi, 2)
+    drift = amplitude * np.sin(2.0 * np.pi * 1.0 * rec.t[:, None] + ph)
+    return Recording(t=rec.t, position=rec.position, force=rec.force + drift, commanded=rec.commanded, phase=phase,
+                     metadata=rec.metadata)
+
+
+def test_a_drift_in_a_fit_of_some_phases_is_fitted_at_the_samples_places():
+    """The holds alone (2.5 s of every 4 s), 1.5 N of 1 Hz drift, 60 records per spectrum: the kept samples are not
+    evenly spaced, so the drift is no line in their index, and the df stayed at 1. It is now searched on the
+    thinned rate's grid, with zeros in the gaps (the gaps' sidelobes taken out with the candidate before its
+    ratio is judged), and fitted at the samples' own times: one line within 0.01 Hz of 1 Hz on every record,
+    none on the same records without the drift, every df at least 100 (152 at the least), and the t intervals'
+    coverage within 0.02 of the same records' without the drift (0.948 and 0.942 against 0.938 and 0.942) and
+    within 0.95 +/- 0.02 pooled. Without the search at the samples' places the df is 1; with the candidate
+    chosen by its ratio, or the sidelobes left in the median, lines are missed (on 4 and 19 of 100 stochastic
+    records)."""
+    cover, base_cover, dfs = {}, {}, []
+    for spectrum in ("stochastic", "butterworth"):
+        inside, base = [], []
+        for seed in range(60):
+            rec = record(spectrum, seed, duration=20.0)
+            fit = fit_dynamic(_in_holds(rec, 1.5, seed), phases=("hold",))
+            clean = fit_dynamic(_in_holds(rec, 0.0, seed), phases=("hold",))
+            assert len(fit.drift_lines_hz) == 1 and abs(fit.drift_lines_hz[0] - 1.0) < 0.01, fit.drift_lines_hz
+            assert clean.drift_lines_hz == (), clean.drift_lines_hz
+            dfs.append(fit.df)
+            for f, out in ((fit, inside), (clean, base)):
+                zs = np.r_[((f.K - K) / f.K_se).ravel(), ((f.M - M) / f.M_se).ravel()]
+                out.append(np.abs(zs) <= stats.t.ppf(0.975, f.df))
+        cover[spectrum], base_cover[spectrum] = float(np.mean(inside)), float(np.mean(base))
+    assert min(dfs) >= 100, min(dfs)
+    for spectrum in cover:
+        assert abs(cover[spectrum] - base_cover[spectrum]) <= 0.02, (cover, base_cover)
+    assert abs(np.mean(list(cover.values())) - 0.95) <= 0.02, (cover, base_cover)
