@@ -432,7 +432,7 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         # instruments too), by partialling their cosines and sines out of every column (Frisch-Waugh-Lovell:
         # the same K, B, M and sandwich as the longer regression). Left in, a line's error is bounded and
         # the intervals over-covered (0.97-0.98, docs/validation.md). A sinusoid is one in the samples' index
-        # only if they are evenly spaced; samples kept from some phases (--phases) are searched and fitted at
+        # only if they are evenly spaced; samples kept from some phases (`phases`) are searched and fitted at
         # their own places, on the grid of the thinned rate (`spectral_lines`)
         bins, grid, positions = hac.line_bins, idx.size, None
         if np.any(np.diff(idx) != step) and hac.df < LINE_CHECK_DF * idx.size:
