@@ -20,7 +20,10 @@ every axis on the same lines cannot be read column by column at its lines; Welch
    (where the input is there at all: a logged command is exactly zero before the perturbation) over a run of
    at least one period: that run, plus the period, holds 2 or more whole periods, and the window is centred
    in it (the file's 'hold' phase where it labels one). The run reaches a little into the tapers, where
-   the amplitude is within a few per cent of full (24 samples of a 250-sample taper in the tests).
+   the amplitude is within a few per cent of full (24 samples of a 250-sample taper in the tests). From a
+   logged command, which has no noise, the window is the one of whole periods in the run whose own pairs
+   (x_t, x_(t+N)) mismatch the least: exact (centred, it began 30-64 ms into a fade on 5 of 60 records of an
+   independent review's generator, and the command's lines leaked).
 3. **The lines.** The DFT of the window puts a periodic signal on every P-th bin (P periods). A bin is
    excited on an axis when its power exceeds `LINE_SNR` times the median of that axis's non-harmonic bins,
    and it belongs to the axis whose power there is at least `DOMINANCE` times every other's. The lines
@@ -101,8 +104,9 @@ def _period(x: NDArray, rate: float) -> tuple[int, float] | None:
     return int(cand[int(np.argmax(rf))]), float(rf.max())
 
 
-def _window(x: NDArray, n_per: int) -> tuple[int, int] | None:
-    """(first sample, whole periods) of the longest window where x repeats itself, of at least 2 periods."""
+def _window(x: NDArray, n_per: int, commanded: bool = False) -> tuple[int, int] | None:
+    """(first sample, whole periods) of the longest window where x repeats itself, of at least 2 periods; x the
+    logged command (`commanded`: no noise) or the measured position."""
     diff = x[n_per:] - x[:-n_per]
     mis = np.einsum("ij,ij->i", diff, diff)
     tot = np.einsum("ij,ij->i", x[n_per:], x[n_per:]) + np.einsum("ij,ij->i", x[:-n_per], x[:-n_per])
@@ -121,8 +125,21 @@ def _window(x: NDArray, n_per: int) -> tuple[int, int] | None:
     periods = (hi - lo) // n_per
     if periods < 2:
         return None
-    start = int(np.clip(lo + ((hi - lo) - periods * n_per) // 2, 0, x.shape[0] - periods * n_per))
-    return start, int(periods)
+    if not commanded:  # centred in the run, which reaches about as far into either taper
+        start = int(np.clip(lo + ((hi - lo) - periods * n_per) // 2, 0, x.shape[0] - periods * n_per))
+        return start, int(periods)
+    # a logged command, without noise: the window of whole periods in the run whose own pairs (x_t, x_(t+N))
+    # mismatch the least, C(s) - C(lo) = sum over lo <= t < s of (mis[t + (P - 1) N] - mis[t]). Centred, it
+    # began 30-64 ms into a fade on 5 of 60 records of an independent generator, whose lines then leaked into the
+    # bins between them (a noise-free command has no floor to hide it) and lost their ownership
+    last = min(hi, x.shape[0]) - periods * n_per
+    shift = mis[lo + (periods - 1) * n_per : last + (periods - 1) * n_per] - mis[lo:last]
+    coarse = int(np.argmin(np.concatenate([[0.0], np.cumsum(shift)])))
+    # again from 50 samples before it: the sum from lo carries the tapers' large mismatch, whose rounding hid the
+    # last samples of a fade (2 of them on the package's own command, logged at the workspace's offset)
+    a, b = max(0, coarse - 50), min(shift.size, coarse + 50)
+    fine = np.concatenate([[0.0], np.cumsum(shift[a:b])])
+    return lo + a + int(np.argmin(fine)), int(periods)
 
 
 def periodic_input(recording: Recording) -> tuple[int, tuple[int, int]] | None:
@@ -133,7 +150,7 @@ def periodic_input(recording: Recording) -> tuple[int, tuple[int, int]] | None:
     found = _period(ref, recording.rate)
     if found is None:
         return None
-    window = _window(ref, found[0])
+    window = _window(ref, found[0], commanded=recording.commanded is not None)
     return None if window is None else (found[0], window)
 
 

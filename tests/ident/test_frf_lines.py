@@ -217,3 +217,26 @@ def test_no_perturbation_that_does_not_repeat_is_taken_for_periodic():
     x = np.column_stack([np.sin(2 * np.pi * t) + np.sin(5 * np.pi * t + 1), np.cos(2 * np.pi * t) + np.sin(8 * np.pi * t)])
     sines = Recording(t=t, position=0.002 * x, force=-0.002 * x @ K.T)
     assert periodic_input(sines)[0] == 2000
+
+
+def test_a_logged_command_gives_the_exact_window():
+    """From a logged command (no noise) the window is the one of whole periods whose pairs one period apart
+    mismatch the least: exactly the full-strength periods on 20 records whose command has no offset (an
+    independent review's generator had 5 of 60 fall back to Welch when the window was centred in the run
+    where the record repeats: it began 30-64 ms into a fade, and the noise-free lines leaked). Measured: the
+    centred window is 1-62 samples off on these records, on 16 of them more than 2."""
+    from protocols import Recording
+    from ident.frequency.periodic import periodic_input
+
+    off = []
+    for seed in range(20):
+        sched = multisine(seed=seed, taper=0.7, baseline=0.6, rest=1.3)
+        rec = LinearSubject(K=K, B=B, M=M, noise=Noise(0.2, 20e-6)).simulate(sched, seed=300 + seed)
+        bare = Recording(t=rec.t, position=rec.position, force=rec.force, commanded=sched.displacement,
+                         metadata={"source": "bare.csv"})
+        n_per, (start, periods) = periodic_input(bare)
+        assert n_per == 10_000 and periods == 3
+        off.append(start - 1300)  # 0.6 s of baseline and 0.7 s of taper at 1 kHz
+        fit = fit_frf(bare)
+        assert fit.spectrum == "lines" and "found in the data" in fit.to_dict()["cov_type"]
+    assert max(abs(o) for o in off) <= 1, off
