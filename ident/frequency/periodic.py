@@ -20,7 +20,7 @@ every axis on the same lines cannot be read column by column at its lines; Welch
    (where the input is there at all: a logged command is exactly zero before the perturbation) over a run of
    at least one period: that run, plus the period, holds 2 or more whole periods, and the window is centred
    in it (the file's 'hold' phase where it labels one). The run reaches a little into the tapers, where
-   the amplitude is within a few per cent of full (24 samples of a 250-sample taper in the tests). From a
+   the amplitude is within a few per cent of full (26 samples of a 250-sample taper in the tests). From a
    logged command, which has no noise, the window is the one of whole periods in the run whose own pairs
    (x_t, x_(t+N)) mismatch the least: exact (centred, it began 30-64 ms into a fade on 5 of 60 records of an
    independent review's generator, and the command's lines leaked).

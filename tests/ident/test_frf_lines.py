@@ -150,7 +150,7 @@ def test_a_multisine_that_lost_its_metadata_is_found_and_read_at_its_lines(phase
 
 def test_a_found_multisine_of_a_joint_and_of_space_is_calibrated():
     """The detection in 1-D and 3-D, at 500 Hz, 4 periods of 5 s, 1 N: the lines are the protocol's; the window,
-    found where the record repeats itself, may start a few samples into the taper's end (24 of 750 here),
+    found where the record repeats itself, may start a few samples into the taper's end (26 of 750 here),
     so the fit is not bit for bit the metadata's. Over 30 records (1-D) each standardised error is within
     0.25 of the metadata fit's (measured: 0.20 at most), and they keep the lines' calibration: mean within
     0.35, RMS 0.8-1.2 for K, B and M (measured: means -0.05, +0.30, -0.07, RMS 1.07, 0.99, 1.09; B's +0.30 is
