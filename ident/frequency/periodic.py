@@ -39,9 +39,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from protocols.errors import RecordingError
 from protocols.recording import AXES, Recording
 
 from ..checks import centred
+from .lines import _full_strength
 
 __all__ = ["detect_multisine", "periodic_input", "MIN_PERIOD_S", "MAX_MISMATCH"]
 
@@ -142,11 +144,16 @@ def _window(x: NDArray, n_per: int, commanded: bool = False) -> tuple[int, int] 
     return lo + a + int(np.argmin(fine)), int(periods)
 
 
+def _reference(recording: Recording) -> NDArray:
+    """The input the period is looked for in: the logged command (no noise), else the measured position."""
+    return np.asarray(recording.commanded if recording.commanded is not None else recording.position, dtype=float)
+
+
 def periodic_input(recording: Recording) -> tuple[int, tuple[int, int]] | None:
     """(samples per period, (first sample, whole periods) of the window where it repeats) when the recording's
     input (the command, else the position) repeats itself for at least 2 whole periods (module docstring,
     steps 1 and 2), else None."""
-    ref = np.asarray(recording.commanded if recording.commanded is not None else recording.position, dtype=float)
+    ref = _reference(recording)
     found = _period(ref, recording.rate)
     if found is None:
         return None
@@ -163,16 +170,14 @@ def detect_multisine(recording: Recording) -> tuple[dict[str, Any] | None, str]:
         return None, ""
     n_per, (start, periods) = found
     fs = recording.rate
-    ref = np.asarray(recording.commanded if recording.commanded is not None else recording.position, dtype=float)
+    ref = _reference(recording)
     d = ref.shape[1]
     labelled = recording.phase is not None and np.any(recording.phase == "hold")
-    if labelled:  # the file's own hold (`lines._full_strength` takes it)
-        hold = np.flatnonzero(recording.phase == "hold")
-        breaks = np.flatnonzero(np.diff(hold) != 1)
-        start = int(hold[0])
-        periods = int((hold[breaks[0]] - hold[0] + 1 if breaks.size else hold.size) // n_per)
-        if periods < 2:
-            return None, f"it repeats every {n_per / fs:g} s, but its hold holds {periods} whole period(s)"
+    if labelled:  # the file's own hold, as the lines will take it
+        try:
+            start, _, periods = _full_strength(recording, {"period": n_per / fs}, recording.source)
+        except RecordingError:
+            return None, f"it repeats every {n_per / fs:g} s, but its hold holds fewer than 2 whole periods"
     seg = ref[start : start + n_per * periods]
     spec = np.fft.rfft(seg - seg.mean(axis=0), axis=0)
     power = spec.real**2 + spec.imag**2

@@ -434,13 +434,12 @@ def fit_dynamic(recording: Recording, *, variant: str = "unconstrained", cutoff:
         # the intervals over-covered (0.97-0.98, docs/validation.md). A sinusoid is one in the samples' index
         # only if they are evenly spaced; samples kept from some phases (`phases`) are searched and fitted at
         # their own places, on the grid of the thinned rate (`spectral_lines`)
-        bins, grid, positions = hac.line_bins, idx.size, None
-        if np.any(np.diff(idx) != step) and hac.df < LINE_CHECK_DF * idx.size:
+        uneven = bool(np.any(np.diff(idx) != step))
+        bins, grid, positions = (() if uneven else hac.line_bins), idx.size, None
+        if uneven and hac.df < LINE_CHECK_DF * idx.size:
             positions = (idx - idx[0]) / step
             grid = int(np.round(positions[-1])) + 1
             bins = spectral_lines(resid_s, positions)[1]
-        elif np.any(np.diff(idx) != step):
-            bins = ()
         if bins:
             drift_hz = tuple(b * rate / step / grid for b in bins)
             nb = line_basis(bins, grid, positions)
