@@ -264,8 +264,14 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
     differences (h = 1e-3 in theta), then, in a second pass, the Newton step at six dampings,
     and keeps the best; theta stays within [lower, upper]. Stops when the gain is below 1e-3.
     Returns (theta, log-likelihood).
+
+    A group without drift has its likelihood flat towards q = 0: there each Newton step moves its
+    log q by about -1 and gains e^-1 of the last, so reaching the floor took 8-10 of these iterations.
+    The second pass also tries the undamped step with each group it lowers set at the floor (and with
+    all of them): the floor is taken in one iteration when its likelihood is the highest.
     """
     h, p = 1e-3, start.size
+    n_q = 0 if fixed_q is not None else len(process_noise_groups(_dof_of(block.size)))
     eye = np.eye(p)
     pairs = [(i, j) for i in range(p) for j in range(i + 1, p)]
     damp = np.array([0.0, 0.1, 1.0, 10.0, 100.0, 1e4])
@@ -292,6 +298,12 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
         shift = max(0.0, -np.linalg.eigvalsh(neg).min()) + 1e-6 * max(1.0, np.abs(neg).max())
         steps = np.array([np.linalg.solve(neg + (shift + lam) * eye, grad) for lam in damp * max(1.0, np.abs(neg).max()) * 1e-3])
         cands = np.clip(centre + steps, lower, upper)
+        down = [g for g in range(n_q) if steps[0, g] < 0 and cands[0, g] > lower[g]]
+        if down:  # the floor candidates (docstring)
+            floors = np.repeat(cands[:1], len(down) + (len(down) > 1), axis=0)
+            for k, g in enumerate(down):
+                floors[k, g] = floors[-1, g] = lower[g]
+            cands = np.vstack([cands, floors])
         fc = ll(cands)
         k = int(np.argmax(fc))
         if not fc[k] > best + 1e-3:
