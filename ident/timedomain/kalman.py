@@ -257,6 +257,10 @@ def _unpack(theta: NDArray, block: NDArray, dt: float, fixed_q: float | None):
     return q_var, R, q
 
 
+#: Fractions of the undamped Newton step also tried (`_maximise`)
+_FRACTIONS = 0.5 ** np.arange(1, 5)
+
+
 def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: int = 40):
     """Maximise the log-likelihood over theta by Levenberg-damped Newton steps.
 
@@ -269,6 +273,9 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
     log q by about -1 and gains e^-1 of the last, so reaching the floor took 8-10 of these iterations.
     The second pass also tries the undamped step with each group it lowers set at the floor (and with
     all of them): the floor is taken in one iteration when its likelihood is the highest.
+    From the floor, a drift the likelihood supports is climbed where the likelihood is convex in log q:
+    the undamped step overshoots (+7 for a climb of +3) and the damped ones moved it by 0.1 an iteration
+    (18 iterations on a 20 s record); the pass also tries 1/2, 1/4, 1/8 and 1/16 of the undamped step.
     """
     h, p = 1e-3, start.size
     n_q = 0 if fixed_q is not None else len(process_noise_groups(_dof_of(block.size)))
@@ -297,7 +304,7 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
         neg = -hess
         shift = max(0.0, -np.linalg.eigvalsh(neg).min()) + 1e-6 * max(1.0, np.abs(neg).max())
         steps = np.array([np.linalg.solve(neg + (shift + lam) * eye, grad) for lam in damp * max(1.0, np.abs(neg).max()) * 1e-3])
-        cands = np.clip(centre + steps, lower, upper)
+        cands = np.clip(centre + np.vstack([steps, steps[:1] * _FRACTIONS[:, None]]), lower, upper)
         down = [g for g in range(n_q) if steps[0, g] < 0 and cands[0, g] > lower[g]]
         if down:  # the floor candidates (docstring)
             floors = np.repeat(cands[:1], len(down) + (len(down) > 1), axis=0)

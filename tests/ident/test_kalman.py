@@ -114,18 +114,21 @@ def test_anisotropic_noise_is_calibrated_on_each_row(outcomes):
     assert np.all(r[:, 0, 0] > 2 * r[:, 1, 1])  # R also holds the (isotropic) encoder-noise term
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_groups_without_drift_reach_the_floor_in_one_iteration(monkeypatch, seed):
+@pytest.mark.parametrize(("seed", "duration", "most"), [(0, 10.0, 12), (1, 10.0, 12), (101, 20.0, 22)])
+def test_the_maximisation_takes_the_floor_and_climbs_from_it_in_few_iterations(monkeypatch, seed, duration, most):
     """Constant K: the likelihood is flat towards q = 0 for every group, and Newton's steps (log q about -1 each,
-    gains falling by e) took 23 and 19 filter passes on these two records to get there; with the floor among the
-    candidates 11 and 7. The fits' K(t) and SEs are the same to 2e-5 SE (measured on 12 records at 10 s and 20 s)."""
+    gains falling by e) took 23 and 19 filter passes on the two 10 s records to get there; with the floor among
+    the candidates 11 and 7. On the 20 s record a K group's drift is supported once it is off the floor (then
+    pruned by the test): from the floor the undamped step overshoots and the damped ones crept (45 passes; 25 before
+    the floor candidates); with fractions of the undamped step among the candidates 19. The fits' K(t) and SEs are
+    the same as before both changes to 2e-5 SE (measured on 18 records at 10 s and 20 s, 3 cases)."""
     import ident.timedomain.kalman as km
 
     passes = []
     counted = km.kalman_loglik
     monkeypatch.setattr(km, "kalman_loglik", lambda *args: passes.append(1) or counted(*args))
-    fit = fit_kalman(recording("anisotropic", seed, 10.0)[0])
-    assert len(passes) <= 12, len(passes)
+    fit = fit_kalman(recording("anisotropic", seed, duration)[0])
+    assert len(passes) <= most, len(passes)
     assert all(q == pytest.approx(km.Q_FLOOR, rel=1e-3) for q in fit.process_noise_groups.values())
 
 
