@@ -276,11 +276,14 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
     From the floor, a drift the likelihood supports is climbed where the likelihood is convex in log q:
     the undamped step overshoots (+7 for a climb of +3) and the damped ones moved it by 0.1 an iteration
     (18 iterations on a 20 s record); the pass also tries 1/2, 1/4, 1/8 and 1/16 of the undamped step.
+    A group at the floor has no cross-differences with the others: its step is along its own gradient and
+    curvature (it leaves the floor when its gradient is positive), and the others' is Newton's with it held,
+    the projected step (the full one's coupling to a move that the floor clips away is lost anyway). With every
+    group at the floor the first pass is then of 18 models, not 36.
     """
     h, p = 1e-3, start.size
     n_q = 0 if fixed_q is not None else len(process_noise_groups(_dof_of(block.size)))
     eye = np.eye(p)
-    pairs = [(i, j) for i in range(p) for j in range(i + 1, p)]
     damp = np.array([0.0, 0.1, 1.0, 10.0, 100.0, 1e4])
 
     def ll(points):
@@ -292,6 +295,8 @@ def _maximise(z, H, x0, p0, block, dt, fixed_q, start, lower, upper, max_iter: i
     best = ll(theta[None])[0]
     for _ in range(max_iter):
         centre = theta.clip(lower + h, upper - h)
+        free = [i for i in range(p) if not (i < n_q and theta[i] <= lower[i])]  # a group at the floor: docstring
+        pairs = [(i, j) for i in free for j in free if j > i]
         pts = np.vstack([centre[None], centre + h * eye, centre - h * eye] + [centre + h * (eye[i] + eye[j]) for i, j in pairs])
         f = ll(pts)
         f0, fp, fm = f[0], f[1 : p + 1], f[p + 1 : 2 * p + 1]
