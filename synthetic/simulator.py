@@ -18,7 +18,9 @@ on the handle, -(K_r (x_cmd - x) + B_r (v_cmd - v)), plus white sensor noise and
 drift; the logged position is the hand's plus encoder noise.
 
 Every array has a leading batch axis (trials and subjects), so a population
-costs about what one subject costs.
+costs about what one subject costs; a small batch of two-link arms, whose step
+is a few hundred float operations, runs subject by subject in Python floats
+instead (`synthetic.two_link`, the same loop, 20x faster for one subject).
 """
 
 from __future__ import annotations
@@ -39,10 +41,15 @@ from protocols.schedule import Schedule, min_jerk
 from .arm import ArmSubject
 from .batch import BatchChain
 from .joint_space import joint_to_endpoint_stiffness
+from .two_link import integrate_two_link
 
 __all__ = ["simulate", "rk4_step", "DEFAULT_DT"]
 
 DEFAULT_DT = 0.0005
+#: Two-link batches of up to this many subjects run subject by subject in `synthetic.two_link`; larger ones, and
+#: n links, in the vectorised loop (2900 samples: 1 subject 0.15 s against 3.4 s; 8 1.4 against 4.5; 32 5.7
+#: against 5.0). The test of the two loops' equality sets it to 0.
+SCALAR_MAX_SUBJECTS = 16
 
 
 def rk4_step(f, q: NDArray, qd: NDArray, h: float, args0, args_mid, args1) -> tuple[NDArray, NDArray]:
@@ -168,6 +175,13 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     grid = schedule.t[0] + np.arange(2 * steps + 1) * (h / 2)
     d_half, v_half = _command_on_grid(schedule, grid)
 
+    if n == 2 and b <= SCALAR_MAX_SUBJECTS:  # one subject at a time in Python floats (synthetic/two_link.py): faster
+        out = tuple(np.empty((n_log, b, 2)) for _ in range(4))
+        _two_links(subjects, chain, virtual, grid, d_half, v_half, sub, steps, h,
+                   dict(Kr=Kr, Br=Br, R=R, Rv=Rv, Gp=Gp, Gv=Gv, delay=delay, rectify=rectify, amp=tremor_amp,
+                        w=tremor_w, phase=tremor_phase), out, progress)
+        return _recordings(subjects, seeds, rngs, schedule, out[2], out[1], out[0], out[3], factors, R, virtual, n_log)
+
     def accel(q, qd, x_cmd, v_cmd, q_eq, qd_eq, t_reflex, t_tremor):
         m, c, jac, x, v = chain.dynamics(q, qd)
         force = Kr * (x_cmd - x) + Br * (v_cmd - v) + t_tremor
@@ -239,6 +253,29 @@ def simulate(subjects: Sequence[ArmSubject], schedule: Schedule, *, seeds: Seque
     if progress is not None:
         progress(1.0)
     return _recordings(subjects, seeds, rngs, schedule, out_f, out_x, out_q, out_cmd, factors, R, virtual, n_log)
+
+
+def _two_links(subjects, chain, virtual, grid, d_half, v_half, sub, steps, h, batch, out, progress) -> None:
+    """`simulate`'s loop for a batch of two-link arms, one subject at a time (`integrate_two_link`)."""
+    equilibrium = None
+    if virtual.moves:  # (grid, b, 2) each, as the vectorised loop evaluates it at every stage
+        points = [virtual.at(float(t)) for t in grid]
+        equilibrium = [np.stack([pt[j] for pt in points]) for j in range(4)]
+    command = (d_half[:, 0].tolist(), d_half[:, 1].tolist(), v_half[:, 0].tolist(), v_half[:, 1].tolist())
+    b = len(subjects)
+    for i in range(b):
+        consts = {"l1": float(chain.lengths[i, 0]), "l2": float(chain.lengths[i, 1]), "a2": float(chain._a2[i]),
+                  "m90": chain._m_at_right_angle[i].tolist(), "Kr": float(batch["Kr"][i, 0]),
+                  "Br": float(batch["Br"][i, 0]), "delay": int(batch["delay"][i]),
+                  "rectify": bool(batch["rectify"][i, 0]), "q0": virtual.q0[i].tolist(), "t0": float(grid[0]),
+                  "tremor": (float(batch["amp"][i, 0]), float(batch["w"][i, 0]), *batch["phase"][i].tolist())}
+        consts.update({k: batch[k][i].tolist() for k in ("R", "Rv", "Gp", "Gv")})
+        eq = None if equilibrium is None else [a[:, i] for a in equilibrium]
+        report = None if progress is None else (lambda f, i=i: progress((i + f) / b))
+        if not integrate_two_link(consts, command, eq, sub, steps, h, tuple(o[:, i] for o in out), report):
+            raise _diverged()
+    if progress is not None:
+        progress(1.0)
 
 
 def _command_on_grid(schedule: Schedule, grid: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

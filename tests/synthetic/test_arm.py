@@ -199,6 +199,35 @@ def test_movement_truth_follows_the_path():
     np.testing.assert_allclose(rec.position[-1], target, atol=1e-4)  # the robot carries the hand to the target
 
 
+def test_the_two_link_loop_equals_the_vectorised_one(monkeypatch):
+    """`synthetic.two_link` (small two-link batches, subject by subject in floats) against the vectorised loop
+    on one batch that has every term: delayed position and velocity reflexes (rectified on one subject, no delay
+    on another), tremor, trial-to-trial variability, a soft robot, and a movement (the virtual trajectory moves,
+    and the other subjects keep its inverse kinematics' posture). Equal to rounding: positions to 1e-13 m,
+    forces to 1e-9 N (the 30 kN/m servo multiplies the hand's 1e-16 m differences)."""
+    import synthetic.simulator as sim
+    from synthetic import Robot
+
+    start = ArmSubject().hand
+    batch = [ArmSubject(reflex=Reflex(position_gain=[[1.0, 2.0], [0.5, 1.5]], velocity_gain=[[0.1, 0.05], [0.0, 0.2]],
+                                      delay=0.03, rectify="velocity"),
+                        noise=ArmNoise(tremor_amplitude=0.3, tremor_frequency=8.0, stiffness_cv=0.1)),
+             ArmSubject(q0=np.radians([30.0, 100.0]), reflex=Reflex(position_gain=[[0.0, 3.0], [0.0, 0.0]], delay=0.0),
+                        robot=Robot(stiffness=2000.0, damping=20.0)),
+             ArmSubject(movement=Movement(target=tuple(start + [0.02, 0.03]), start=0.3, duration=0.4))]
+    sched = ramp_and_hold(directions=[0.0, 135.0], repetitions=1, hold=0.3, rest=0.3)
+    fast = simulate(batch, sched, seeds=[1, 2, 3])
+    monkeypatch.setattr(sim, "SCALAR_MAX_SUBJECTS", 0)
+    slow = simulate(batch, sched, seeds=[1, 2, 3])
+    for a, b in zip(fast, slow):
+        np.testing.assert_allclose(a.position, b.position, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(a.joint_angles, b.joint_angles, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.force, b.force, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(a.commanded, b.commanded)
+        assert np.ptp(a.force[:, 0]) > 0.5  # the perturbation moved the hand: not two equal idle runs
+    assert np.abs(fast[2].position[-1] - (start + [0.02, 0.03])).max() < 1e-3  # the movement happened
+
+
 def test_unstable_reflex_is_reported():
     from synthetic import Robot
 
