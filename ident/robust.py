@@ -56,7 +56,7 @@ import functools
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["cr2_cov", "bm_df", "leverages", "working_model"]
+__all__ = ["cr2_cov", "bm_df", "bm_dfs", "leverages", "working_model"]
 
 
 def _weighted(d: NDArray, w: NDArray | None):
@@ -348,19 +348,28 @@ def bm_df(d: NDArray, contrast: NDArray, omega: NDArray, w: NDArray | None = Non
     for all, or (n, d, d), one per epoch (N^2). The CR2 adjustment is the one
     `cr2_cov` makes with the same `omega` (for one common matrix, 1 / sqrt(1 - h_i)).
     """
+    return float(bm_dfs(d, np.asarray(contrast, dtype=float)[None], omega, w)[0])
+
+
+def bm_dfs(d: NDArray, contrasts: NDArray, omega: NDArray, w: NDArray | None = None) -> NDArray:
+    """`bm_df` of each row of `contrasts` (k, d^2): the design's adjustments and the products of the residual
+    maker with the working covariances, which do not depend on the contrast, formed once."""
     sw, dw, c = _weighted(d, w)
     n, dof = d.shape
     omega = np.asarray(omega, dtype=float)
     resid_maker, adj = _adjustments(dw, c, omega, dof)
-    cvec = np.asarray(contrast, dtype=float).reshape(dof, dof)  # [force row, displacement column]
-    u = dw @ c @ cvec.T  # u[i, r] = d~_i^T C c_r
-    a = np.einsum("isr,is->ir", adj, u)  # A_i^T u_i
     omega_w = _per_epoch(omega, n)
     # m_ik = sum_rs a_is a_kr sum_j M_ij M_kj omega_j,rs: d^2 BLAS products, not an n^3 einsum
-    m = np.zeros((n, n))
-    for r in range(dof):
-        for s_ in range(dof):
-            m += np.outer(a[:, s_], a[:, r]) * ((resid_maker * omega_w[:, r, s_]) @ resid_maker.T)
-    num = np.trace(m) ** 2
-    den = float(np.sum(m * m.T))
-    return float(num / den) if den > 0 else float(n - dof)
+    spread = {(r, s_): (resid_maker * omega_w[:, r, s_]) @ resid_maker.T for r in range(dof) for s_ in range(dof)}
+    out = np.empty(len(contrasts))
+    for k, contrast in enumerate(np.asarray(contrasts, dtype=float)):
+        u = dw @ c @ contrast.reshape(dof, dof).T  # u[i, r] = d~_i^T C c_r ([force row, displacement column])
+        a = np.einsum("isr,is->ir", adj, u)  # A_i^T u_i
+        m = np.zeros((n, n))
+        for r in range(dof):
+            for s_ in range(dof):
+                m += np.outer(a[:, s_], a[:, r]) * spread[r, s_]
+        num = np.trace(m) ** 2
+        den = float(np.sum(m * m.T))
+        out[k] = float(num / den) if den > 0 else float(n - dof)
+    return out

@@ -51,7 +51,7 @@ from protocols.recording import Recording
 from ..checks import check_excitation, column_median
 from ..inference import f_sf, satterthwaite_df, t_ppf, t_test
 from ..exact import ExactReference
-from ..robust import bm_df, cr2_cov, leverages, working_model
+from ..robust import bm_dfs, cr2_cov, leverages, working_model
 from ..stiffness import CURL_CONTRASTS, Stiffness
 from .limits import COND_RANK, COND_WARN
 
@@ -493,8 +493,8 @@ def fit_static(recording: Recording, *, variant: str = "unconstrained", cov: str
         if weights is None:  # noise plus trial-to-trial gain variability (`ident.robust`)
             work = working_model(d, r_fit, k)
         cov_unc = cr2_cov(d, r_fit, weights, work)
-        curl_df = np.array([bm_df(d, row, work, weights) for row in curl_c])
-        k_df = np.array([bm_df(d, row, work, weights) for row in entries]).reshape(dof, dof)
+        dfs = bm_dfs(d, np.vstack([curl_c, entries]), work, weights)
+        curl_df, k_df = dfs[: len(curl_c)], dfs[len(curl_c) :].reshape(dof, dof)
         # Huber's weights depend on the data, which the exact reference would ignore; the tls and symmetric
         # variants have their own covariances
         if weights is None and variant in ("unconstrained", "pd"):
