@@ -138,8 +138,22 @@ def _sym_matrix(theta: NDArray, dof: int) -> NDArray:
     return m
 
 
+def _inside_floor(theta: NDArray, dof: int) -> bool:
+    """Whether Sigma's smallest eigenvalue is at least 1.01e-6 of its largest (1 or 2 rows, in closed form: the
+    eigh call costs more than scoring's step; the margin covers the closed form's rounding)."""
+    if dof == 1:
+        return bool(theta[0] > 0)
+    a, b, c = float(theta[0]), float(theta[1]), float(theta[2])
+    mean, radius = 0.5 * (a + c), float(np.hypot(0.5 * (a - c), b))
+    return mean - radius >= 1.01e-6 * (mean + radius) and mean + radius > 0
+
+
 def _psd(theta: NDArray, dof: int = 2) -> NDArray:
     """theta (Sigma's free entries, v) with Sigma's eigenvalues floored at 1e-6 of its largest and v >= 0."""
+    if dof <= 2 and _inside_floor(theta, dof):  # nothing to floor: theta as it is (scoring's usual step)
+        out = np.array(theta, dtype=float)
+        out[-1] = max(out[-1], 0.0)
+        return out
     lam, vec = np.linalg.eigh(_sym_matrix(theta, dof))
     lam = np.clip(lam, 1e-6 * max(lam[-1], np.finfo(float).tiny), None)  # eigh's eigenvalues ascend
     s = (vec * lam) @ vec.T
