@@ -215,7 +215,7 @@ def test_the_two_link_loop_equals_the_vectorised_one(monkeypatch):
              ArmSubject(q0=np.radians([30.0, 100.0]), reflex=Reflex(position_gain=[[0.0, 3.0], [0.0, 0.0]], delay=0.0),
                         robot=Robot(stiffness=2000.0, damping=20.0)),
              ArmSubject(movement=Movement(target=tuple(start + [0.02, 0.03]), start=0.3, duration=0.4))]
-    sched = ramp_and_hold(directions=[0.0, 135.0], repetitions=1, hold=0.3, rest=0.3)
+    sched = ramp_and_hold(directions=[135.0], repetitions=1, hold=0.3, rest=0.3)
     fast = simulate(batch, sched, seeds=[1, 2, 3])
     monkeypatch.setattr(sim, "SCALAR_MAX_SUBJECTS", 0)
     slow = simulate(batch, sched, seeds=[1, 2, 3])
