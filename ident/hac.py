@@ -315,7 +315,12 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
                 wide[:, r, r * p : (r + 1) * p] = z
             z, general = wide, True
         size = 1 << int(np.ceil(np.log2(n + max(top, lags) + 1)))
-        fft.update(size=size, zf=np.fft.rfft(z, size, axis=0), flat=z.reshape(n * k, -1))  # zf (f, k, q)
+        # only the columns that are not zero throughout are transformed (each equation's own instruments: the
+        # force-lag test's scores are 2/3 zeros in space); a zero column's transform and products are zeros
+        nonzero = np.any(z != 0, axis=0)  # (k, q)
+        zf = np.zeros((size // 2 + 1, k, z.shape[2]), dtype=complex)
+        zf[:, nonzero] = np.fft.rfft(z[:, nonzero], size, axis=0)
+        fft.update(size=size, zf=zf, nonzero=nonzero, flat=z.reshape(n * k, -1))  # zf (f, k, q)
 
     if general or lags > FFT_LAGS:
         as_general()
@@ -345,7 +350,14 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         if lags:
             kernel[size - lags :] = np.transpose(gammas[lags:0:-1], (0, 2, 1))
         kf = np.fft.rfft(kernel, axis=0)  # (f, k, k)
-        wf = np.stack([sum(kf[:, r, r2, None] * zf[:, r2] for r2 in range(k)) for r in range(k)], axis=1)
+        nonzero = fft["nonzero"]
+        wf = np.zeros_like(zf)
+        for r in range(k):
+            for r2 in range(k):
+                if nonzero[r2].all():
+                    wf[:, r] += kf[:, r, r2, None] * zf[:, r2]
+                elif nonzero[r2].any():
+                    wf[:, r, nonzero[r2]] += kf[:, r, r2, None] * zf[:, r2, nonzero[r2]]
         w = np.fft.irfft(wf, size, axis=0)[:n]
         s_ = flat.T @ w.reshape(n * k, -1)
         return (s_ + s_.T) / 2
