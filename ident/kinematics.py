@@ -5,6 +5,9 @@ covariance; and the band a command excites (see `ident.timedomain.dynamic` for w
 
 from __future__ import annotations
 
+import contextlib
+import threading
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -12,7 +15,7 @@ from protocols.errors import DesignError, RecordingError
 
 from .checks import centred, column_median
 
-__all__ = ["filtered_kinematics", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
+__all__ = ["filtered_kinematics", "reuse_filtered", "filtered_noise_gain", "encoder_noise_sd", "encoder_noise_var_se",
            "instrument_band", "signal_band", "INSTRUMENT_BAND_SHARE", "SIGNAL_BAND_SNR", "MAX_NOISE_SHARE",
            "FOLLOW_TOLERANCE", "follows_command"]
 
@@ -106,14 +109,46 @@ def _differences(shifted: list[NDArray], dt: float) -> tuple[NDArray, NDArray]:
     return v, a
 
 
+_reuse = threading.local()
+
+
+@contextlib.contextmanager
+def reuse_filtered():
+    """Within it (nested: the outermost counts), `filtered_kinematics` of the same arrays with the same options
+    is computed once and its results are read-only: the cascade's candidate fits of one recording (the
+    terms' selection, each with its second pass) filtered the same channels 7-8 times, a third of their time."""
+    if getattr(_reuse, "memo", None) is not None:
+        yield
+        return
+    _reuse.memo = {}
+    try:
+        yield
+    finally:
+        _reuse.memo = None
+
+
 def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, order: int = 2,
                         at: NDArray | None = None):
     """Zero-phase low-pass of position and force with one filter, then fourth-order central differences.
 
     Returns (x_f, v, a, f_f), each (n, d), or only at the sample indices `at`
     (which must be at least 2 samples from either end). The samples must be
-    evenly spaced (within 1 %).
+    evenly spaced (within 1 %). Inside `reuse_filtered`, computed once per inputs and options.
     """
+    memo = getattr(_reuse, "memo", None)
+    if memo is None:
+        return _filtered(t, x, f, cutoff, order, at)
+    key = (id(t), id(x), id(f), id(at), float(cutoff), int(order))
+    if key not in memo:  # the inputs are held with the result, so that their ids stay theirs
+        out = _filtered(t, x, f, cutoff, order, at)
+        for z in out:
+            if z is not None:
+                z.flags.writeable = False
+        memo[key] = ((t, x, f, at), out)
+    return memo[key][1]
+
+
+def _filtered(t: NDArray, x: NDArray, f: NDArray, cutoff: float, order: int, at: NDArray | None):
     n = t.size
     dt = float(t[-1] - t[0]) / max(n - 1, 1)
     dt_all = np.diff(t)

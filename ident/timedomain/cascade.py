@@ -88,7 +88,7 @@ from protocols.recording import Recording
 
 from ..checks import check_excitation, warn_if_force_sign_inverted
 from .dynamic import MIN_SAMPLES
-from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics, follows_command, instrument_band
+from ..kinematics import FOLLOW_TOLERANCE, filtered_kinematics, follows_command, instrument_band, reuse_filtered
 from ..hac import HacResult, _bartlett_moving, conditional_hac
 from .cascade_fit import (PROFILE_LL_UNITS, SELECTION_ALPHA, CascadeFit, _pathway_columns, block_wald, curl_source,
                           select_terms)
@@ -199,6 +199,15 @@ def fit_cascade(recording: Recording, *, nonlinearity: str = "linear", delay: fl
     RecordingError
         Too few samples.
     """
+    with reuse_filtered():  # the candidate fits and second passes filter the same channels once
+        return _fit_cascade(recording, nonlinearity=nonlinearity, delay=delay, cutoff=cutoff, instrument=instrument,
+                            alpha=alpha, reflex_dynamics=reflex_dynamics, reflex_terms=reflex_terms,
+                            prewhiten=prewhiten, _noise_ar=_noise_ar)
+
+
+def _fit_cascade(recording: Recording, *, nonlinearity: str, delay: float | None, cutoff: float, instrument: str,
+                 alpha: float, reflex_dynamics: str, reflex_terms: str, prewhiten: bool,
+                 _noise_ar: NDArray | None) -> CascadeFit:
     if nonlinearity not in REFLEX_NONLINEARITIES:
         raise DesignError(f"invalid value for the 'nonlinearity' parameter: expected one of "
                           f"{', '.join(REFLEX_NONLINEARITIES)}, but got {nonlinearity!r}")
