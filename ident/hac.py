@@ -306,15 +306,15 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         Gamma_e(l), G(-l) = its transpose): one FFT convolution per L tried, where the sum of products over lags
         cost L k n q^2 (the cascade's delay and the force-lag test spent most of their time there). The plain
         form e_t (x) z_t comes here too once its lags pass FFT_LAGS (a drift's autocorrelation that does not die
-        out: about 8 s for a drifting 10-minute record), as the general one with each equation its own copy of
-        the instruments."""
-        nonlocal z, general
-        if not general:
-            wide = np.zeros((n, k, k * p))
-            for r in range(k):
-                wide[:, r, r * p : (r + 1) * p] = z
-            z, general = wide, True
+        out: about 8 s for a drifting 10-minute record): then w_t,r = sum_l G(l)[r, r'] z_(t-l) for each pair
+        (r, r') and S's block (r, r') = sum_t z_t w_t,r,r'^T, the general form's products without its k-fold
+        copies of the instruments (3 times fewer multiplications in space, the irf's HAC 113 -> 60 ms)."""
+        nonlocal general
         size = 1 << int(np.ceil(np.log2(n + max(top, lags) + 1)))
+        if not general:
+            general = True
+            fft.update(size=size, plain=True, zf=np.fft.rfft(z, size, axis=0))  # (f, p)
+            return
         # only the columns that are not zero throughout are transformed (each equation's own instruments: the
         # force-lag test's scores are 2/3 zeros in space); a zero column's transform and products are zeros
         nonzero = np.any(z != 0, axis=0)  # (k, q)
@@ -344,12 +344,16 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
                 meat = meat + block + block.T
         if not general:
             return meat
-        size, zf, flat = fft["size"], fft["zf"], fft["flat"]
+        size, zf = fft["size"], fft["zf"]
         kernel = np.zeros((size, k, k))
         kernel[: lags + 1] = gammas[: lags + 1]
         if lags:
             kernel[size - lags :] = np.transpose(gammas[lags:0:-1], (0, 2, 1))
         kf = np.fft.rfft(kernel, axis=0)  # (f, k, k)
+        if fft.get("plain"):  # w (n, k, k, p): S[(r, a), (r', b)] = sum_t z_t,a w_t,r,r',b
+            w = np.fft.irfft(kf[:, :, :, None] * zf[:, None, None, :], size, axis=0)[:n]
+            s_ = (z.T @ w.reshape(n, -1)).reshape(p, k, k, p).transpose(1, 0, 2, 3).reshape(k * p, k * p)
+            return (s_ + s_.T) / 2
         nonzero = fft["nonzero"]
         wf = np.zeros_like(zf)
         for r in range(k):
@@ -359,7 +363,7 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
                 elif nonzero[r2].any():
                     wf[:, r, nonzero[r2]] += kf[:, r, r2, None] * zf[:, r2, nonzero[r2]]
         w = np.fft.irfft(wf, size, axis=0)[:n]
-        s_ = flat.T @ w.reshape(n * k, -1)
+        s_ = fft["flat"].T @ w.reshape(n * k, -1)
         return (s_ + s_.T) / 2
 
     while True:

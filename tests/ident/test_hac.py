@@ -90,6 +90,25 @@ def test_conditional_hac_per_equation_instruments_is_the_sum_over_lags(k, q, max
     assert np.abs(got.meat - meat).max() <= 1e-12 * np.abs(meat).max()
 
 
+@pytest.mark.parametrize("k, p, max_lag", [(1, 6, 90), (3, 5, 120), (2, 9, 70)])
+def test_conditional_hac_plain_form_past_the_fft_lags_is_the_sum_over_lags(k, p, max_lag):
+    """The (n, p) form beyond FFT_LAGS (each pair of equations its own FFT convolution of the instruments)
+    equals sum_l Gamma_e(l) (x) sum_t z_t z_(t-l)^T and its transposes written out, to 1e-12."""
+    rng = np.random.default_rng(k * 10 + p)
+    n = 1200
+    e = rng.normal(size=(n, k)) @ rng.normal(size=(k, k))
+    z = np.cumsum(rng.normal(size=(n, p)), axis=0) * 0.05 + rng.normal(size=(n, p))
+    got = conditional_hac(z, e, max_lag)
+    assert int(got.bandwidth) == max_lag
+    meat = np.kron(e.T @ e / n, z.T @ z)
+    for lag in range(1, max_lag + 1):
+        block = np.kron(e[lag:].T @ e[:-lag] / n, z[lag:].T @ z[:-lag])
+        meat = meat + block + block.T
+    lam, vec = np.linalg.eigh(meat)
+    meat = (vec * np.clip(lam, 0.0, None)) @ vec.T * (n / (n - p))
+    assert np.abs(got.meat - meat).max() <= 1e-12 * np.abs(meat).max()
+
+
 @pytest.mark.parametrize("phi", [(0.6, 0.3), (0.0, 0.5)])
 def test_conditional_hac_df_is_bartletts_from_statsmodels_autocorrelations(phi):
     """The df the dynamic fit's t takes: n / (1 + 2 sum_(l <= L) rho_l^2) - p, the smaller of the equations', at the
