@@ -115,8 +115,9 @@ _reuse = threading.local()
 @contextlib.contextmanager
 def reuse_filtered():
     """Within it (nested: the outermost counts), `filtered_kinematics` of the same arrays with the same options
-    is computed once and its results are read-only: the cascade's candidate fits of one recording (the
-    terms' selection, each with its second pass) filtered the same channels 7-8 times, a third of their time."""
+    is computed once and its results are read-only, for inputs that are read-only themselves (a Recording's):
+    the cascade's candidate fits of one recording (the terms' selection, each with its second pass) filtered the
+    same channels 7-8 times, a third of their time."""
     if getattr(_reuse, "memo", None) is not None:
         yield
         return
@@ -136,8 +137,10 @@ def filtered_kinematics(t: NDArray, x: NDArray, f: NDArray, *, cutoff: float, or
     evenly spaced (within 1 %). Inside `reuse_filtered`, computed once per inputs and options.
     """
     memo = getattr(_reuse, "memo", None)
-    if memo is None:
-        return _filtered(t, x, f, cutoff, order, at)
+    if memo is None or any(z is not None and z.flags.writeable for z in (t, x, f, at)):
+        return _filtered(t, x, f, cutoff, order, at)  # only a Recording's arrays (read-only) are kept: a new
+        # array each call (the reflex nonlinearity's input) would only fill the memo, and one that can change
+        # must not be matched by its id
     key = (id(t), id(x), id(f), id(at), float(cutoff), int(order))
     if key not in memo:  # the inputs are held with the result, so that their ids stay theirs
         out = _filtered(t, x, f, cutoff, order, at)
