@@ -285,8 +285,8 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
     S = sum_l sum_(r, r') Gamma_e(l)[r, r'] sum_t z_t,r z_(t-l),r'^T.
     """
     n, k = e.shape
-    general = z.ndim == 3
-    p = z.shape[-1] // k if general else z.shape[1]  # parameters per equation
+    by_fft = z.ndim == 3  # the general form always; the plain one once its lags pass FFT_LAGS
+    p = z.shape[-1] // k if z.ndim == 3 else z.shape[1]  # parameters per equation
     gamma0 = e.T @ e / n
     sd = np.sqrt(np.maximum(np.diag(gamma0), np.finfo(float).tiny))
     top = max(1, n // 4)
@@ -301,7 +301,7 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
     gammas = [gamma0]  # Gamma_e(l), l = 0, 1, ...
     fft: dict = {}
 
-    def as_general() -> None:
+    def to_fft() -> None:
         """S = sum_t sum_r z_t,r w_t,r^T with w_t,r = sum_(|l| <= L) sum_r' G(l)[r, r'] z_(t-l),r' (G(l) =
         Gamma_e(l), G(-l) = its transpose): one FFT convolution per L tried, where the sum of products over lags
         cost L k n q^2 (the cascade's delay and the force-lag test spent most of their time there). The plain
@@ -309,11 +309,11 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         out: about 8 s for a drifting 10-minute record): then w_t,r = sum_l G(l)[r, r'] z_(t-l) for each pair
         (r, r') and S's block (r, r') = sum_t z_t w_t,r,r'^T, the general form's products without its k-fold
         copies of the instruments (3 times fewer multiplications in space, the irf's HAC 113 -> 60 ms)."""
-        nonlocal general
+        nonlocal by_fft
+        by_fft = True
         size = 1 << int(np.ceil(np.log2(n + max(top, lags) + 1)))
-        if not general:
-            general = True
-            fft.update(size=size, plain=True, zf=np.fft.rfft(z, size, axis=0))  # (f, p)
+        if z.ndim == 2:
+            fft.update(size=size, zf=np.fft.rfft(z, size, axis=0))  # (f, p)
             return
         # only the columns that are not zero throughout are transformed (each equation's own instruments: the
         # force-lag test's scores are 2/3 zeros in space); a zero column's transform and products are zeros
@@ -322,27 +322,27 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         zf[:, nonzero] = np.fft.rfft(z[:, nonzero], size, axis=0)
         fft.update(size=size, zf=zf, nonzero=nonzero, flat=z.reshape(n * k, -1))  # zf (f, k, q)
 
-    if general or lags > FFT_LAGS:
-        as_general()
+    if by_fft or lags > FFT_LAGS:
+        to_fft()
     else:
         meat = np.kron(gamma0, z.T @ z)
 
     def long_run(lags: int) -> NDArray:
         """S to lag L; the plain form adds the lags not yet in `meat`."""
         nonlocal meat
-        if not general and lags > FFT_LAGS:
-            as_general()
-        if general and lags - len(gammas) >= FFT_LAGS:  # the lagged products of e at once, by FFT
+        if not by_fft and lags > FFT_LAGS:
+            to_fft()
+        if by_fft and lags - len(gammas) >= FFT_LAGS:  # the lagged products of e at once, by FFT
             spec = np.fft.rfft(e, fft["size"], axis=0)
             cross = np.fft.irfft(spec[:, :, None] * spec[:, None, :].conj(), fft["size"], axis=0)  # [l, r, s]
             gammas.extend(cross[len(gammas) : lags + 1] / n)
         for lag in range(len(gammas), lags + 1):
             g = e[lag:].T @ e[:-lag] / n  # Gamma_e(l)[r, s] = E[e_t,r e_t-l,s]
             gammas.append(g)
-            if not general:
+            if not by_fft:
                 block = np.kron(g, z[lag:].T @ z[: n - lag])
                 meat = meat + block + block.T
-        if not general:
+        if not by_fft:
             return meat
         size, zf = fft["size"], fft["zf"]
         kernel = np.zeros((size, k, k))
@@ -350,7 +350,7 @@ def conditional_hac(z: NDArray[np.float64], e: NDArray[np.float64], max_lag: int
         if lags:
             kernel[size - lags :] = np.transpose(gammas[lags:0:-1], (0, 2, 1))
         kf = np.fft.rfft(kernel, axis=0)  # (f, k, k)
-        if fft.get("plain"):  # w (n, k, k, p): S[(r, a), (r', b)] = sum_t z_t,a w_t,r,r',b
+        if z.ndim == 2:  # w (n, k, k, p): S[(r, a), (r', b)] = sum_t z_t,a w_t,r,r',b
             w = np.fft.irfft(kf[:, :, :, None] * zf[:, None, None, :], size, axis=0)[:n]
             s_ = (z.T @ w.reshape(n, -1)).reshape(p, k, k, p).transpose(1, 0, 2, 3).reshape(k * p, k * p)
             return (s_ + s_.T) / 2
