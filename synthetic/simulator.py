@@ -267,7 +267,8 @@ def _two_links(subjects, chain, virtual, grid, d_half, v_half, sub, steps, h, ba
         consts = {"l1": float(chain.lengths[i, 0]), "l2": float(chain.lengths[i, 1]), "a2": float(chain._a2[i]),
                   "m90": chain._m_at_right_angle[i].tolist(), "Kr": float(batch["Kr"][i, 0]),
                   "Br": float(batch["Br"][i, 0]), "delay": int(batch["delay"][i]),
-                  "rectify": bool(batch["rectify"][i, 0]), "q0": virtual.q0[i].tolist(), "t0": float(grid[0]),
+                  "rectify": bool(batch["rectify"][i, 0]), "q0": virtual.q0[i].tolist(), "x0": virtual.x0[i].tolist(),
+                  "t0": float(grid[0]),
                   "tremor": (float(batch["amp"][i, 0]), float(batch["w"][i, 0]), *batch["phase"][i].tolist())}
         consts.update({k: batch[k][i].tolist() for k in ("R", "Rv", "Gp", "Gv")})
         eq = None if equilibrium is None else [a[:, i] for a in equilibrium]

@@ -26,7 +26,8 @@ def integrate_two_link(p: dict, command: tuple[list, ...], equilibrium, sub: int
     the state stopped being finite (the caller raises its error).
 
     p holds the subject's constants: l1, l2, a2 (m2 l1 r2), m90 (M at q2 = 90 deg, row-major), Kr, Br, R, Rv,
-    Gp, Gv (2x2 nested lists), delay (steps), rectify, tremor (amp, w, phase x, phase y) and q0. `command` is
+    Gp, Gv (2x2 nested lists), delay (steps), rectify, tremor (amp, w, phase x, phase y), q0 and x0 (the
+    posture's hand). `command` is
     the displacement and its velocity on the half-step grid as lists (dx, dy, vx, vy); `equilibrium` is None
     for a fixed posture, else (x_eq, xd_eq, q_eq, qd_eq) as (grid, 2) arrays.
     """
@@ -42,8 +43,7 @@ def integrate_two_link(p: dict, command: tuple[list, ...], equilibrium, sub: int
     reflex = any((g00, g01, g10, g11, w00, w01, w10, w11))
     dx, dy, vx, vy = command
     if equilibrium is None:
-        x0 = l1 * cos(p["q0"][0]) + l2 * cos(p["q0"][0] + p["q0"][1])
-        y0 = l1 * sin(p["q0"][0]) + l2 * sin(p["q0"][0] + p["q0"][1])
+        x0, y0 = p["x0"]
         eq = None
     else:
         eq = [a.tolist() for a in equilibrium]
